@@ -1,0 +1,97 @@
+#pragma once
+// A uniform cell grid over the box. Particles are sorted by cell (row-major, x fastest) so that
+// neighbours are near in memory; the grid keeps, per cell, the range of sorted slots it holds.
+#include "core/box.hpp"
+#include "core/error.hpp"
+#include "core/particles.hpp"
+#include <algorithm>
+#include <array>
+#include <vector>
+
+namespace dem {
+
+template <std::floating_point T>
+class CellList {
+public:
+  using index = index_t<T>;
+
+  // Cells at least `range` wide, so every pair within range is in adjacent cells. Periodic axes
+  // need >= 2 cells: then the minimum image of any pair within range is unique.
+  void setup(const Box<T>& box, T range) {
+    for (int a = 0; a < 3; ++a) {
+      const T L = box.length(a);
+      int n = static_cast<int>(std::floor(L / range));
+      if (box.periodic[a] && n < 2)
+        throw InputError(fmt::format(
+            "box length along {} = {:.6g} m is smaller than two cells of the pair-list range "
+            "{:.6g} m; allowed: length >= {:.6g} m (enlarge the box or reduce skin/gap_max)",
+            "xyz"[a], L, range, 2 * range));
+      n_[a] = std::max(n, 1);
+      inv_size_[a] = T(n_[a]) / L;
+    }
+    lower_ = box.lower;
+    periodic_ = box.periodic;
+  }
+
+  int cell_count() const { return n_[0] * n_[1] * n_[2]; }
+  std::array<int, 3> dims() const { return n_; }
+
+  int cell_of(T x, T y, T z) const {
+    const T c[3] = {x, y, z};
+    int k[3];
+    for (int a = 0; a < 3; ++a)
+      k[a] = std::clamp(static_cast<int>((c[a] - lower_[a]) * inv_size_[a]), 0, n_[a] - 1);
+    return k[0] + n_[0] * (k[1] + n_[1] * k[2]);
+  }
+
+  // Counting sort by cell: returns order (new slot k holds old slot order[k]) and fills the
+  // per-cell start offsets for the sorted order.
+  std::vector<index> sort(const Particles<T>& p) {
+    const std::size_t n = p.size();
+    cell_.resize(n);
+    start_.assign(static_cast<std::size_t>(cell_count()) + 1, 0);
+    for (std::size_t k = 0; k < n; ++k) {
+      cell_[k] = cell_of(p.x[k], p.y[k], p.z[k]);
+      ++start_[static_cast<std::size_t>(cell_[k]) + 1];
+    }
+    for (std::size_t c = 1; c < start_.size(); ++c) start_[c] += start_[c - 1];
+    std::vector<index> order(n);
+    std::vector<index> fill(start_.begin(), start_.end() - 1);
+    for (std::size_t k = 0; k < n; ++k) order[static_cast<std::size_t>(fill[cell_[k]]++)] = index(k);
+    return order;
+  }
+
+  index begin(int c) const { return start_[static_cast<std::size_t>(c)]; }
+  index end(int c) const { return start_[static_cast<std::size_t>(c) + 1]; }
+
+  // The distinct cells adjacent to c (itself included), in increasing order. With 2 cells on a
+  // periodic axis the -1 and +1 neighbours coincide and appear once.
+  int stencil(int c, std::array<int, 27>& out) const {
+    const int cx = c % n_[0], cy = (c / n_[0]) % n_[1], cz = c / (n_[0] * n_[1]);
+    int count = 0;
+    for (int dz = -1; dz <= 1; ++dz)
+      for (int dy = -1; dy <= 1; ++dy)
+        for (int dx = -1; dx <= 1; ++dx) {
+          int k[3] = {cx + dx, cy + dy, cz + dz};
+          bool inside = true;
+          for (int a = 0; a < 3; ++a) {
+            if (k[a] < 0 || k[a] >= n_[a]) {
+              if (!periodic_[a]) inside = false;
+              else k[a] = (k[a] + n_[a]) % n_[a];
+            }
+          }
+          if (inside) out[static_cast<std::size_t>(count++)] = k[0] + n_[0] * (k[1] + n_[1] * k[2]);
+        }
+    std::sort(out.begin(), out.begin() + count);
+    return static_cast<int>(std::unique(out.begin(), out.begin() + count) - out.begin());
+  }
+
+private:
+  std::array<int, 3> n_{1, 1, 1};
+  std::array<T, 3> inv_size_{1, 1, 1}, lower_{0, 0, 0};
+  std::array<bool, 3> periodic_{false, false, false};
+  std::vector<int> cell_;
+  std::vector<index> start_;
+};
+
+} // namespace dem

@@ -1,0 +1,172 @@
+#pragma once
+// The step loop, written once for any force model: velocity-Verlet translation and rotation of
+// free particles, rigid translation of wall bodies, the pair and plane stages, and the per-particle
+// reduction in a fixed order (no atomics; bit-identical for any thread count).
+#include "core/bodies.hpp"
+#include "core/pair_stage.hpp"
+#include "core/reduce.hpp"
+#include "core/validate.hpp"
+
+namespace dem {
+
+template <std::floating_point T, PairModel Model>
+class Engine {
+public:
+  using real = T;
+  using model_type = Model;
+  static constexpr int channels = Model::channels;
+
+  Particles<T> particles;
+  Box<T> box;
+  Bodies<T> bodies;
+  std::vector<Plane<T>> planes;
+  Model model;
+  std::array<T, 3> gravity{0, 0, 0}; // m/s^2, on free particles
+  T dt = T(1e-6);                    // s
+  T skin = T(-1);                    // m; negative = 0.2 <d> at setup
+  double time = 0;                   // s
+  std::int64_t step_count = 0;
+  Path path = Path::simd;            // scalar: the reference path, for checks
+
+  NeighborList<T> neighbors;
+  InteractionForces<T, channels> pair_forces, plane_forces;
+
+  explicit Engine(Model m) : model(std::move(m)) {}
+
+  // Validates the state, builds the lists and computes the forces of the first half-kick.
+  void setup() {
+    validate_state(particles, box);
+    for (std::size_t k = 0; k < particles.size(); ++k)
+      if (particles.body[k] != free_body &&
+          (particles.body[k] < 0 || std::size_t(particles.body[k]) >= bodies.size()))
+        throw InputError(fmt::format("particle {}: body = {}; allowed: -1 (free) or 0..{}",
+                                     particles.id[k], particles.body[k], bodies.size() - 1));
+    if (!(dt > 0) || !std::isfinite(dt)) reject("dt", dt, "finite dt > 0 (s)");
+    if (skin < 0) {
+      T mean_r = 0;
+      for (auto r : particles.radius) mean_r += r;
+      skin = particles.size() ? T(0.4) * mean_r / T(particles.size()) : T(0);
+    }
+    neighbors.configure(model.max_gap(), skin, model.material_count());
+    plane_arrays_ = PlaneArrays<T>(planes);
+    sync_body_particles();
+    neighbors.rebuild(particles, box, planes);
+    compute_forces();
+  }
+
+  void step() {
+    const T h = dt / 2;
+    auto& p = particles;
+    kick(h);
+    for (auto& b : bodies)
+      for (int a = 0; a < 3; ++a) b.displacement[a] += dt * b.velocity[a];
+#pragma omp parallel for schedule(static)
+    for (std::size_t k = 0; k < p.size(); ++k) {
+      if (p.body[k] == free_body) {
+        p.x[k] += dt * p.vx[k], p.y[k] += dt * p.vy[k], p.z[k] += dt * p.vz[k];
+      } else {
+        const auto& v = bodies[static_cast<std::size_t>(p.body[k])].velocity;
+        p.x[k] += dt * v[0], p.y[k] += dt * v[1], p.z[k] += dt * v[2];
+      }
+    }
+    if (neighbors.needs_rebuild(p)) neighbors.rebuild(p, box, planes);
+    compute_forces();
+    kick(h);
+    sync_body_particles();
+    time += dt;
+    ++step_count;
+  }
+
+  void run(std::int64_t steps) {
+    for (std::int64_t s = 0; s < steps; ++s) step();
+  }
+
+  // Forces and torques on every particle and the summed force on every body.
+  void compute_forces() {
+    auto& p = particles;
+    evaluate_pairs_on(path, neighbors.pairs, pair_forces, true);
+    evaluate_pairs_on(path, neighbors.planes, plane_forces, false);
+    const auto& pl = neighbors.pairs;
+    const auto& pw = neighbors.planes;
+    const auto& F = pair_forces;
+    const auto& W = plane_forces;
+#pragma omp parallel for schedule(static)
+    for (std::size_t k = 0; k < p.size(); ++k) {
+      T f[3] = {0, 0, 0}, t[3] = {0, 0, 0};
+      for (auto q = std::size_t(pl.a_begin[k]); q < std::size_t(pl.a_begin[k + 1]); ++q) {
+        for (int c = 0; c < channels; ++c) f[0] += F.fx[c][q], f[1] += F.fy[c][q], f[2] += F.fz[c][q];
+        if constexpr (Model::needs_rotation) t[0] += F.tax[q], t[1] += F.tay[q], t[2] += F.taz[q];
+      }
+      for (auto m = std::size_t(neighbors.b_begin[k]); m < std::size_t(neighbors.b_begin[k + 1]); ++m) {
+        const auto q = std::size_t(neighbors.b_pairs[m]);
+        for (int c = 0; c < channels; ++c) f[0] -= F.fx[c][q], f[1] -= F.fy[c][q], f[2] -= F.fz[c][q];
+        if constexpr (Model::needs_rotation) t[0] += F.tbx[q], t[1] += F.tby[q], t[2] += F.tbz[q];
+      }
+      for (auto q = std::size_t(pw.a_begin[k]); q < std::size_t(pw.a_begin[k + 1]); ++q) {
+        for (int c = 0; c < channels; ++c) f[0] += W.fx[c][q], f[1] += W.fy[c][q], f[2] += W.fz[c][q];
+        if constexpr (Model::needs_rotation) t[0] += W.tax[q], t[1] += W.tay[q], t[2] += W.taz[q];
+      }
+      if (p.body[k] == free_body)
+        for (int a = 0; a < 3; ++a) f[a] += p.mass[k] * gravity[a];
+      p.fx[k] = f[0], p.fy[k] = f[1], p.fz[k] = f[2];
+      p.tx[k] = t[0], p.ty[k] = t[1], p.tz[k] = t[2];
+    }
+    if (!bodies.empty()) {
+      const std::size_t nb = bodies.size();
+      const auto sum = blocked_sum(p.size(), 3 * nb, [&](std::size_t k, double* acc) {
+        if (p.body[k] == free_body) return;
+        double* b = acc + 3 * std::size_t(p.body[k]);
+        b[0] += p.fx[k], b[1] += p.fy[k], b[2] += p.fz[k];
+      });
+      for (std::size_t b = 0; b < nb; ++b)
+        for (int a = 0; a < 3; ++a) bodies[b].force[a] = T(sum[3 * b + std::size_t(a)]);
+    }
+  }
+
+private:
+  void evaluate_pairs_on(Path which, Interactions<T>& list, InteractionForces<T, channels>& out,
+                         bool sphere_pairs) {
+    if (sphere_pairs) {
+      if (which == Path::simd) evaluate_pairs<Path::simd>(model, particles, box, list, out, dt);
+      else evaluate_pairs<Path::scalar>(model, particles, box, list, out, dt);
+    } else {
+      if (which == Path::simd)
+        evaluate_planes<Path::simd>(model, particles, plane_arrays_, list, out, dt);
+      else evaluate_planes<Path::scalar>(model, particles, plane_arrays_, list, out, dt);
+    }
+  }
+
+  // Half-kick of free particles (translation and rotation) and of the free axes of bodies.
+  void kick(T h) {
+    auto& p = particles;
+#pragma omp parallel for schedule(static)
+    for (std::size_t k = 0; k < p.size(); ++k) {
+      if (p.body[k] != free_body) continue;
+      const T a = h * p.inv_mass[k];
+      p.vx[k] += a * p.fx[k], p.vy[k] += a * p.fy[k], p.vz[k] += a * p.fz[k];
+      if constexpr (Model::needs_rotation) {
+        const T b = h * p.inv_inertia[k];
+        p.wx[k] += b * p.tx[k], p.wy[k] += b * p.ty[k], p.wz[k] += b * p.tz[k];
+      }
+    }
+    for (auto& b : bodies)
+      for (int a = 0; a < 3; ++a)
+        if (b.free_axis[a])
+          b.velocity[a] += h * (b.force[a] + b.external_force[a] - b.damping * b.velocity[a]) / b.mass;
+  }
+
+  // Glued particles move with their body and do not spin.
+  void sync_body_particles() {
+    auto& p = particles;
+    for (std::size_t k = 0; k < p.size(); ++k) {
+      if (p.body[k] == free_body) continue;
+      const auto& v = bodies[static_cast<std::size_t>(p.body[k])].velocity;
+      p.vx[k] = v[0], p.vy[k] = v[1], p.vz[k] = v[2];
+      p.wx[k] = p.wy[k] = p.wz[k] = 0;
+    }
+  }
+
+  PlaneArrays<T> plane_arrays_;
+};
+
+} // namespace dem

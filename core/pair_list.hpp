@@ -1,0 +1,202 @@
+#pragma once
+// Verlet pair list (i < j in storage order) with a skin, and the particle-plane list beside it.
+// Each entry carries a 3-component history (the tangential spring) keyed by stable ids, so the
+// history survives every rebuild and every re-ordering of the particles by cell.
+#include "core/cell_list.hpp"
+#include "core/plane.hpp"
+#include <algorithm>
+#include <cstdint>
+#include <omp.h>
+#include <span>
+#include <vector>
+
+namespace dem {
+
+// Stable key of a pair of ids, independent of storage order; planes use the code -(k+1).
+inline std::uint64_t pair_key(std::int64_t a, std::int64_t b) {
+  if (b >= 0 && b < a) std::swap(a, b);
+  return (static_cast<std::uint64_t>(a) << 32) | static_cast<std::uint32_t>(b);
+}
+
+// Entries (particle pairs or particle-plane pairs) with history; a or b index the partner.
+template <std::floating_point T>
+struct Interactions {
+  using index = index_t<T>;
+  std::vector<index> a, b;      // storage index of i, and of j (or the plane index)
+  std::vector<index> type;      // material-pair index: mat_a * n_materials + mat_b
+  std::vector<std::uint64_t> key;
+  std::vector<std::uint8_t> a_is_low; // 1 if id(a) < id(b): history is oriented from a to b
+  std::vector<T> hx, hy, hz;    // history, zero for an entry not in contact
+  std::vector<index> a_begin;   // entries of particle p as a: [a_begin[p], a_begin[p+1])
+
+  std::size_t size() const { return a.size(); }
+  void clear() {
+    for (auto* v : {&a, &b, &type}) v->clear();
+    key.clear();
+    a_is_low.clear();
+    for (auto* v : {&hx, &hy, &hz}) v->clear();
+  }
+  void push(index ia, index ib) { a.push_back(ia), b.push_back(ib); }
+  void append(const Interactions& o) {
+    a.insert(a.end(), o.a.begin(), o.a.end());
+    b.insert(b.end(), o.b.begin(), o.b.end());
+  }
+  void finish(std::size_t n_particles) {
+    a_begin.assign(n_particles + 1, 0);
+    for (auto k : a) ++a_begin[static_cast<std::size_t>(k) + 1];
+    for (std::size_t p = 0; p < n_particles; ++p) a_begin[p + 1] += a_begin[p];
+    hx.assign(size(), T(0)), hy.assign(size(), T(0)), hz.assign(size(), T(0));
+  }
+
+  // Copies history from an earlier list to the same keys here; keys absent here are dropped.
+  // A pair whose two sides swapped roles (a re-ordering) gets its history reversed.
+  void carry_history_from(const Interactions& old) {
+    std::vector<std::size_t> live;
+    for (std::size_t k = 0; k < old.size(); ++k)
+      if (old.hx[k] != 0 || old.hy[k] != 0 || old.hz[k] != 0) live.push_back(k);
+    std::sort(live.begin(), live.end(), [&](auto l, auto r) { return old.key[l] < old.key[r]; });
+#pragma omp parallel for schedule(static)
+    for (std::size_t k = 0; k < size(); ++k) {
+      auto it = std::lower_bound(live.begin(), live.end(), key[k],
+                                 [&](std::size_t l, std::uint64_t v) { return old.key[l] < v; });
+      if (it != live.end() && old.key[*it] == key[k]) {
+        const T s = old.a_is_low[*it] == a_is_low[k] ? T(1) : T(-1);
+        hx[k] = s * old.hx[*it], hy[k] = s * old.hy[*it], hz[k] = s * old.hz[*it];
+      }
+    }
+  }
+};
+
+template <std::floating_point T>
+class NeighborList {
+public:
+  using index = index_t<T>;
+
+  Interactions<T> pairs, planes;
+  std::vector<index> b_begin, b_pairs; // pairs of particle p as j: b_pairs[b_begin[p]..b_begin[p+1])
+
+  // range: the largest surface gap at which any model acts (0 for contact-only models).
+  void configure(T range, T skin, int n_materials) {
+    gap_range_ = range, skin_ = skin, n_materials_ = n_materials;
+  }
+  T skin() const { return skin_; }
+  T gap_range() const { return gap_range_; }
+  std::int64_t rebuild_count() const { return rebuilds_; }
+  const CellList<T>& cells() const { return cells_; }
+
+  // Cell width: the longest centre distance a listed pair can have.
+  static T cell_range(T r_max, T gap_range, T skin) { return 2 * r_max + gap_range + skin; }
+
+  // Largest squared displacement since the last rebuild: above (skin/2)^2 a pair may have
+  // come within range unseen.
+  T max_displacement2(const Particles<T>& p) const {
+    T m = 0;
+#pragma omp parallel for schedule(static) reduction(max : m)
+    for (std::size_t k = 0; k < p.size(); ++k) {
+      const T dx = p.x[k] - x0_[k], dy = p.y[k] - y0_[k], dz = p.z[k] - z0_[k];
+      m = std::max(m, dx * dx + dy * dy + dz * dz);
+    }
+    return m;
+  }
+  bool needs_rebuild(const Particles<T>& p) const {
+    return x0_.size() != p.size() || max_displacement2(p) > skin_ * skin_ / 4;
+  }
+
+  // Wraps positions into the box, sorts particles by cell, rebuilds both lists and carries the
+  // history over. Particles of the same rigid body never interact.
+  void rebuild(Particles<T>& p, const Box<T>& box, std::span<const Plane<T>> walls) {
+    const std::size_t n = p.size();
+    for (std::size_t k = 0; k < n; ++k) p.x[k] = box.wrap(p.x[k], 0), p.y[k] = box.wrap(p.y[k], 1),
+                                       p.z[k] = box.wrap(p.z[k], 2);
+    const T r_max = n ? *std::max_element(p.radius.begin(), p.radius.end()) : T(0);
+    cells_.setup(box, cell_range(r_max, gap_range_, skin_));
+    p.permute(cells_.sort(p));
+
+    Interactions<T> old_pairs = std::move(pairs), old_planes = std::move(planes);
+    build_pairs(p, box);
+    build_planes(p, walls);
+    pairs.carry_history_from(old_pairs);
+    planes.carry_history_from(old_planes);
+
+    // Incidence of each particle as j, in increasing pair order (a fixed summation order).
+    b_begin.assign(n + 1, 0);
+    for (auto j : pairs.b) ++b_begin[static_cast<std::size_t>(j) + 1];
+    for (std::size_t k = 0; k < n; ++k) b_begin[k + 1] += b_begin[k];
+    b_pairs.resize(pairs.size());
+    std::vector<index> fill(b_begin.begin(), b_begin.end() - 1);
+    for (std::size_t q = 0; q < pairs.size(); ++q)
+      b_pairs[static_cast<std::size_t>(fill[static_cast<std::size_t>(pairs.b[q])]++)] = index(q);
+
+    x0_ = p.x, y0_ = p.y, z0_ = p.z;
+    ++rebuilds_;
+  }
+
+private:
+  void build_pairs(const Particles<T>& p, const Box<T>& box) {
+    const int n_cells = cells_.cell_count();
+    const int threads = omp_get_max_threads();
+    std::vector<Interactions<T>> part(static_cast<std::size_t>(threads));
+    // Static schedule over cells = contiguous, ordered ranges of i per thread; concatenating the
+    // per-thread lists in thread order gives the same list for any thread count.
+#pragma omp parallel num_threads(threads)
+    {
+      auto& mine = part[static_cast<std::size_t>(omp_get_thread_num())];
+      std::array<int, 27> st{};
+#pragma omp for schedule(static)
+      for (int c = 0; c < n_cells; ++c) {
+        const int ns = cells_.stencil(c, st);
+        for (index i = cells_.begin(c); i < cells_.end(c); ++i) {
+          const auto ui = static_cast<std::size_t>(i);
+          for (int s = 0; s < ns; ++s)
+            for (index j = std::max<index>(cells_.begin(st[static_cast<std::size_t>(s)]), i + 1);
+                 j < cells_.end(st[static_cast<std::size_t>(s)]); ++j) {
+              const auto uj = static_cast<std::size_t>(j);
+              if (p.body[ui] != free_body && p.body[ui] == p.body[uj]) continue;
+              const T dx = box.minimum_image(p.x[ui] - p.x[uj], 0);
+              const T dy = box.minimum_image(p.y[ui] - p.y[uj], 1);
+              const T dz = box.minimum_image(p.z[ui] - p.z[uj], 2);
+              const T reach = p.radius[ui] + p.radius[uj] + gap_range_ + skin_;
+              if (dx * dx + dy * dy + dz * dz < reach * reach) mine.push(i, j);
+            }
+        }
+      }
+    }
+    pairs.clear();
+    for (auto& t : part) pairs.append(t);
+    pairs.finish(p.size());
+    pairs.key.resize(pairs.size());
+    pairs.type.resize(pairs.size());
+    pairs.a_is_low.resize(pairs.size());
+    for (std::size_t q = 0; q < pairs.size(); ++q) {
+      const auto i = static_cast<std::size_t>(pairs.a[q]), j = static_cast<std::size_t>(pairs.b[q]);
+      pairs.key[q] = pair_key(p.id[i], p.id[j]);
+      pairs.a_is_low[q] = p.id[i] < p.id[j];
+      pairs.type[q] = p.material[i] * n_materials_ + p.material[j];
+    }
+  }
+
+  void build_planes(const Particles<T>& p, std::span<const Plane<T>> walls) {
+    planes.clear();
+    for (std::size_t k = 0; k < p.size(); ++k)
+      for (std::size_t w = 0; w < walls.size(); ++w) {
+        const auto& pl = walls[w];
+        const T d = (p.x[k] - pl.point[0]) * pl.normal[0] + (p.y[k] - pl.point[1]) * pl.normal[1] +
+                    (p.z[k] - pl.point[2]) * pl.normal[2];
+        if (d < p.radius[k] + gap_range_ + skin_) {
+          planes.push(index(k), index(w));
+          planes.key.push_back(pair_key(p.id[k], -static_cast<std::int64_t>(w) - 1));
+          planes.a_is_low.push_back(1);
+          planes.type.push_back(p.material[k] * n_materials_ + index(pl.material));
+        }
+      }
+    planes.finish(p.size());
+  }
+
+  CellList<T> cells_;
+  T gap_range_ = 0, skin_ = 0;
+  int n_materials_ = 1;
+  std::int64_t rebuilds_ = 0;
+  std::vector<T> x0_, y0_, z0_;
+};
+
+} // namespace dem

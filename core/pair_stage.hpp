@@ -1,0 +1,178 @@
+#pragma once
+// The pair loop, written once. For a block of W interactions it gathers the state of both sides,
+// forms the kinematics, calls the model and stores the force of each channel and the torques
+// contiguously per interaction. Instantiated with B = T it is the scalar reference path, with
+// B = xsimd::batch<T> the SIMD path; the particle stage then sums per particle in a fixed order.
+#include "core/box.hpp"
+#include "core/model.hpp"
+#include "core/pair_list.hpp"
+#include "core/particles.hpp"
+#include <vector>
+
+namespace dem {
+
+template <std::floating_point T, int C>
+struct InteractionForces {
+  std::array<std::vector<T>, C> fx, fy, fz; // force on side a, per channel (N)
+  std::vector<T> tax, tay, taz;             // torque on side a (N m)
+  std::vector<T> tbx, tby, tbz;             // torque on side b
+  void resize(std::size_t n) {
+    for (int c = 0; c < C; ++c) fx[c].resize(n), fy[c].resize(n), fz[c].resize(n);
+    for (auto* v : {&tax, &tay, &taz, &tbx, &tby, &tbz}) v->resize(n);
+  }
+};
+
+// Plane data as arrays so the SIMD path can gather them by plane index.
+template <std::floating_point T>
+struct PlaneArrays {
+  std::vector<T> px, py, pz, nx, ny, nz;
+  explicit PlaneArrays(std::span<const Plane<T>> w = {}) {
+    for (const auto& pl : w) {
+      px.push_back(pl.point[0]), py.push_back(pl.point[1]), pz.push_back(pl.point[2]);
+      nx.push_back(pl.normal[0]), ny.push_back(pl.normal[1]), nz.push_back(pl.normal[2]);
+    }
+  }
+};
+
+namespace detail {
+
+template <class B, class T, class I>
+inline Vec3<B> gather3(const std::vector<T>& x, const std::vector<T>& y, const std::vector<T>& z,
+                       const I& k) {
+  return {simd::gather<B>(x.data(), k), simd::gather<B>(y.data(), k), simd::gather<B>(z.data(), k)};
+}
+
+// Evaluates the model on kinematics `kin` and stores the result for interaction q.
+template <class B, PairModel Model, class T, int C>
+inline void evaluate_and_store(const Model& model, PairKinematics<B>& kin, const Vec3<B>& w_a,
+                               const Vec3<B>& w_b, B lever_a, B lever_b, Interactions<T>& list,
+                               InteractionForces<T, C>& out, std::size_t q) {
+  if constexpr (Model::needs_rotation)
+    kin.v_t -= cross(lever_a * w_a + lever_b * w_b, kin.n);
+  Vec3<B> hist = Vec3<B>::zero();
+  if constexpr (Model::has_history)
+    hist = {simd::load<B>(list.hx.data() + q), simd::load<B>(list.hy.data() + q),
+            simd::load<B>(list.hz.data() + q)};
+  ChannelForce<B> ch[C];
+  model.evaluate(kin, hist, ch);
+  Vec3<B> ft_total = Vec3<B>::zero();
+  for (int c = 0; c < C; ++c) {
+    const Vec3<B> f = ch[c].normal * kin.n + ch[c].tangential;
+    simd::store(out.fx[c].data() + q, f.x), simd::store(out.fy[c].data() + q, f.y),
+        simd::store(out.fz[c].data() + q, f.z);
+    ft_total += ch[c].tangential;
+  }
+  if constexpr (Model::needs_rotation) {
+    // The tangential force acts at the contact point: -lever_a n on side a, +lever_b n on side b.
+    const Vec3<B> m = cross(kin.n, ft_total);
+    const Vec3<B> ta = -lever_a * m, tb = -lever_b * m;
+    simd::store(out.tax.data() + q, ta.x), simd::store(out.tay.data() + q, ta.y),
+        simd::store(out.taz.data() + q, ta.z);
+    simd::store(out.tbx.data() + q, tb.x), simd::store(out.tby.data() + q, tb.y),
+        simd::store(out.tbz.data() + q, tb.z);
+  }
+  if constexpr (Model::has_history) {
+    simd::store(list.hx.data() + q, hist.x), simd::store(list.hy.data() + q, hist.y),
+        simd::store(list.hz.data() + q, hist.z);
+  }
+}
+
+// Sphere-sphere: interactions [q, q + width(B)).
+template <class B, PairModel Model, class T, int C>
+inline void pair_block(const Model& model, const Particles<T>& p, const Box<T>& box,
+                       Interactions<T>& list, InteractionForces<T, C>& out, T dt, std::size_t q) {
+  using I = index_of<B>;
+  const I a = simd::load<I>(list.a.data() + q), b = simd::load<I>(list.b.data() + q);
+  Vec3<B> r = gather3<B>(p.x, p.y, p.z, a) - gather3<B>(p.x, p.y, p.z, b);
+  B* comp[3] = {&r.x, &r.y, &r.z};
+  for (int ax = 0; ax < 3; ++ax)
+    if (box.periodic[ax]) {
+      const T L = box.length(ax);
+      *comp[ax] -= B(L) * simd::round_nearest(*comp[ax] * B(T(1) / L));
+    }
+  const B dist = simd::sqrt(norm2(r));
+  const B ra = simd::gather<B>(p.radius.data(), a), rb = simd::gather<B>(p.radius.data(), b);
+  const B ma = simd::gather<B>(p.mass.data(), a), mb = simd::gather<B>(p.mass.data(), b);
+  PairKinematics<B> kin;
+  kin.n = (B(1) / dist) * r;
+  kin.gap = dist - ra - rb;
+  kin.r_eff = ra * rb / (ra + rb);
+  kin.m_eff = ma * mb / (ma + mb);
+  const Vec3<B> v = gather3<B>(p.vx, p.vy, p.vz, a) - gather3<B>(p.vx, p.vy, p.vz, b);
+  kin.v_n = dot(v, kin.n);
+  kin.v_t = v - kin.v_n * kin.n;
+  kin.type = simd::load<I>(list.type.data() + q);
+  kin.dt = B(dt);
+  // Lever arms to the contact point, the middle of the overlap (Hertz: R - delta/2).
+  const B half_overlap = simd::max(-kin.gap, B(0)) * B(0.5);
+  Vec3<B> wa = Vec3<B>::zero(), wb = Vec3<B>::zero();
+  if constexpr (Model::needs_rotation)
+    wa = gather3<B>(p.wx, p.wy, p.wz, a), wb = gather3<B>(p.wx, p.wy, p.wz, b);
+  evaluate_and_store(model, kin, wa, wb, ra - half_overlap, rb - half_overlap, list, out, q);
+}
+
+// Sphere-plane: the plane is fixed, has R* = R and m* = m (PHYSICS.md, sphere-plane).
+template <class B, PairModel Model, class T, int C>
+inline void plane_block(const Model& model, const Particles<T>& p, const PlaneArrays<T>& w,
+                        Interactions<T>& list, InteractionForces<T, C>& out, T dt, std::size_t q) {
+  using I = index_of<B>;
+  const I a = simd::load<I>(list.a.data() + q), b = simd::load<I>(list.b.data() + q);
+  const Vec3<B> nrm = gather3<B>(w.nx, w.ny, w.nz, b);
+  const Vec3<B> r = gather3<B>(p.x, p.y, p.z, a) - gather3<B>(w.px, w.py, w.pz, b);
+  const B dist = dot(r, nrm);
+  const B ra = simd::gather<B>(p.radius.data(), a);
+  PairKinematics<B> kin;
+  kin.n = nrm;
+  kin.gap = dist - ra;
+  kin.r_eff = ra;
+  kin.m_eff = simd::gather<B>(p.mass.data(), a);
+  const Vec3<B> v = gather3<B>(p.vx, p.vy, p.vz, a);
+  kin.v_n = dot(v, kin.n);
+  kin.v_t = v - kin.v_n * kin.n;
+  kin.type = simd::load<I>(list.type.data() + q);
+  kin.dt = B(dt);
+  const B half_overlap = simd::max(-kin.gap, B(0)) * B(0.5);
+  Vec3<B> wa = Vec3<B>::zero();
+  if constexpr (Model::needs_rotation) wa = gather3<B>(p.wx, p.wy, p.wz, a);
+  evaluate_and_store(model, kin, wa, Vec3<B>::zero(), ra - half_overlap, B(0), list, out, q);
+}
+
+} // namespace detail
+
+// Which arithmetic the pair stage uses: the SIMD path, or the scalar reference alone.
+enum class Path { simd, scalar };
+
+// Evaluates every interaction of `list`. Blocks of W are split among threads; the last partial
+// block takes the scalar path, so results do not depend on the thread count.
+template <Path path, PairModel Model, class T, int C, class Block>
+void evaluate_all(Interactions<T>& list, InteractionForces<T, C>& out, Block&& block) {
+  using Batch = xsimd::batch<T>;
+  const std::size_t n = list.size();
+  out.resize(n);
+  constexpr std::size_t W = path == Path::simd ? Batch::size : 1;
+  const std::size_t full = n / W;
+#pragma omp parallel for schedule(static)
+  for (std::size_t blk = 0; blk < full; ++blk) {
+    if constexpr (path == Path::simd) block(Batch{}, blk * W);
+    else block(T{}, blk * W);
+  }
+  for (std::size_t q = full * W; q < n; ++q) block(T{}, q);
+}
+
+template <Path path = Path::simd, PairModel Model, class T, int C>
+void evaluate_pairs(const Model& model, const Particles<T>& p, const Box<T>& box,
+                    Interactions<T>& list, InteractionForces<T, C>& out, T dt) {
+  evaluate_all<path, Model>(list, out, [&]<class B>(B, std::size_t q) {
+    detail::pair_block<B>(model, p, box, list, out, dt, q);
+  });
+}
+
+template <Path path = Path::simd, PairModel Model, class T, int C>
+void evaluate_planes(const Model& model, const Particles<T>& p, const PlaneArrays<T>& w,
+                     Interactions<T>& list, InteractionForces<T, C>& out, T dt) {
+  evaluate_all<path, Model>(list, out, [&]<class B>(B, std::size_t q) {
+    detail::plane_block<B>(model, p, w, list, out, dt, q);
+  });
+}
+
+} // namespace dem

@@ -1,0 +1,16 @@
+find_package(doctest REQUIRED)
+
+# Each test file is its own executable so ctest can label and time them apart.
+function(dem_test name)
+  cmake_parse_arguments(T "" "" "LABELS" ${ARGN})
+  add_executable(${name} ${name}.cpp test_main.cpp)
+  target_link_libraries(${name} PRIVATE dem doctest::doctest tomlplusplus::tomlplusplus)
+  add_test(NAME ${name} COMMAND ${name})
+  set_tests_properties(${name} PROPERTIES LABELS "${T_LABELS}"
+                       ENVIRONMENT "DEM_BUILD=${CMAKE_BINARY_DIR};DEM_SOURCE=${CMAKE_SOURCE_DIR}")
+endfunction()
+
+dem_test(test_pair_list LABELS "core;sanitize")
+dem_test(test_history LABELS "core;sanitize")
+dem_test(test_integrator LABELS "core;sanitize")
+dem_test(test_input LABELS "core;sanitize")

@@ -1,0 +1,26 @@
+#pragma once
+// Scenes shared by the tests: random polydisperse systems in a periodic box.
+#include "core/engine.hpp"
+#include <random>
+
+namespace dem::test {
+
+// n spheres with diameters uniform in [1, 1.5] mm placed uniformly at random (overlaps allowed)
+// in a box periodic in x and y and bounded in z, sized for the asked solid fraction.
+template <class T>
+void random_spheres(Particles<T>& p, Box<T>& box, std::size_t n, double solid_fraction,
+                    unsigned seed, double density = 2650) {
+  std::mt19937_64 rng(seed);
+  std::uniform_real_distribution<double> d(1e-3, 1.5e-3), u(0, 1);
+  std::vector<double> r(n);
+  double volume = 0;
+  for (auto& ri : r) ri = d(rng) / 2, volume += 4.0 / 3.0 * 3.141592653589793 * ri * ri * ri;
+  const double L = std::cbrt(volume / solid_fraction);
+  box.lower = {T(0), T(0), T(0)};
+  box.upper = {T(L), T(L), T(L)};
+  box.periodic = {true, true, false};
+  for (std::size_t k = 0; k < n; ++k)
+    p.add(T(u(rng) * L), T(u(rng) * L), T(r[k] + u(rng) * (L - 2 * r[k])), T(r[k]), T(density));
+}
+
+} // namespace dem::test

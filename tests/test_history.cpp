@@ -1,0 +1,105 @@
+// Scene: 300 random polydisperse spheres at phi ~ 0.5 (many overlaps) under random motion, with a
+// displacement per step of ~skin/4 so the list is rebuilt (and the particles re-ordered) every
+// few steps. Claim: the tangential-spring history of every pair equals, bit for bit, the history a
+// reference computes on a list in fixed id order that is never re-ordered; a pair that leaves
+// contact has zero history. Exact equality holds because both evaluate the same scalar kernel on
+// the same inputs.
+#include "models/linear_spring.hpp"
+#include "scenes.hpp"
+#include <doctest/doctest.h>
+#include <map>
+
+using namespace dem;
+
+TEST_CASE_TEMPLATE("history follows its pair through 100+ rebuilds and re-orderings", T, float,
+                   double) {
+  Particles<T> p;
+  Box<T> box;
+  test::random_spheres(p, box, 300, 0.5, 42);
+  LinearSpring<T> model{.k_n = T(1e3), .gamma_n = T(0), .k_t = T(8e2), .friction = T(0.5)};
+  const T skin = T(1e-4), dt = T(1e-4);
+  NeighborList<T> nl;
+  nl.configure(0, skin, 1);
+  nl.rebuild(p, box, {});
+  InteractionForces<T, 1> forces;
+
+  std::map<std::uint64_t, std::array<T, 3>> reference; // oriented from the lower id to the higher
+  std::mt19937_64 rng(7);
+  std::normal_distribution<double> g(0, 1);
+  std::size_t checked = 0, separated = 0;
+  const int steps = 400;
+  for (int s = 0; s < steps; ++s) {
+    for (std::size_t k = 0; k < p.size(); ++k) {
+      p.vx[k] = T(g(rng) * 0.25 * skin / dt), p.vy[k] = T(g(rng) * 0.25 * skin / dt);
+      p.vz[k] = T(g(rng) * 0.25 * skin / dt);
+      p.wx[k] = T(g(rng) * 10), p.wy[k] = T(g(rng) * 10), p.wz[k] = T(g(rng) * 10);
+      p.x[k] += dt * p.vx[k], p.y[k] += dt * p.vy[k];
+      p.z[k] = std::clamp(p.z[k] + dt * p.vz[k], p.radius[k], box.upper[2] - p.radius[k]);
+    }
+    if (nl.needs_rebuild(p)) nl.rebuild(p, box, {});
+    evaluate_pairs<Path::scalar>(model, p, box, nl.pairs, forces, dt);
+
+    // Reference: particles in id order, every contact found by brute force.
+    Particles<T> ref = p;
+    std::vector<index_t<T>> by_id(p.size());
+    for (std::size_t k = 0; k < p.size(); ++k) by_id[std::size_t(p.id[k])] = index_t<T>(k);
+    ref.permute(by_id); // slot k now holds the particle of id k
+    // Each pair is evaluated with its sides in the engine's current storage order, so that both
+    // computations see identical operands (with FMA contraction a*b + c*d is not symmetric).
+    Interactions<T> list;
+    for (std::size_t i = 0; i < ref.size(); ++i)
+      for (std::size_t j = i + 1; j < ref.size(); ++j) {
+        const T dx = box.minimum_image(ref.x[i] - ref.x[j], 0), dy = box.minimum_image(ref.y[i] - ref.y[j], 1),
+                dz = box.minimum_image(ref.z[i] - ref.z[j], 2);
+        const T reach = ref.radius[i] + ref.radius[j] + skin; // the kernel itself decides contact
+        if (dx * dx + dy * dy + dz * dz < reach * reach) {
+          if (by_id[i] < by_id[j]) list.push(index_t<T>(i), index_t<T>(j));
+          else list.push(index_t<T>(j), index_t<T>(i));
+        }
+      }
+    list.finish(ref.size());
+    list.type.assign(list.size(), 0);
+    auto orientation = [&](std::size_t q) { return list.a[q] < list.b[q] ? T(1) : T(-1); };
+    for (std::size_t q = 0; q < list.size(); ++q) {
+      const auto key = pair_key(std::int64_t(list.a[q]), std::int64_t(list.b[q]));
+      if (auto it = reference.find(key); it != reference.end()) {
+        const T o = orientation(q);
+        list.hx[q] = o * it->second[0], list.hy[q] = o * it->second[1], list.hz[q] = o * it->second[2];
+      }
+    }
+    InteractionForces<T, 1> ref_forces;
+    evaluate_pairs<Path::scalar>(model, ref, box, list, ref_forces, dt);
+    std::map<std::uint64_t, std::array<T, 3>> next;
+    for (std::size_t q = 0; q < list.size(); ++q)
+      if (list.hx[q] != 0 || list.hy[q] != 0 || list.hz[q] != 0) {
+        const T o = orientation(q);
+        next[pair_key(std::int64_t(list.a[q]), std::int64_t(list.b[q]))] = {o * list.hx[q], o * list.hy[q],
+                                                                            o * list.hz[q]};
+      }
+    for (const auto& [key, h] : reference)
+      if (!next.count(key)) ++separated;
+    reference = std::move(next);
+
+    for (std::size_t q = 0; q < nl.pairs.size(); ++q) {
+      const T sgn = nl.pairs.a_is_low[q] ? T(1) : T(-1);
+      const auto it = reference.find(nl.pairs.key[q]);
+      const std::array<T, 3> expect = it == reference.end() ? std::array<T, 3>{0, 0, 0} : it->second;
+      const bool same = sgn * nl.pairs.hx[q] == expect[0] && sgn * nl.pairs.hy[q] == expect[1] &&
+                        sgn * nl.pairs.hz[q] == expect[2];
+      if (!same) {
+        FAIL_CHECK("history differs at step " << s << " for pair key " << nl.pairs.key[q] << ": "
+                   << sgn * nl.pairs.hx[q] << " vs " << expect[0]);
+        break;
+      }
+      if (it != reference.end()) ++checked;
+    }
+    // Every reference contact is in the engine's list (the skin rule never missed one).
+    std::size_t engine_contacts = 0;
+    for (std::size_t q = 0; q < nl.pairs.size(); ++q)
+      engine_contacts += reference.count(nl.pairs.key[q]);
+    CHECK(engine_contacts == reference.size());
+  }
+  CHECK(nl.rebuild_count() >= 100);
+  CHECK(checked > 10000); // the comparison covered many pair-steps in contact
+  CHECK(separated > 100); // and many pairs that separated (their history must be gone)
+}

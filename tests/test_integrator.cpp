@@ -1,0 +1,128 @@
+// Velocity-Verlet with the linear spring-dashpot test model.
+#include "models/linear_spring.hpp"
+#include "scenes.hpp"
+#include <doctest/doctest.h>
+#include <omp.h>
+
+using namespace dem;
+
+namespace {
+
+struct CollisionResult {
+  double momentum_error;   // |p_after - p_before| / (m1 v1)
+  double max_energy_error; // max over the contact of |E(t) - E0| / E0, E = KE + k delta^2 / 2
+  double final_energy_error; // |KE_after - KE_before| / KE_before, once apart
+  double omega_dt;         // sqrt(k/m*) dt
+  long steps;
+};
+
+// Scene: two spheres (R = 0.5 mm and 0.7 mm) approach head-on along x, touching at t = 0, with
+// an undamped linear spring. The contact lasts pi sqrt(m*/k); dt = t_contact / steps_per_contact.
+template <class T>
+CollisionResult elastic_collision(int steps_per_contact) {
+  LinearSpring<T> model{.k_n = T(50), .gamma_n = T(0), .k_t = T(0), .friction = T(0)};
+  Engine<T, LinearSpring<T>> e(model);
+  e.box.lower = {T(-0.01), T(-0.01), T(-0.01)};
+  e.box.upper = {T(0.01), T(0.01), T(0.01)};
+  e.box.periodic = {false, false, false};
+  const T r1 = T(5e-4), r2 = T(7e-4);
+  e.particles.add(T(0), T(0), T(0), r1, T(2650));
+  e.particles.add(r1 + r2, T(0), T(0), r2, T(2650));
+  e.particles.vx = {T(0.1), T(-0.05)};
+  const double m1 = e.particles.mass[0], m2 = e.particles.mass[1];
+  const double m_eff = m1 * m2 / (m1 + m2);
+  const double t_contact = 3.141592653589793 * std::sqrt(m_eff / 50.0);
+  e.dt = T(t_contact / steps_per_contact);
+  e.skin = T(1e-4);
+  e.setup();
+  auto momentum = [&] {
+    double s = 0;
+    for (std::size_t k = 0; k < 2; ++k) s += double(e.particles.mass[k]) * e.particles.vx[k];
+    return s;
+  };
+  auto kinetic = [&] {
+    double s = 0;
+    for (std::size_t k = 0; k < 2; ++k) s += 0.5 * double(e.particles.mass[k]) * double(e.particles.vx[k]) * e.particles.vx[k];
+    return s;
+  };
+  auto energy = [&] {
+    const double overlap = std::max(0.0, double(r1 + r2) - (double(e.particles.x[1]) - e.particles.x[0]));
+    return kinetic() + 0.5 * 50.0 * overlap * overlap;
+  };
+  const double p0 = momentum(), k0 = kinetic();
+  const long steps = long(1.5 * steps_per_contact); // contact over, spheres apart
+  double max_err = 0;
+  for (long s = 0; s < steps; ++s) {
+    e.step();
+    max_err = std::max(max_err, std::abs(energy() - k0) / k0);
+  }
+  return {std::abs(momentum() - p0) / (m1 * 0.1), max_err, std::abs(kinetic() - k0) / k0,
+          std::sqrt(50.0 / m_eff) * double(e.dt), steps};
+}
+
+} // namespace
+
+TEST_CASE_TEMPLATE("two-body elastic collision: momentum to round-off, energy error ~ dt^2", T,
+                   float, double) {
+  const double eps = std::numeric_limits<T>::epsilon();
+  std::vector<double> err;
+  // In float, positions near 1 mm carry an absolute round-off of ~1e-10 m against a peak overlap
+  // of ~2e-5 m: a floor of ~1e-5 in the relative energy. It sits 6x below the n = 100 error and
+  // at the n = 200 one, so float stops at n = 100.
+  const std::vector<int> resolutions =
+      std::is_same_v<T, float> ? std::vector<int>{25, 50, 100} : std::vector<int>{25, 50, 100, 200};
+  for (int n : resolutions) {
+    const auto r = elastic_collision<T>(n);
+    // Each half-kick rounds each velocity once: |dp| <= 2 kicks * steps * eps * (m v) per body.
+    CHECK(r.momentum_error <= 4.0 * double(r.steps) * eps);
+    // Velocity Verlet on a harmonic spring conserves the shadow energy
+    // H~ = KE + (k x^2/2)(1 - (omega dt)^2/4); starting at x = 0, E - E0 peaks at full compression
+    // at E0 (omega dt)^2 / 4 (second order). 10% covers the O((omega dt)^4) terms and the fact that
+    // the sampled steps straddle the peak.
+    const double expected = r.omega_dt * r.omega_dt / 4;
+    INFO("steps per contact " << n << ": max energy error " << r.max_energy_error << ", expected "
+                              << expected);
+    CHECK(r.max_energy_error == doctest::Approx(expected).epsilon(0.10));
+    // Once apart, the kinetic energy is back to within the in-contact excursion.
+    CHECK(r.final_energy_error <= expected);
+    err.push_back(r.max_energy_error);
+  }
+  // Measured order of the error under halving of dt: 2 within 0.1.
+  for (std::size_t k = 0; k + 1 < err.size(); ++k)
+    CHECK(std::log2(err[k] / err[k + 1]) == doctest::Approx(2.0).epsilon(0.05));
+}
+
+// Scene: 3000 spheres on a jittered lattice with random velocities and spins, frictional linear
+// springs with damping, walls of glued particles absent. Claim: 1 and 2 threads give bit-identical
+// positions after 1000 steps (fixed-order reductions, no atomics).
+template <class T>
+Particles<T> dense_run(int threads) {
+  omp_set_num_threads(threads);
+  LinearSpring<T> model{.k_n = T(200), .gamma_n = T(0.002), .k_t = T(150), .friction = T(0.5)};
+  Engine<T, LinearSpring<T>> e(model);
+  test::random_spheres(e.particles, e.box, 3000, 0.45, 5);
+  std::mt19937_64 rng(3);
+  std::normal_distribution<double> g(0, 0.05);
+  for (std::size_t k = 0; k < e.particles.size(); ++k) {
+    e.particles.vx[k] = T(g(rng)), e.particles.vy[k] = T(g(rng)), e.particles.vz[k] = T(g(rng));
+    e.particles.wz[k] = T(100 * g(rng));
+  }
+  e.planes = {Plane<T>{{0, 0, 0}, {0, 0, 1}, 0},
+              Plane<T>{{0, 0, e.box.upper[2]}, {0, 0, -1}, 0}};
+  e.dt = T(2e-5);
+  e.setup();
+  e.run(1000);
+  omp_set_num_threads(2);
+  return e.particles;
+}
+
+TEST_CASE_TEMPLATE("1 and 2 threads give bit-identical positions after 1000 steps", T, float,
+                   double) {
+  const auto one = dense_run<T>(1), two = dense_run<T>(2);
+  REQUIRE(one.size() == two.size());
+  CHECK(one.id == two.id);
+  CHECK(one.x == two.x);
+  CHECK(one.y == two.y);
+  CHECK(one.z == two.z);
+  CHECK(one.wz == two.wz);
+}

@@ -1,0 +1,79 @@
+// Scene: random polydisperse spheres (d in 1-1.5 mm), dense and dilute, several seeds, many of
+// them straddling the periodic boundaries. Claim: the Verlet list holds exactly the pairs a
+// brute-force O(N^2) search over minimum images finds within R_i + R_j + gap + skin.
+#include "scenes.hpp"
+#include <doctest/doctest.h>
+#include <set>
+
+using namespace dem;
+
+template <class T>
+std::set<std::pair<std::int64_t, std::int64_t>> brute_force(const Particles<T>& p, const Box<T>& box,
+                                                            T reach_extra) {
+  std::set<std::pair<std::int64_t, std::int64_t>> s;
+  for (std::size_t i = 0; i < p.size(); ++i)
+    for (std::size_t j = i + 1; j < p.size(); ++j) {
+      const T dx = box.minimum_image(p.x[i] - p.x[j], 0), dy = box.minimum_image(p.y[i] - p.y[j], 1),
+              dz = box.minimum_image(p.z[i] - p.z[j], 2);
+      const T reach = p.radius[i] + p.radius[j] + reach_extra;
+      if (dx * dx + dy * dy + dz * dz < reach * reach)
+        s.insert(std::minmax(p.id[i], p.id[j]));
+    }
+  return s;
+}
+
+TEST_CASE_TEMPLATE("pair list equals brute-force enumeration with periodic images", T, float,
+                   double) {
+  for (double phi : {0.05, 0.3, 0.6})
+    for (unsigned seed : {1u, 2u, 3u}) {
+      Particles<T> p;
+      Box<T> box;
+      test::random_spheres(p, box, 400, phi, seed);
+      const T skin = T(2e-4), gap = T(seed == 3 ? 1.25e-3 : 0.0);
+      NeighborList<T> nl;
+      nl.configure(gap, skin, 1);
+      nl.rebuild(p, box, {});
+      std::set<std::pair<std::int64_t, std::int64_t>> listed;
+      std::size_t across_boundary = 0;
+      for (std::size_t q = 0; q < nl.pairs.size(); ++q) {
+        const auto i = std::size_t(nl.pairs.a[q]), j = std::size_t(nl.pairs.b[q]);
+        CHECK(i < j);
+        CHECK(listed.insert(std::minmax(p.id[i], p.id[j])).second); // no duplicates
+        if (std::abs(p.x[i] - p.x[j]) > box.length(0) / 2 || std::abs(p.y[i] - p.y[j]) > box.length(1) / 2)
+          ++across_boundary;
+      }
+      CHECK(listed == brute_force(p, box, gap + skin));
+      if (phi > 0.1) CHECK(across_boundary > 0); // the periodic images were exercised
+    }
+}
+
+TEST_CASE_TEMPLATE("two cells per periodic axis: -1 and +1 neighbours coincide, no pair twice", T,
+                   float, double) {
+  Particles<T> p;
+  Box<T> box;
+  test::random_spheres(p, box, 60, 0.3, 7);
+  // Make the pair-list range just under half the box: 2 cells per periodic axis.
+  const T r_max = *std::max_element(p.radius.begin(), p.radius.end());
+  const T skin = box.length(0) / T(2.05) - 2 * r_max;
+  REQUIRE(skin > 0);
+  NeighborList<T> nl;
+  nl.configure(0, skin, 1);
+  nl.rebuild(p, box, {});
+  CHECK(nl.cells().dims()[0] == 2);
+  std::set<std::pair<std::int64_t, std::int64_t>> listed;
+  for (std::size_t q = 0; q < nl.pairs.size(); ++q)
+    CHECK(listed.insert(std::minmax(p.id[std::size_t(nl.pairs.a[q])], p.id[std::size_t(nl.pairs.b[q])])).second);
+  CHECK(listed == brute_force(p, box, skin));
+}
+
+TEST_CASE_TEMPLATE("particles are stored in cell order after a rebuild", T, float, double) {
+  Particles<T> p;
+  Box<T> box;
+  test::random_spheres(p, box, 500, 0.4, 11);
+  NeighborList<T> nl;
+  nl.configure(0, T(2e-4), 1);
+  nl.rebuild(p, box, {});
+  for (std::size_t k = 1; k < p.size(); ++k)
+    CHECK(nl.cells().cell_of(p.x[k - 1], p.y[k - 1], p.z[k - 1]) <=
+          nl.cells().cell_of(p.x[k], p.y[k], p.z[k]));
+}
