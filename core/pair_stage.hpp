@@ -103,12 +103,13 @@ inline void pair_block(const Model& model, const Particles<T>& p, const Box<T>& 
   kin.v_t = v - kin.v_n * kin.n;
   kin.type = simd::load<I>(list.type.data() + q);
   kin.dt = B(dt);
-  // Lever arms to the contact point, the middle of the overlap (Hertz: R - delta/2).
-  const B half_overlap = simd::max(-kin.gap, B(0)) * B(0.5);
+  // Lever arms to the contact point, the middle of the gap or overlap (Hertz: R - delta/2). Then
+  // lever_a + lever_b = |r_ij|, and every pair conserves angular momentum exactly.
+  const B half_gap = kin.gap * B(0.5);
   Vec3<B> wa = Vec3<B>::zero(), wb = Vec3<B>::zero();
   if constexpr (Model::needs_rotation)
     wa = gather3<B>(p.wx, p.wy, p.wz, a), wb = gather3<B>(p.wx, p.wy, p.wz, b);
-  evaluate_and_store(model, kin, wa, wb, ra - half_overlap, rb - half_overlap, list, out, q);
+  evaluate_and_store(model, kin, wa, wb, ra + half_gap, rb + half_gap, list, out, q);
 }
 
 // Sphere-plane: the plane is fixed, has R* = R and m* = m (PHYSICS.md, sphere-plane).
@@ -131,10 +132,9 @@ inline void plane_block(const Model& model, const Particles<T>& p, const PlaneAr
   kin.v_t = v - kin.v_n * kin.n;
   kin.type = simd::load<I>(list.type.data() + q);
   kin.dt = B(dt);
-  const B half_overlap = simd::max(-kin.gap, B(0)) * B(0.5);
   Vec3<B> wa = Vec3<B>::zero();
   if constexpr (Model::needs_rotation) wa = gather3<B>(p.wx, p.wy, p.wz, a);
-  evaluate_and_store(model, kin, wa, Vec3<B>::zero(), ra - half_overlap, B(0), list, out, q);
+  evaluate_and_store(model, kin, wa, Vec3<B>::zero(), ra + kin.gap * B(0.5), B(0), list, out, q);
 }
 
 } // namespace detail

@@ -1,0 +1,59 @@
+#pragma once
+// Composition of force-model policies into one model type: each part writes its own channels, in
+// order; the pair-list range is the largest gap any part acts at, so a dry scene keeps a short list.
+// At most one part keeps per-pair history (it owns the 3-vector). The shipped variants are named
+// here; the drivers choose among them once, at start-up.
+#include "models/hertz_mindlin.hpp"
+#include "models/pitois_lubrication.hpp"
+#include <algorithm>
+#include <tuple>
+
+namespace dem {
+
+template <class... Ms>
+struct Compose {
+  using real = typename std::tuple_element_t<0, std::tuple<Ms...>>::real;
+  static constexpr int channels = (Ms::channels + ...);
+  static constexpr bool has_history = (Ms::has_history || ...);
+  static constexpr bool needs_rotation = (Ms::needs_rotation || ...);
+  static_assert((int(Ms::has_history) + ...) <= 1, "at most one composed model may keep history");
+  static constexpr std::array<std::string_view, channels> channel_names = [] {
+    std::array<std::string_view, channels> n{};
+    std::size_t k = 0;
+    ((std::copy(Ms::channel_names.begin(), Ms::channel_names.end(), n.begin() + k),
+      k += Ms::channels),
+     ...);
+    return n;
+  }();
+
+  std::tuple<Ms...> parts;
+
+  Compose() = default;
+  explicit Compose(Ms... ms) : parts(std::move(ms)...) {}
+  template <class M>
+  M& get() { return std::get<M>(parts); }
+  template <class M>
+  const M& get() const { return std::get<M>(parts); }
+
+  real max_gap() const {
+    return std::apply([](const auto&... m) { return std::max({m.max_gap()...}); }, parts);
+  }
+  int material_count() const {
+    return std::apply([](const auto&... m) { return std::max({m.material_count()...}); }, parts);
+  }
+
+  template <class B>
+  void evaluate(const PairKinematics<B>& k, Vec3<B>& history, ChannelForce<B>* out) const {
+    std::apply([&](const auto&... m) {
+      int offset = 0;
+      ((m.evaluate(k, history, out + offset), offset += std::decay_t<decltype(m)>::channels), ...);
+    }, parts);
+  }
+};
+
+template <std::floating_point T>
+using Dry = Compose<HertzMindlin<T>>;
+template <std::floating_point T>
+using Lubricated = Compose<HertzMindlin<T>, PitoisLubrication<T>>;
+
+} // namespace dem

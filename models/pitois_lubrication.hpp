@@ -1,0 +1,57 @@
+#pragma once
+// Pitois lubrication (paper Eq. 4; Pitois, Moucheront & Chateau 2000; Goldman, Cox & Brenner 1967):
+//   normal      F_n = -6 pi eta R*^2 G_f^2 v_n / delta
+//   tangential  F_t = -6 pi eta R* v_t [(8/15) ln(R*/delta) + 0.9588]
+// with delta = max(gap, gap_min) (also in contact, on top of Hertz-Mindlin) and no force beyond
+// gap_max. Finite coating volume V: G_f = 1 - 1/sqrt(1 + V/(pi R* delta^2)); V = inf gives G_f = 1.
+// The bracket is positive for delta < 6 R* and is held at >= 0 beyond, so a wide gap_max never
+// turns the drag into a push.
+#include "core/error.hpp"
+#include "core/model.hpp"
+#include <limits>
+#include <numbers>
+
+namespace dem {
+
+template <std::floating_point T>
+struct PitoisLubrication {
+  using real = T;
+  static constexpr int channels = 1;
+  static constexpr std::array<std::string_view, 1> channel_names{"viscous"};
+  static constexpr bool has_history = false;
+  static constexpr bool needs_rotation = true;
+
+  T viscosity = T(1e-3);      // eta (Pa s)
+  T gap_min = T(1.25e-4);     // delta_g,min (m), ~ <d>/10
+  T gap_max = T(1.25e-3);     // delta_g,max (m), ~ <d>
+  T coating_volume = std::numeric_limits<T>::infinity(); // V (m^3) per pair; inf: G_f = 1
+  T tangential = 1;           // 1: with the tangential term; 0: normal lubrication only
+
+  void validate() const {
+    if (!(viscosity >= 0) || !std::isfinite(viscosity)) reject("viscosity", viscosity, "finite >= 0 Pa s");
+    if (!(gap_min > 0)) reject("gap_min", gap_min, "> 0 m");
+    if (!(gap_max > gap_min) || !std::isfinite(gap_max))
+      throw InputError(fmt::format("gap_min = {} m must be below gap_max = {} m; allowed: 0 < gap_min < gap_max",
+                                   gap_min, gap_max));
+    if (!(coating_volume > 0)) reject("coating_volume", coating_volume, "> 0 m^3, or inf");
+  }
+
+  T max_gap() const { return gap_max; }
+  int material_count() const { return 1; }
+
+  template <class B>
+  void evaluate(const PairKinematics<B>& k, Vec3<B>&, ChannelForce<B>* out) const {
+    constexpr T six_pi = 6 * std::numbers::pi_v<T>;
+    const auto active = k.gap < B(gap_max);
+    const B delta = simd::max(k.gap, B(gap_min));
+    const B g = B(1) - B(1) / simd::sqrt(B(1) + B(coating_volume / std::numbers::pi_v<T>) /
+                                                    (k.r_eff * delta * delta));
+    const B cn = B(six_pi * viscosity) * k.r_eff * k.r_eff * g * g / delta;
+    const B bracket = simd::max(B(T(8) / T(15)) * simd::log(k.r_eff / delta) + B(T(0.9588)), B(0));
+    const B ct = B(six_pi * viscosity * tangential) * k.r_eff * bracket;
+    out[0].normal = simd::select(active, -cn * k.v_n, B(0));
+    out[0].tangential = select(active, -ct * k.v_t, Vec3<B>::zero());
+  }
+};
+
+} // namespace dem

@@ -1,0 +1,147 @@
+// Hertz-Mindlin with Tsuji damping against the analytic results of PHYSICS.md.
+#include "collisions.hpp"
+#include <doctest/doctest.h>
+
+using namespace dem;
+
+namespace {
+
+Material glass(double e, double mu = 0.0) {
+  return Material{"glass", 1e7, 0.3, 2650, e, mu};
+}
+
+// Head-on sphere-sphere impact: R1 = 0.6 mm, R2 = 0.5 mm, relative speed v; returns the record.
+template <class T>
+test::ImpactRecord sphere_sphere(double e, double v, double steps_per_contact,
+                                 double* v_rel_after = nullptr) {
+  auto eng = test::closed_box<T>(Dry<T>(HertzMindlin<T>({glass(e)}, {})));
+  auto& p = eng.particles;
+  const T r1 = T(6e-4), r2 = T(5e-4);
+  p.add(T(0), T(0), T(0), r1, T(2650));
+  p.add(r1 + r2 + T(1e-6), T(0), T(0), r2, T(2650));
+  p.vx = {T(v / 2), T(-v / 2)};
+  const double ms = double(p.mass[0]) * p.mass[1] / (p.mass[0] + p.mass[1]);
+  const double rs = double(r1) * r2 / (r1 + r2);
+  const double es = 1e7 / (2 * (1 - 0.09));
+  eng.dt = T(test::hertz_impact(es, rs, ms, v).t_contact / steps_per_contact);
+  eng.setup();
+  const auto rec = test::run_impact(eng, [&] { return double(r1 + r2) - (double(p.x[1]) - p.x[0]); },
+                                    long(20 * steps_per_contact));
+  if (v_rel_after) *v_rel_after = double(p.vx[1]) - p.vx[0];
+  return rec;
+}
+
+} // namespace
+
+TEST_CASE_TEMPLATE("elastic head-on sphere-sphere impact: Hertz contact time and peak overlap", T,
+                   float, double) {
+  const double v = 0.5;
+  std::vector<double> peak_err;
+  for (double n : {50.0, 100.0, 200.0}) {
+    auto rec = sphere_sphere<T>(1.0, v, n);
+    REQUIRE(rec.ended);
+    // Independent prediction for the same pair.
+    const double m1 = 2650 * 4.0 / 3 * M_PI * std::pow(6e-4, 3), m2 = 2650 * 4.0 / 3 * M_PI * std::pow(5e-4, 3);
+    const auto h = test::hertz_impact(1e7 / (2 * 0.91), 6e-4 * 5e-4 / 11e-4, m1 * m2 / (m1 + m2), v);
+    const double dt = h.t_contact / n;
+    // Duration is counted in whole steps: within one step of the exact value (plus the O(dt^2)
+    // integration error, far smaller at these resolutions).
+    CHECK(std::abs(rec.contact_time - h.t_contact) <= 1.0 * dt + 1e-3 * h.t_contact);
+    // The sampled peak misses the true one by at most delta_max (1 - cos(pi dt / t_c)) ~ 5/n^2.
+    CHECK(rec.max_overlap <= h.delta_max * (1 + 1e-3));
+    CHECK(rec.max_overlap >= h.delta_max * (1 - 5.0 / (n * n) - 1e-3));
+    peak_err.push_back(std::abs(rec.max_overlap - h.delta_max));
+  }
+  CHECK(peak_err.back() < peak_err.front()); // converging as dt falls
+}
+
+TEST_CASE("elastic sphere-plane impact: Hertz with R* = R, m* = m and the plane's own modulus") {
+  using T = double;
+  Material ball = glass(1.0), wall{"steel", 2e8, 0.25, 7800, 1.0, 0.0};
+  auto eng = test::closed_box<T>(Dry<T>(HertzMindlin<T>({ball, wall}, {})));
+  const T r = 5e-4, v = 0.8;
+  eng.particles.add(0, 0, r + 1e-6, r, 2650, 0);
+  eng.particles.vz = {-v};
+  eng.planes = {Plane<T>{{0, 0, 0}, {0, 0, 1}, 1}};
+  const double es = 1 / ((1 - 0.09) / 1e7 + (1 - 0.0625) / 2e8);
+  const auto h = test::hertz_impact(es, r, eng.particles.mass[0], v);
+  eng.dt = h.t_contact / 200;
+  eng.setup();
+  const auto rec = test::run_impact(eng, [&] { return r - eng.particles.z[0]; }, 4000);
+  REQUIRE(rec.ended);
+  CHECK(std::abs(rec.contact_time - h.t_contact) <= eng.dt + 1e-3 * h.t_contact);
+  CHECK(rec.max_overlap == doctest::Approx(h.delta_max).epsilon(2e-3));
+  CHECK(eng.particles.vz[0] == doctest::Approx(v).epsilon(1e-3)); // elastic: e = 1
+}
+
+TEST_CASE("restitution measured from rebound equals the asked e, for e in 0.1..0.95") {
+  // The damping factor is solved for the clipped Hertz-Tsuji collision, so the only error is the
+  // time discretisation: at t_c/200 we allow 0.5% of e, and it must shrink at t_c/400.
+  for (double e : {0.1, 0.3, 0.5, 0.7, 0.8, 0.9, 0.95}) {
+    double err[2];
+    int k = 0;
+    for (double n : {200.0, 400.0}) {
+      double v_after = 0;
+      const double v = 0.3;
+      const auto rec = sphere_sphere<double>(e, v, n, &v_after);
+      REQUIRE(rec.ended);
+      const double measured = v_after / v;
+      INFO("e = " << e << ", steps per contact " << n << ", measured " << measured);
+      CHECK(measured == doctest::Approx(e).epsilon(5e-3));
+      err[k++] = std::abs(measured - e);
+    }
+    CHECK(err[1] <= err[0] + 1e-4);
+  }
+  // And independent of the impact speed (the Tsuji scaling): e at 0.05 and 2 m/s agree.
+  double lo = 0, hi = 0;
+  sphere_sphere<double>(0.6, 0.05, 400, &lo);
+  sphere_sphere<double>(0.6, 2.0, 400, &hi);
+  CHECK(lo / 0.05 == doctest::Approx(hi / 2.0).epsilon(2e-3));
+}
+
+TEST_CASE("damping factor agrees with the Marshall (2009) fit of Tsuji's data times sqrt(2)") {
+  // The fit is for the unclipped model, where clipping changes e little at high e: compare where
+  // the attractive part is small (e >= 0.7), within the fit's own ~2% scatter.
+  for (double e : {0.7, 0.8, 0.9}) {
+    const double fit = std::sqrt(2.0) * (1.2728 - 4.2783 * e + 11.087 * e * e - 22.348 * std::pow(e, 3) +
+                                         27.467 * std::pow(e, 4) - 18.022 * std::pow(e, 5) +
+                                         4.8218 * std::pow(e, 6));
+    CHECK(tsuji_alpha(e) == doctest::Approx(fit).epsilon(0.05));
+  }
+}
+
+TEST_CASE("oblique sphere-plane impacts follow the Mindlin-Coulomb regimes") {
+  using T = double;
+  const double mu = 0.3, e = 0.7, r = 5e-4, vn = 0.5;
+  for (double angle_deg : {10.0, 30.0, 45.0, 60.0, 75.0, 85.0}) {
+    auto eng = test::closed_box<T>(Dry<T>(HertzMindlin<T>({glass(e, mu)}, {})));
+    const double vt = vn * std::tan(angle_deg * M_PI / 180);
+    eng.particles.add(0, 0, r + 1e-7, r, 2650);
+    eng.particles.vx = {vt};
+    eng.particles.vz = {-vn};
+    eng.planes = {Plane<T>{{0, 0, 0}, {0, 0, 1}, 0}};
+    const auto h = test::hertz_impact(1e7 / (2 * 0.91), r, eng.particles.mass[0], vn);
+    eng.dt = h.t_contact / 400;
+    eng.setup();
+    const auto rec = test::run_impact(eng, [&] { return r - eng.particles.z[0]; }, 20000);
+    REQUIRE(rec.ended);
+    const double dvt = eng.particles.vx[0] - vt;     // change of tangential velocity
+    const double wr = eng.particles.wy[0] * r;       // spin acquired (y-axis for motion along +x)
+    const double impulse = mu * (1 + e) * vn;        // Coulomb bound on |dvt|: mu * normal impulse / m
+    INFO("incidence " << angle_deg << " deg: dvt " << dvt << ", R w " << wr);
+    CHECK(std::abs(dvt) <= impulse * (1 + 1e-3)); // never more than Coulomb allows
+    CHECK(eng.particles.vz[0] == doctest::Approx(e * vn).epsilon(5e-3));
+    // Gross sliding throughout when the initial slip exceeds (7/2) mu (1+e) vn (solid sphere):
+    // dvt = -mu (1+e) vn and R w = (5/2) mu (1+e) vn exactly (Coulomb on the normal impulse).
+    if (vt > 3.5 * impulse * 1.05) {
+      CHECK(dvt == doctest::Approx(-impulse).epsilon(5e-3));
+      // The torque acts at the contact point, lever R - delta/2: the spin is smaller by at most
+      // delta_max / (2R) (elastic delta_max bounds the damped one).
+      CHECK(wr <= 2.5 * impulse * (1 + 5e-3));
+      CHECK(wr >= 2.5 * impulse * (1 - h.delta_max / (2 * r) - 5e-3));
+    } else {
+      // Sticking part of the contact: less tangential impulse than full sliding gives.
+      CHECK(std::abs(dvt) < impulse);
+    }
+  }
+}
