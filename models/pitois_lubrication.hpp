@@ -44,8 +44,10 @@ struct PitoisLubrication {
     constexpr T six_pi = 6 * std::numbers::pi_v<T>;
     const auto active = k.gap < B(gap_max);
     const B delta = simd::max(k.gap, B(gap_min));
-    const B g = B(1) - B(1) / simd::sqrt(B(1) + B(coating_volume / std::numbers::pi_v<T>) /
-                                                    (k.r_eff * delta * delta));
+    // G_f = 1 - t with t = 1/sqrt(1 + V/(pi R* delta^2)), written as 1/((1+y)(1+t)), y = pi R*
+    // delta^2/V, t = sqrt(y/(1+y)): no cancellation for small V, and V = inf gives y = 0, G_f = 1.
+    const B y = B(std::numbers::pi_v<T> / coating_volume) * k.r_eff * delta * delta;
+    const B g = B(1) / ((B(1) + y) * (B(1) + simd::sqrt(y / (B(1) + y))));
     const B cn = B(six_pi * viscosity) * k.r_eff * k.r_eff * g * g / delta;
     const B bracket = simd::max(B(T(8) / T(15)) * simd::log(k.r_eff / delta) + B(T(0.9588)), B(0));
     const B ct = B(six_pi * viscosity * tangential) * k.r_eff * bracket;
