@@ -1,0 +1,184 @@
+#pragma once
+// The scene shared by the benchmarks: a dense random polydisperse packing of glass-like spheres
+// (diameters uniform in [1, 1.5] mm, density 2650 kg/m^3, solid fraction 0.55) in a box periodic
+// in x and y with plane walls at z = 0 and z = H. Placement: uniformly random (overlaps allowed),
+// then a geometric overlap removal (every overlapping pair is pushed apart by half its overlap per
+// sweep, walls hold z in [r, H - r]) until the largest overlap is below 0.1 % of the contact
+// distance. Then random velocities (0.05 m/s per component) and spins, gravity, and a few hundred
+// real steps of the engine, so the lists, contacts and tangential histories are those of a dense
+// agitated state rather than of a lattice or of a random overlap-ridden placement.
+#include "core/engine.hpp"
+#include "models/compose.hpp"
+#include <algorithm>
+#include <cmath>
+#include <map>
+#include <memory>
+#include <numbers>
+#include <omp.h>
+#include <random>
+#include <type_traits>
+#include <stdexcept>
+#include <vector>
+
+namespace dem::bench {
+
+inline constexpr double solid_fraction = 0.55;
+inline constexpr double density = 2650;
+inline constexpr double time_step = 3.6e-6;
+inline constexpr double d_min = 1.0e-3, d_max = 1.5e-3;
+
+inline Material glass() { return Material{"glass", 1e7, 0.3, 2650, 0.8, 0.5}; }
+
+template <std::floating_point T>
+Dry<T> make_model(std::type_identity<Dry<T>>) {
+  return Dry<T>(HertzMindlin<T>({glass()}, {}));
+}
+template <std::floating_point T>
+Lubricated<T> make_model(std::type_identity<Lubricated<T>>) {
+  PitoisLubrication<T> lub{.viscosity = T(0.1), .gap_min = T(1.25e-4), .gap_max = T(1.25e-3)};
+  lub.validate();
+  return Lubricated<T>(HertzMindlin<T>({glass()}, {}), lub);
+}
+
+struct Packing {
+  double L = 0, H = 0; // box: [0, L)^2 periodic, [0, H] bounded
+  std::vector<double> x, y, z, r;
+  double max_overlap = 0; // largest overlap / (r_i + r_j) left by the overlap removal
+  int sweeps = 0;
+};
+
+// See the file comment. Deterministic for a seed (and for any thread count: each particle sums
+// its own pushes).
+inline Packing random_packing(std::size_t n, unsigned seed, double phi = solid_fraction,
+                              double tol = 1e-3, int max_sweeps = 5000) {
+  Packing pk;
+  std::mt19937_64 rng(seed);
+  std::uniform_real_distribution<double> dd(d_min, d_max), u(0, 1);
+  pk.r.resize(n);
+  double volume = 0;
+  for (auto& r : pk.r) r = dd(rng) / 2, volume += 4.0 / 3.0 * std::numbers::pi * r * r * r;
+  pk.L = pk.H = std::cbrt(volume / phi);
+  const double L = pk.L, H = pk.H;
+  pk.x.resize(n), pk.y.resize(n), pk.z.resize(n);
+  for (std::size_t k = 0; k < n; ++k) {
+    pk.x[k] = u(rng) * L, pk.y[k] = u(rng) * L;
+    pk.z[k] = pk.r[k] + u(rng) * (H - 2 * pk.r[k]);
+  }
+  const int nc = static_cast<int>(std::floor(L / d_max)), nz = std::max(1, static_cast<int>(std::floor(H / d_max)));
+  if (nc < 3) throw std::invalid_argument("random_packing: box too small for the grid (n >= ~200)");
+  const double inv_c = nc / L, inv_z = nz / H;
+  std::vector<int> cell(n), start(std::size_t(nc * nc * nz) + 1), order(n);
+  std::vector<double> px(n), py(n), pz(n);
+  auto wrap = [L](double c) { c -= L * std::floor(c / L); return c >= L ? c - L : c; };
+  for (int sweep = 0; sweep < max_sweeps; ++sweep) {
+    std::fill(start.begin(), start.end(), 0);
+    for (std::size_t k = 0; k < n; ++k) {
+      const int cx = std::min(int(pk.x[k] * inv_c), nc - 1), cy = std::min(int(pk.y[k] * inv_c), nc - 1);
+      const int cz = std::clamp(int(pk.z[k] * inv_z), 0, nz - 1);
+      cell[k] = cx + nc * (cy + nc * cz);
+      ++start[std::size_t(cell[k]) + 1];
+    }
+    for (std::size_t c = 1; c < start.size(); ++c) start[c] += start[c - 1];
+    {
+      std::vector<int> fill(start.begin(), start.end() - 1);
+      for (std::size_t k = 0; k < n; ++k) order[std::size_t(fill[std::size_t(cell[k])]++)] = int(k);
+    }
+    double worst = 0;
+#pragma omp parallel for schedule(static) reduction(max : worst)
+    for (std::size_t i = 0; i < n; ++i) {
+      const int c = cell[i], cx = c % nc, cy = (c / nc) % nc, cz = c / (nc * nc);
+      double sx = 0, sy = 0, sz = 0;
+      for (int dz = -1; dz <= 1; ++dz) {
+        const int kz = cz + dz;
+        if (kz < 0 || kz >= nz) continue;
+        for (int dy = -1; dy <= 1; ++dy)
+          for (int dx = -1; dx <= 1; ++dx) {
+            const int c2 = (cx + dx + nc) % nc + nc * ((cy + dy + nc) % nc + nc * kz);
+            for (int s = start[std::size_t(c2)]; s < start[std::size_t(c2) + 1]; ++s) {
+              const auto j = std::size_t(order[std::size_t(s)]);
+              if (j == i) continue;
+              double rx = pk.x[i] - pk.x[j], ry = pk.y[i] - pk.y[j];
+              const double rz = pk.z[i] - pk.z[j];
+              rx -= L * std::nearbyint(rx / L), ry -= L * std::nearbyint(ry / L);
+              const double contact = pk.r[i] + pk.r[j], d2 = rx * rx + ry * ry + rz * rz;
+              if (d2 >= contact * contact) continue;
+              const double d = std::sqrt(d2), ov = contact - d;
+              worst = std::max(worst, ov / contact);
+              const double s_ = d > 0 ? 0.5 * ov / d : 0.0;
+              sx += s_ * rx, sy += s_ * ry, sz += s_ * rz;
+            }
+          }
+      }
+      px[i] = sx, py[i] = sy, pz[i] = sz;
+    }
+    pk.max_overlap = worst;
+    pk.sweeps = sweep;
+    if (worst < tol) break;
+    for (std::size_t k = 0; k < n; ++k) {
+      pk.x[k] = wrap(pk.x[k] + px[k]), pk.y[k] = wrap(pk.y[k] + py[k]);
+      pk.z[k] = std::clamp(pk.z[k] + pz[k], pk.r[k], H - pk.r[k]);
+    }
+  }
+  if (pk.max_overlap >= tol)
+    throw std::runtime_error("random_packing: overlap removal did not converge");
+  return pk;
+}
+
+// An engine on the packing above, set up and stepped `relax_steps` times.
+template <std::floating_point T, class M>
+std::unique_ptr<Engine<T, M>> build_engine(std::size_t n, int relax_steps, unsigned seed = 7) {
+  const Packing pk = random_packing(n, seed);
+  auto e = std::make_unique<Engine<T, M>>(make_model<T>(std::type_identity<M>{}));
+  e->box.lower = {T(0), T(0), T(0)};
+  e->box.upper = {T(pk.L), T(pk.L), T(pk.H)};
+  e->box.periodic = {true, true, false};
+  std::mt19937_64 rng(seed + 1);
+  std::normal_distribution<double> g(0, 0.05);
+  auto& p = e->particles;
+  for (std::size_t k = 0; k < n; ++k) {
+    p.add(T(pk.x[k]), T(pk.y[k]), T(pk.z[k]), T(pk.r[k]), T(density));
+    p.vx[k] = T(g(rng)), p.vy[k] = T(g(rng)), p.vz[k] = T(g(rng));
+    // Spins with surface speeds ~ the translational ones.
+    p.wx[k] = T(g(rng) / pk.r[k]), p.wy[k] = T(g(rng) / pk.r[k]), p.wz[k] = T(g(rng) / pk.r[k]);
+  }
+  e->planes = {Plane<T>{{T(0), T(0), T(0)}, {T(0), T(0), T(1)}, 0},
+               Plane<T>{{T(0), T(0), T(pk.H)}, {T(0), T(0), T(-1)}, 0}};
+  e->gravity = {T(0), T(0), T(-9.81)};
+  e->dt = T(time_step);
+  e->setup();
+  e->run(relax_steps);
+  double vmax = 0;
+  for (std::size_t k = 0; k < n; ++k) {
+    const double v = std::hypot(double(p.vx[k]), double(p.vy[k]), double(p.vz[k]));
+    if (!std::isfinite(v) || !std::isfinite(double(p.z[k]))) throw std::runtime_error("scene blew up");
+    vmax = std::max(vmax, v);
+  }
+  if (vmax > 1.0) throw std::runtime_error("scene blew up: a speed above 1 m/s after relaxation");
+  return e;
+}
+
+// Relaxed scenes are built once per (T, model, n) and copied by each benchmark run.
+inline int relax_steps_for(std::size_t n) { return n <= 100000 ? 400 : 20; }
+
+template <std::floating_point T, class M>
+const Engine<T, M>& relaxed(std::size_t n) {
+  static std::map<std::size_t, std::unique_ptr<Engine<T, M>>> cache;
+  auto& slot = cache[n];
+  if (!slot) {
+    const int before = omp_get_max_threads();
+    omp_set_num_threads(omp_get_num_procs()); // results do not depend on it; setup is faster
+    slot = build_engine<T, M>(n, relax_steps_for(n));
+    omp_set_num_threads(before);
+  }
+  return *slot;
+}
+
+// Geometry of a listed pair: surface gap (m), from the current positions.
+template <std::floating_point T>
+double pair_gap(const Particles<T>& p, const Box<T>& box, std::size_t i, std::size_t j) {
+  const double dx = box.minimum_image(p.x[i] - p.x[j], 0), dy = box.minimum_image(p.y[i] - p.y[j], 1),
+               dz = box.minimum_image(p.z[i] - p.z[j], 2);
+  return std::sqrt(dx * dx + dy * dy + dz * dz) - double(p.radius[i]) - double(p.radius[j]);
+}
+
+} // namespace dem::bench

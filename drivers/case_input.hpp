@@ -1,0 +1,159 @@
+#pragma once
+// Reading case files (TOML, through toml++) strictly: every key is known, typed and range-checked,
+// and a misspelled key is an error that lists the allowed ones. Shared by the case binaries.
+#include "core/error.hpp"
+#include "models/compose.hpp"
+#include <array>
+#include <fmt/ranges.h>
+#include <string>
+#include <toml++/toml.h>
+#include <vector>
+
+namespace dem::input {
+
+inline void check_keys(const toml::table& t, const std::string& where,
+                       const std::vector<std::string>& allowed) {
+  for (const auto& [k, v] : t) {
+    const std::string key(k.str());
+    if (std::find(allowed.begin(), allowed.end(), key) == allowed.end())
+      throw InputError(fmt::format("unknown key '{}' in {}; allowed: {}", key, where,
+                                   fmt::join(allowed, ", ")));
+  }
+}
+
+inline double number(const toml::table& t, const std::string& where, const std::string& key,
+                     std::optional<double> fallback = std::nullopt) {
+  const auto* node = t.get(key);
+  if (!node) {
+    if (fallback) return *fallback;
+    throw InputError(fmt::format("missing key '{}' in {}", key, where));
+  }
+  if (auto v = node->value<double>()) return *v; // integers convert too
+  if (auto s = node->value<std::string>(); s && (*s == "inf" || *s == "infinity"))
+    return std::numeric_limits<double>::infinity();
+  throw InputError(fmt::format("{}.{} must be a number", where, key));
+}
+
+inline std::string text(const toml::table& t, const std::string& where, const std::string& key,
+                        std::optional<std::string> fallback = std::nullopt) {
+  const auto* node = t.get(key);
+  if (!node) {
+    if (fallback) return *fallback;
+    throw InputError(fmt::format("missing key '{}' in {}", key, where));
+  }
+  if (auto v = node->value<std::string>()) return *v;
+  throw InputError(fmt::format("{}.{} must be a string", where, key));
+}
+
+inline std::array<double, 3> vec3(const toml::table& t, const std::string& where,
+                                  const std::string& key,
+                                  std::optional<std::array<double, 3>> fallback = std::nullopt) {
+  const auto* node = t.get(key);
+  if (!node) {
+    if (fallback) return *fallback;
+    throw InputError(fmt::format("missing key '{}' in {}", key, where));
+  }
+  const auto* arr = node->as_array();
+  std::array<double, 3> out{};
+  if (!arr || arr->size() != 3)
+    throw InputError(fmt::format("{}.{} must be an array of 3 numbers (SI units)", where, key));
+  for (std::size_t k = 0; k < 3; ++k) {
+    auto v = (*arr)[k].value<double>();
+    if (!v) throw InputError(fmt::format("{}.{}[{}] must be a number", where, key, k));
+    out[k] = *v;
+  }
+  return out;
+}
+
+inline const toml::array* array_of_tables(const toml::table& t, const std::string& key) {
+  const auto* node = t.get(key);
+  if (!node) return nullptr;
+  const auto* arr = node->as_array();
+  if (!arr || !arr->is_array_of_tables())
+    throw InputError(fmt::format("'{}' must be written as [[{}]] tables", key, key));
+  return arr;
+}
+
+// [[material]] name, youngs_modulus (Pa), poisson_ratio, density (kg/m^3), restitution, friction.
+inline std::vector<Material> materials(const toml::table& root) {
+  std::vector<Material> out;
+  if (const auto* arr = array_of_tables(root, "material"))
+    for (std::size_t k = 0; k < arr->size(); ++k) {
+      const auto& t = *(*arr)[k].as_table();
+      const std::string where = fmt::format("[[material]] #{}", k + 1);
+      check_keys(t, where, {"name", "youngs_modulus", "poisson_ratio", "density", "restitution", "friction"});
+      Material m;
+      m.name = text(t, where, "name");
+      m.youngs_modulus = number(t, where, "youngs_modulus", m.youngs_modulus);
+      m.poisson_ratio = number(t, where, "poisson_ratio", m.poisson_ratio);
+      m.density = number(t, where, "density", m.density);
+      m.restitution = number(t, where, "restitution", m.restitution);
+      m.friction = number(t, where, "friction", m.friction);
+      validate(m);
+      out.push_back(m);
+    }
+  if (out.empty()) out.push_back(Material{});
+  return out;
+}
+
+inline int material_index(const std::vector<Material>& mats, const std::string& name,
+                          const std::string& where) {
+  for (std::size_t k = 0; k < mats.size(); ++k)
+    if (mats[k].name == name) return int(k);
+  std::vector<std::string> names;
+  for (const auto& m : mats) names.push_back(m.name);
+  throw InputError(fmt::format("{}: material = '{}' is not defined; allowed: {}", where, name,
+                               fmt::join(names, ", ")));
+}
+
+// [[pair]] materials = [a, b], restitution, friction (overrides of the mixing rule).
+inline std::vector<PairOverride> pair_overrides(const toml::table& root,
+                                                const std::vector<Material>& mats) {
+  std::vector<PairOverride> out;
+  if (const auto* arr = array_of_tables(root, "pair"))
+    for (std::size_t k = 0; k < arr->size(); ++k) {
+      const auto& t = *(*arr)[k].as_table();
+      const std::string where = fmt::format("[[pair]] #{}", k + 1);
+      check_keys(t, where, {"materials", "restitution", "friction"});
+      const auto* names = t.get("materials") ? t.get("materials")->as_array() : nullptr;
+      if (!names || names->size() != 2 || !(*names)[0].is_string() || !(*names)[1].is_string())
+        throw InputError(where + ": materials must be two material names, e.g. [\"glass\", \"steel\"]");
+      PairOverride o;
+      o.a = material_index(mats, *(*names)[0].value<std::string>(), where);
+      o.b = material_index(mats, *(*names)[1].value<std::string>(), where);
+      if (t.get("restitution")) o.restitution = number(t, where, "restitution");
+      if (t.get("friction")) o.friction = number(t, where, "friction");
+      out.push_back(o);
+    }
+  return out;
+}
+
+// [lubrication] viscosity (Pa s), gap_min, gap_max (m), coating_volume (m^3 or "inf"),
+// tangential (bool).
+template <std::floating_point T>
+PitoisLubrication<T> lubrication(const toml::table& t, const std::string& where) {
+  check_keys(t, where, {"viscosity", "gap_min", "gap_max", "coating_volume", "tangential"});
+  PitoisLubrication<T> lub;
+  lub.viscosity = T(number(t, where, "viscosity"));
+  lub.gap_min = T(number(t, where, "gap_min", double(lub.gap_min)));
+  lub.gap_max = T(number(t, where, "gap_max", double(lub.gap_max)));
+  lub.coating_volume = T(number(t, where, "coating_volume", std::numeric_limits<double>::infinity()));
+  if (const auto* n = t.get("tangential")) {
+    auto b = n->value<bool>();
+    if (!b) throw InputError(where + ".tangential must be true or false");
+    lub.tangential = *b ? T(1) : T(0);
+  }
+  lub.validate();
+  return lub;
+}
+
+inline toml::table parse_file(const std::string& path) {
+  try {
+    return toml::parse_file(path);
+  } catch (const toml::parse_error& e) {
+    throw InputError(fmt::format("{}:{}:{}: {}", path, e.source().begin.line, e.source().begin.column,
+                                 e.description()));
+  }
+}
+
+} // namespace dem::input

@@ -1,0 +1,115 @@
+// The collide binary as a user runs it: a good scene gives the asked restitution in its CSV
+// output; each bad scene stops with exit code 2 and a message naming the key, value and range.
+#include <cstdio>
+#include <cstdlib>
+#include <doctest/doctest.h>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+#include <string>
+
+namespace fs = std::filesystem;
+
+namespace {
+const std::string base = R"(
+[run]
+dt = 2e-7
+duration = 2e-4
+output_interval = 1e-5
+[model]
+kind = "dry"
+[[material]]
+name = "glass"
+youngs_modulus = 1e7
+poisson_ratio = 0.3
+density = 2650
+restitution = 0.8
+friction = 0.5
+[[particle]]
+material = "glass"
+radius = 6e-4
+position = [0.0, 0.0, 0.0]
+velocity = [0.25, 0.0, 0.0]
+[[particle]]
+material = "glass"
+radius = 5e-4
+position = [1.11e-3, 0.0, 0.0]
+velocity = [-0.25, 0.0, 0.0]
+)";
+
+struct Result {
+  int code;
+  std::string output;
+};
+
+Result run_collide(const std::string& scene_text, const std::string& name) {
+  const fs::path dir = fs::temp_directory_path() / ("dem_collide_" + name);
+  fs::remove_all(dir);
+  fs::create_directories(dir);
+  std::ofstream(dir / "scene.toml") << scene_text;
+  const std::string cmd = std::string(std::getenv("DEM_BUILD")) + "/drivers/collide " +
+                          (dir / "scene.toml").string() + " --out " + (dir / "out").string() +
+                          " > " + (dir / "log").string() + " 2>&1";
+  const int status = std::system(cmd.c_str());
+  std::stringstream s;
+  s << std::ifstream(dir / "log").rdbuf();
+  return {WEXITSTATUS(status), s.str()};
+}
+
+std::string replace(std::string s, const std::string& from, const std::string& to) {
+  const auto at = s.find(from);
+  REQUIRE(at != std::string::npos);
+  return s.replace(at, from.size(), to);
+}
+} // namespace
+
+TEST_CASE("collide writes trajectory and contacts; the rebound gives the asked restitution") {
+  const auto r = run_collide(base, "good");
+  REQUIRE(r.code == 0);
+  const fs::path out = fs::temp_directory_path() / "dem_collide_good" / "out";
+  std::ifstream traj(out / "trajectory.csv"), contacts(out / "contacts.csv");
+  std::string header, line, last0, last1;
+  std::getline(traj, header);
+  CHECK(header == "t,id,x,y,z,vx,vy,vz,wx,wy,wz");
+  while (std::getline(traj, line)) last0 = last1, last1 = line;
+  std::getline(contacts, header);
+  CHECK(header == "t,i,j,overlap,fn,ft,channel");
+  std::getline(contacts, line);
+  CHECK(line.find(",0,1,") != std::string::npos);
+  CHECK(line.find(",contact") != std::string::npos);
+  auto vx = [](const std::string& row) {
+    std::stringstream s(row);
+    std::string f;
+    for (int k = 0; k < 6; ++k) std::getline(s, f, ',');
+    return std::stod(f);
+  };
+  // Relative rebound speed / approach speed (0.5 m/s) = e = 0.8; 0.5% as in test_hertz.
+  CHECK((vx(last1) - vx(last0)) / 0.5 == doctest::Approx(0.8).epsilon(5e-3));
+}
+
+TEST_CASE("bad scenes stop before running, naming key, value and allowed range") {
+  struct Case {
+    std::string name, from, to, expect;
+  };
+  const Case cases[] = {
+      {"restitution", "restitution = 0.8", "restitution = 1.2", "restitution = 1.2 is not allowed; allowed: 0 < e <= 1"},
+      {"friction", "friction = 0.5", "friction = -0.1", "friction = -0.1 is not allowed; allowed: finite >= 0"},
+      {"modulus", "youngs_modulus = 1e7", "youngs_modulus = 0", "youngs_modulus = 0 is not allowed"},
+      {"poisson", "poisson_ratio = 0.3", "poisson_ratio = 0.5", "poisson_ratio = 0.5 is not allowed; allowed: -1 < nu < 0.5"},
+      {"misspelled", "output_interval", "output_intervall", "unknown key 'output_intervall' in [run]"},
+      {"kind", "kind = \"dry\"", "kind = \"wet\"", "[model] kind = \"wet\" is not allowed"},
+      {"radius", "radius = 5e-4", "radius = -5e-4", "radius = -0.0005 is not allowed; allowed: > 0 m"},
+      {"viscosity", "kind = \"dry\"", "kind = \"lubricated\"\n[lubrication]\nviscosity = -1.0",
+       "viscosity = -1 is not allowed; allowed: finite >= 0 Pa s"},
+      {"gaps", "kind = \"dry\"",
+       "kind = \"lubricated\"\n[lubrication]\nviscosity = 0.1\ngap_min = 2e-4\ngap_max = 1e-4",
+       "gap_min = 0.0002 m must be below gap_max = 0.0001 m"},
+  };
+  for (const auto& c : cases) {
+    const auto r = run_collide(replace(base, c.from, c.to), c.name);
+    INFO(c.name << ": " << r.output);
+    CHECK(r.code == 2);
+    CHECK(r.output.find(c.expect) != std::string::npos);
+    CHECK(!fs::exists(fs::temp_directory_path() / ("dem_collide_" + c.name) / "out" / "trajectory.csv"));
+  }
+}
