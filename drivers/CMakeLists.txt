@@ -1,2 +1,5 @@
 add_executable(collide collide.cpp)
 target_link_libraries(collide PRIVATE dem tomlplusplus::tomlplusplus CLI11::CLI11)
+add_executable(shear_cell shear_cell.cpp)
+target_link_libraries(shear_cell PRIVATE dem tomlplusplus::tomlplusplus CLI11::CLI11)
+target_compile_definitions(shear_cell PRIVATE DEM_SOURCE_DIR="${CMAKE_SOURCE_DIR}")

@@ -1,0 +1,58 @@
+// Whole-step benchmarks: Engine::step() (kicks, drift, the rebuild when the skin is used up, pair
+// and plane kernels, per-particle sums) on the shared scene of bench_scene.hpp.
+//   step/<model>/<real>/n:N/threads:T
+// Each run starts from a copy of the relaxed scene and steps on from there, so list rebuilds are
+// included at the rate the dynamics calls for (reported as rebuilds/step).
+#include "bench/bench_scene.hpp"
+#include <benchmark/benchmark.h>
+#include <string>
+
+namespace {
+
+using namespace dem;
+
+template <class T, class M>
+void BM_Step(benchmark::State& state) {
+  const auto n = std::size_t(state.range(0));
+  const auto& base = bench::relaxed<T, M>(n);
+  omp_set_num_threads(int(state.range(1)));
+  Engine<T, M> e = base;
+  const auto rebuilds0 = e.neighbors.rebuild_count();
+  for (auto _ : state) {
+    e.step();
+    benchmark::ClobberMemory();
+  }
+  const double steps = double(state.iterations());
+  state.counters["steps/s"] = benchmark::Counter(steps, benchmark::Counter::kIsRate);
+  state.counters["particle-steps/s"] =
+      benchmark::Counter(steps * double(n), benchmark::Counter::kIsRate);
+  state.counters["ns/particle-step"] = benchmark::Counter(
+      steps * double(n) * 1e-9, benchmark::Counter::kIsRate | benchmark::Counter::kInvert);
+  state.counters["rebuilds/step"] = double(e.neighbors.rebuild_count() - rebuilds0) / steps;
+  state.counters["pairs/particle"] = double(e.neighbors.pairs.size()) / double(n);
+}
+
+template <class Fn>
+benchmark::internal::Benchmark* reg(const std::string& name, Fn fn) {
+  return benchmark::RegisterBenchmark(name.c_str(), fn)
+      ->ArgNames({"n", "threads"})
+      ->UseRealTime()
+      ->Unit(benchmark::kMillisecond);
+}
+
+[[maybe_unused]] const bool registered = [] {
+  for (int threads : {1, 2}) {
+    reg("step/dry/float", BM_Step<float, Dry<float>>)->Args({6400, threads});
+    reg("step/dry/double", BM_Step<double, Dry<double>>)->Args({6400, threads});
+    reg("step/lubricated/float", BM_Step<float, Lubricated<float>>)->Args({6400, threads});
+    reg("step/lubricated/double", BM_Step<double, Lubricated<double>>)->Args({6400, threads});
+  }
+  // Cost per particle-step against N (dry, double, 1 thread). The 1e6 scene takes a while to
+  // build (and relaxes only 20 steps), so it runs a fixed, small number of steps.
+  for (int n : {1000, 8000, 64000})
+    reg("scan/dry/double", BM_Step<double, Dry<double>>)->Args({n, 1});
+  reg("scan/dry/double", BM_Step<double, Dry<double>>)->Args({1000000, 1})->Iterations(5);
+  return true;
+}();
+
+} // namespace

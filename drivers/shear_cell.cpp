@@ -1,0 +1,593 @@
+// shear_cell [CASE.toml] --out DIR [--set key=value ...]
+// The plane-shear cell of Man, Feng & Hill: free spheres between two rough walls of glued spheres,
+// periodic in x and y. The bottom wall carries the normal stress sigma and moves in z only; the top
+// wall moves in x at u_h. After compression to sigma the cell is sheared to the asked strain, with
+// measurements on their own cadence; see README.md for every key, output file and definition.
+#include "case_input.hpp"
+#include "core/contacts.hpp"
+#include "core/engine.hpp"
+#include "core/io/vtu.hpp"
+#include "core/statistics.hpp"
+#include <CLI/CLI.hpp>
+#include <chrono>
+#include <filesystem>
+#include <fstream>
+#include <map>
+#include <nlohmann/json.hpp>
+#include <random>
+
+using namespace dem;
+namespace fs = std::filesystem;
+using json = nlohmann::json;
+
+namespace {
+
+// ---- parameters: one table gives name, unit, default, allowed range and meaning -------------
+struct Key {
+  std::string name, unit;
+  double fallback, lo, hi; // allowed: lo <= value <= hi (lo_open: lo < value)
+  bool lo_open;
+  std::string doc;
+};
+const double inf = std::numeric_limits<double>::infinity();
+const std::vector<Key> numeric_keys = {
+    {"particles", "", 6400, 10, 1e7, false, "number of free spheres N"},
+    {"normal_stress", "Pa", 200, 0, inf, true, "sigma imposed on the bottom wall"},
+    {"wall_speed", "m/s", 0.5, 0, inf, false, "u_h, x-velocity of the top wall"},
+    {"viscosity", "Pa s", 1e-3, 0, inf, false, "eta of the interstitial fluid (lubricated model)"},
+    {"shear_strain", "", 5, 0, 1e6, true, "total strain u_h t / h to shear (the run's length)"},
+    {"seed", "", 1, 0, 4e9, false, "random seed of sizes and positions"},
+    {"dt", "s", 0, 0, inf, false, "time step; 0 = default from the stable-step estimate"},
+    {"dt_fraction", "", 0.02, 0, 0.2, true, "default dt as a fraction of the Hertz contact time"},
+    {"diameter_min", "m", 1.0e-3, 0, inf, true, "smallest diameter (uniform distribution)"},
+    {"diameter_max", "m", 1.5e-3, 0, inf, true, "largest diameter"},
+    {"density", "kg/m^3", 2650, 0, inf, true, "rho_p"},
+    {"youngs_modulus", "Pa", 1e7, 0, inf, true, "E (PHYSICS.md choice: soft, sigma/E* << 1)"},
+    {"poisson_ratio", "", 0.3, -1, 0.4999, true, "nu"},
+    {"restitution", "", 0.8, 0, 1, true, "normal coefficient of restitution e"},
+    {"friction", "", 0.5, 0, inf, false, "interparticle Coulomb friction mu_p"},
+    {"length_y", "m", 0.03, 0, inf, true, "L_y (paper: 30 mm)"},
+    {"height", "m", 0.0583, 0, inf, true, "nominal wall gap h used to size L_x (paper: 58.3 mm)"},
+    {"fill_fraction", "", 0.58, 0.05, 0.74, false, "solid fraction at which N fills L_x L_y height"},
+    {"length_x", "m", 0, 0, inf, false, "L_x; 0 = sized from fill_fraction"},
+    {"gap_min", "m", 0, 0, inf, false, "delta_g,min; 0 = <d>/10"},
+    {"gap_max", "m", 0, 0, inf, false, "delta_g,max; 0 = <d>"},
+    {"coating_volume", "m^3", inf, 0, inf, true, "V of the liquid bridge; inf = fully flooded (G_f = 1)"},
+    {"wall_layer_thickness", "", 1.0, 0.2, 5, false, "band of glued-particle centres, in d_max"},
+    {"wall_mass", "kg", 0, 0, inf, false, "mass of the loaded wall; 0 = the mass of its particles"},
+    {"compression_speed", "m/s", 0.2, 0, inf, true, "terminal speed of the loaded wall (sets its damping sigma A / v)"},
+    {"alpha", "", 0.03, 0, inf, false, "alpha in I_s = I_v + alpha I_c^2"},
+    {"sample_strain", "", 0.02, 0, inf, true, "strain between measurement samples"},
+    {"snapshot_strain", "", 1.0, 0, inf, true, "strain between VTU snapshots"},
+    {"skin", "m", 0, 0, inf, false, "pair-list skin; 0 = 0.2 <d>"},
+};
+const std::map<std::string, std::vector<std::string>> text_keys = {
+    {"model", {"dry", "lubricated"}},
+    {"precision", {"double", "float"}},
+    {"lubrication_tangential", {"true", "false"}},
+    {"plots", {"true", "false"}},
+};
+const std::map<std::string, std::string> text_defaults = {
+    {"model", "dry"}, {"precision", "double"}, {"lubrication_tangential", "true"}, {"plots", "true"}};
+
+struct Params {
+  std::map<std::string, double> num;
+  std::map<std::string, std::string> text;
+  double operator[](const std::string& k) const { return num.at(k); }
+  json to_json() const {
+    json j;
+    for (const auto& [k, v] : num) j[k] = std::isinf(v) ? json("inf") : json(v);
+    for (const auto& [k, v] : text) j[k] = v;
+    return j;
+  }
+};
+
+void set_value(Params& p, const std::string& key, const std::string& value, const std::string& where) {
+  if (text_keys.count(key)) {
+    const auto& allowed = text_keys.at(key);
+    if (std::find(allowed.begin(), allowed.end(), value) == allowed.end())
+      throw InputError(fmt::format("{}: {} = \"{}\" is not allowed; allowed: {}", where, key, value,
+                                   fmt::join(allowed, ", ")));
+    p.text[key] = value;
+    return;
+  }
+  const auto it = std::find_if(numeric_keys.begin(), numeric_keys.end(), [&](const Key& k) { return k.name == key; });
+  if (it == numeric_keys.end()) {
+    std::vector<std::string> names;
+    for (const auto& k : numeric_keys) names.push_back(k.name);
+    for (const auto& [k, v] : text_keys) names.push_back(k);
+    throw InputError(fmt::format("{}: unknown key '{}'; allowed: {}", where, key, fmt::join(names, ", ")));
+  }
+  double v;
+  try {
+    std::size_t used = 0;
+    v = (value == "inf") ? inf : std::stod(value, &used);
+    if (value != "inf" && used != value.size()) throw std::invalid_argument(value);
+  } catch (const std::exception&) {
+    throw InputError(fmt::format("{}: {} = '{}' is not a number ({})", where, key, value, it->unit));
+  }
+  const bool ok = (it->lo_open ? v > it->lo : v >= it->lo) && v <= it->hi;
+  if (!ok || std::isnan(v))
+    throw InputError(fmt::format("{}: {} = {} is not allowed; allowed: {} {} {} <= {}{}", where, key, v,
+                                 it->lo, it->lo_open ? "<" : "<=", key, it->hi,
+                                 it->unit.empty() ? "" : " " + it->unit));
+  if ((key == "particles" || key == "seed") && v != std::floor(v))
+    throw InputError(fmt::format("{}: {} = {} must be a whole number", where, key, v));
+  p.num[key] = v;
+}
+
+Params read_params(const std::string& file, const std::vector<std::string>& sets) {
+  Params p;
+  for (const auto& k : numeric_keys) p.num[k.name] = k.fallback;
+  p.text = text_defaults;
+  if (!file.empty()) {
+    const auto root = input::parse_file(file);
+    for (const auto& [k, node] : root) {
+      const std::string key(k.str());
+      std::string value;
+      if (auto s = node.value<std::string>()) value = *s;
+      else if (auto b = node.value<bool>()) value = *b ? "true" : "false";
+      else if (auto d = node.value<double>()) value = fmt::format("{:.17g}", *d);
+      else throw InputError(fmt::format("{}: key '{}' must be a number or a string", file, key));
+      set_value(p, key, value, file);
+    }
+  }
+  for (const auto& s : sets) {
+    const auto eq = s.find('=');
+    if (eq == std::string::npos) throw InputError(fmt::format("--set {}: expected key=value", s));
+    set_value(p, s.substr(0, eq), s.substr(eq + 1), "--set");
+  }
+  if (!(p["diameter_max"] >= p["diameter_min"]))
+    throw InputError(fmt::format("diameter_max = {} m is below diameter_min = {} m; allowed: diameter_max >= diameter_min",
+                                 p["diameter_max"], p["diameter_min"]));
+  return p;
+}
+
+// ---- geometry -------------------------------------------------------------------------------
+struct Cell {
+  double lx, ly, d_mean, area;
+  std::size_t n_free;
+};
+
+// Volume of the part of a sphere (centre z c, radius r) inside the slab a <= z <= b.
+double sphere_in_slab(double c, double r, double a, double b) {
+  const double u1 = std::max(a, c - r) - c, u2 = std::min(b, c + r) - c;
+  if (u2 <= u1) return 0;
+  auto prim = [r](double u) { return r * r * u - u * u * u / 3; };
+  return M_PI * (prim(u2) - prim(u1));
+}
+
+template <class T>
+void random_wall(Particles<T>& p, std::mt19937_64& rng, const Params& prm, const Cell& c, double z_inner,
+                 double direction, int body) {
+  // Random sequential addition of glued spheres in a band behind z_inner: random x, y, sizes from
+  // the flow's distribution, centre heights spread over wall_layer_thickness d_max; no overlaps.
+  std::uniform_real_distribution<double> u(0, 1), d(prm["diameter_min"], prm["diameter_max"]);
+  const double band = prm["wall_layer_thickness"] * prm["diameter_max"];
+  std::vector<std::array<double, 4>> placed;
+  int failures = 0;
+  while (failures < 4000) {
+    const double r = d(rng) / 2, x = u(rng) * c.lx, y = u(rng) * c.ly;
+    const double z = z_inner - direction * (prm["diameter_max"] / 2 + u(rng) * band);
+    bool free_spot = true;
+    for (const auto& q : placed) {
+      double dx = std::abs(x - q[0]), dy = std::abs(y - q[1]);
+      dx = std::min(dx, c.lx - dx), dy = std::min(dy, c.ly - dy);
+      const double dz = z - q[2], reach = r + q[3];
+      if (dx * dx + dy * dy + dz * dz < reach * reach) { free_spot = false; break; }
+    }
+    if (!free_spot) { ++failures; continue; }
+    placed.push_back({x, y, z, r});
+  }
+  for (const auto& q : placed) p.add(T(q[0]), T(q[1]), T(q[2]), T(q[3]), T(prm["density"]), 0, body);
+}
+
+// ---- measurements ---------------------------------------------------------------------------
+struct Sample {
+  double t, strain, h, phi, sigma_top, sigma_bottom, tau_top, tau_bottom, mu_eff, tau_c, tau_v, z_c,
+      phi_nr, f_rattler, t_g, gamma_bulk, profile_r2, kinetic;
+};
+const char* sample_header =
+    "t,strain,h,phi,sigma_top,sigma_bottom,tau_top,tau_bottom,mu_eff,tau_c,tau_v,Z_c,phi_NR,F,T_g,"
+    "gamma_dot_bulk,profile_r2,kinetic_energy";
+
+template <class E>
+struct Measure {
+  const Params& prm;
+  Cell cell;
+  std::vector<int> contacts; // per storage slot, of the last measurement
+  std::vector<double> profile_sum, profile_count; // u_x in bins of (z - z_b)/h
+  int bins = 20;
+
+  std::pair<double, double> wall_planes(const E& e) const { // mean centre heights of the walls
+    double s[2] = {0, 0}, n[2] = {0, 0};
+    const auto& p = e.particles;
+    for (std::size_t k = 0; k < p.size(); ++k)
+      if (p.body[k] >= 0) s[p.body[k]] += p.z[k], n[p.body[k]] += 1;
+    return {s[0] / n[0], s[1] / n[1]};
+  }
+
+  Sample operator()(const E& e, double strain, bool accumulate_profile) {
+    const auto& p = e.particles;
+    Sample s{};
+    s.t = e.time, s.strain = strain;
+    const auto [zb, zt] = wall_planes(e);
+    s.h = zt - zb;
+    const double A = cell.area;
+    s.sigma_bottom = -double(e.bodies[0].force[2]) / A;
+    s.sigma_top = double(e.bodies[1].force[2]) / A;
+    s.tau_bottom = double(e.bodies[0].force[0]) / A;
+    s.tau_top = -double(e.bodies[1].force[0]) / A;
+    s.mu_eff = (s.tau_top + s.tau_bottom) / (s.sigma_top + s.sigma_bottom);
+    // Contact and viscous x-forces between wall particles and free particles, per area, signed as
+    // the shear stress on each wall, averaged over the two walls (paper's tau_c,d and tau_v,d).
+    contacts.assign(p.size(), 0);
+    double wall_x[2][2] = {{0, 0}, {0, 0}}; // [channel][wall]
+    for_each_interaction(e, [&](const auto& r) {
+      if (r.plane) return;
+      const int ba = p.body[r.a], bb = p.body[r.b];
+      if (r.channel == 0 && r.overlap > 0) ++contacts[r.a], ++contacts[r.b];
+      if ((ba >= 0) == (bb >= 0)) return;
+      const int wall = ba >= 0 ? ba : bb;
+      const double fx_on_wall = ba >= 0 ? double(r.force.x) : -double(r.force.x);
+      wall_x[r.channel][wall] += fx_on_wall;
+    });
+    s.tau_c = (wall_x[0][0] - wall_x[0][1]) / (2 * A);
+    s.tau_v = E::channels > 1 ? (wall_x[1][0] - wall_x[1][1]) / (2 * A) : 0.0;
+    // Bulk: the slab 3 <d> away from each wall's centre plane.
+    const double a = zb + 3 * cell.d_mean, b = zt - 3 * cell.d_mean, slab = A * (b - a);
+    double solid = 0, solid_nr = 0, n_contacts = 0;
+    std::vector<double> bin_u(std::size_t(bins) * 3, 0), bin_n(std::size_t(bins), 0);
+    auto bin_of = [&](double z) { return std::clamp(int((z - zb) / s.h * bins), 0, bins - 1); };
+    for (std::size_t k = 0; k < p.size(); ++k) {
+      if (p.body[k] >= 0) continue;
+      const double v = sphere_in_slab(p.z[k], p.radius[k], a, b);
+      solid += v;
+      if (contacts[k] > 1) solid_nr += v;
+      n_contacts += contacts[k];
+      const auto bk = std::size_t(bin_of(p.z[k]));
+      bin_u[3 * bk] += p.vx[k], bin_u[3 * bk + 1] += p.vy[k], bin_u[3 * bk + 2] += p.vz[k];
+      bin_n[bk] += 1;
+    }
+    s.phi = solid / slab;
+    s.phi_nr = solid_nr / slab;
+    s.f_rattler = (s.phi - s.phi_nr) / s.phi;
+    s.z_c = n_contacts / double(cell.n_free);
+    // Granular temperature: fluctuations about the binned mean velocity, per component.
+    double fluct = 0, n_bulk = 0, kinetic = 0;
+    for (std::size_t k = 0; k < p.size(); ++k) {
+      if (p.body[k] >= 0) continue;
+      kinetic += 0.5 * p.mass[k] * (p.vx[k] * p.vx[k] + p.vy[k] * p.vy[k] + p.vz[k] * p.vz[k]);
+      if (p.z[k] < a || p.z[k] > b) continue;
+      const auto bk = std::size_t(bin_of(p.z[k]));
+      const double du[3] = {p.vx[k] - bin_u[3 * bk] / bin_n[bk], p.vy[k] - bin_u[3 * bk + 1] / bin_n[bk],
+                            p.vz[k] - bin_u[3 * bk + 2] / bin_n[bk]};
+      fluct += (du[0] * du[0] + du[1] * du[1] + du[2] * du[2]) / 3;
+      n_bulk += 1;
+    }
+    s.kinetic = kinetic;
+    const double gamma = prm["wall_speed"] / s.h;
+    s.t_g = gamma > 0 ? s.phi * fluct / n_bulk / (gamma * gamma * cell.d_mean * cell.d_mean) : 0;
+    // Bulk shear rate: slope of u_x over the central half of the gap, and its linearity R^2.
+    std::vector<double> zc, ux;
+    for (int k = bins / 4; k < bins - bins / 4; ++k)
+      if (bin_n[std::size_t(k)] > 0)
+        zc.push_back((k + 0.5) / bins * s.h), ux.push_back(bin_u[3 * std::size_t(k)] / bin_n[std::size_t(k)]);
+    if (zc.size() >= 3) std::tie(s.gamma_bulk, s.profile_r2) = stats::linear_fit(zc, ux);
+    if (accumulate_profile) {
+      profile_sum.resize(std::size_t(bins)), profile_count.resize(std::size_t(bins));
+      for (std::size_t k = 0; k < std::size_t(bins); ++k)
+        profile_sum[k] += bin_u[3 * k], profile_count[k] += bin_n[k];
+    }
+    return s;
+  }
+};
+
+// ---- the run --------------------------------------------------------------------------------
+template <class T, class Model>
+int run(const Params& prm, Model model, const fs::path& dir, const std::string& model_name) {
+  const auto wall_start = std::chrono::steady_clock::now();
+  Engine<T, Model> e(std::move(model));
+  std::mt19937_64 rng{static_cast<std::uint64_t>(prm["seed"])};
+  const auto n_free = std::size_t(prm["particles"]);
+  const double dmin = prm["diameter_min"], dmax = prm["diameter_max"], rho = prm["density"];
+  const double d_mean = (dmin + dmax) / 2;
+  const double mean_d3 = dmax > dmin ? (std::pow(dmax, 4) - std::pow(dmin, 4)) / (4 * (dmax - dmin)) : dmin * dmin * dmin;
+  const double v_solid = double(n_free) * M_PI / 6 * mean_d3;
+  Cell cell{prm["length_x"], prm["length_y"], d_mean, 0, n_free};
+  if (cell.lx == 0) cell.lx = v_solid / (prm["fill_fraction"] * cell.ly * prm["height"]);
+  cell.area = cell.lx * cell.ly;
+
+  // Free particles on a stretched FCC lattice with nearest-neighbour distance >= d_max (no overlap),
+  // in a column starting one wall band above the bottom wall; the loaded wall then compresses it.
+  const double a_fcc = dmax * std::sqrt(2.0) * 1.001;
+  const int nx = int(cell.lx / a_fcc), ny = int(cell.ly / a_fcc);
+  if (nx < 1 || ny < 1)
+    throw InputError(fmt::format("length_x = {:.4g} m or length_y = {:.4g} m is below one lattice cell "
+                                 "{:.4g} m; allowed: both >= {:.4g} m", cell.lx, cell.ly, a_fcc, a_fcc));
+  const double ax = cell.lx / nx, ay = cell.ly / ny;
+  const std::size_t per_layer = std::size_t(nx) * std::size_t(ny) * 2;
+  const double az = a_fcc / 2;
+  const double band = prm["wall_layer_thickness"] * dmax;
+  const double z_floor = band + dmax; // bottom wall's inner face
+  std::uniform_real_distribution<double> size(dmin, dmax), u(0, 1);
+  std::vector<std::array<double, 3>> sites;
+  for (std::size_t layer = 0; sites.size() < n_free; ++layer)
+    for (int i = 0; i < nx && sites.size() < n_free; ++i)
+      for (int j = 0; j < ny && sites.size() < n_free; ++j)
+        for (int s = 0; s < 2 && sites.size() < n_free; ++s) {
+          const double off = (layer + std::size_t(s)) % 2 ? 0.5 : 0.0;
+          sites.push_back({(i + off) * ax, (j + 0.5 * s) * ay + (layer % 2) * 0.25 * ay,
+                           z_floor + dmax / 2 + double(layer) * az});
+        }
+  (void)per_layer;
+  const double z_top_inner = sites.back()[2] + dmax;
+  e.box.lower = {T(0), T(0), T(0)};
+  e.box.upper = {T(cell.lx), T(cell.ly), T(z_top_inner + band + 2 * dmax)};
+  e.box.periodic = {true, true, false};
+  for (const auto& s : sites) e.particles.add(T(s[0]), T(s[1]), T(s[2]), T(size(rng) / 2), T(rho));
+  random_wall(e.particles, rng, prm, cell, z_floor, +1, 0);
+  random_wall(e.particles, rng, prm, cell, z_top_inner, -1, 1);
+  std::normal_distribution<double> jiggle(0, 0.01);
+  for (std::size_t k = 0; k < n_free; ++k)
+    e.particles.vx[k] = T(jiggle(rng)), e.particles.vy[k] = T(jiggle(rng)), e.particles.vz[k] = T(jiggle(rng));
+
+  // Walls: 0 = bottom, loaded by sigma and free in z; 1 = top, driven in x (u_h after compression).
+  const double sigma = prm["normal_stress"];
+  double wall_particle_mass = 0;
+  for (std::size_t k = 0; k < e.particles.size(); ++k)
+    if (e.particles.body[k] == 0) wall_particle_mass += double(e.particles.mass[k]);
+  e.bodies.resize(2);
+  e.bodies[0].free_axis = {false, false, true};
+  e.bodies[0].mass = T(prm["wall_mass"] > 0 ? prm["wall_mass"] : wall_particle_mass);
+  e.bodies[0].external_force = {T(0), T(0), T(sigma * cell.area)};
+  e.bodies[0].damping = T(sigma * cell.area / prm["compression_speed"]);
+
+  // Time step: a fraction of the Hertz contact time of the smallest pair at the fastest expected
+  // impact (twice the faster of u_h and the compression speed).
+  const Material mat{"grain", prm["youngs_modulus"], prm["poisson_ratio"], rho, prm["restitution"], prm["friction"]};
+  const double e_star = prm["youngs_modulus"] / (2 * (1 - prm["poisson_ratio"] * prm["poisson_ratio"]));
+  const double m_min = rho * M_PI / 6 * dmin * dmin * dmin, r_star = dmin / 4;
+  const double v_impact = 2 * std::max(prm["wall_speed"], prm["compression_speed"]);
+  const double delta_max = std::pow(15 * (m_min / 2) * v_impact * v_impact / (16 * e_star * std::sqrt(r_star)), 0.4);
+  const double t_contact = 2.9433 * delta_max / v_impact;
+  e.dt = T(prm["dt"] > 0 ? prm["dt"] : prm["dt_fraction"] * t_contact);
+  if (double(e.dt) > 0.2 * t_contact)
+    throw InputError(fmt::format("dt = {:.3g} s exceeds 0.2 of the Hertz contact time {:.3g} s; allowed: "
+                                 "dt <= {:.3g} s", double(e.dt), t_contact, 0.2 * t_contact));
+  e.skin = T(prm["skin"] > 0 ? prm["skin"] : 0.2 * d_mean);
+  if (prm["wall_speed"] < 0) reject("wall_speed", prm["wall_speed"], ">= 0 m/s");
+  e.setup();
+  const double reach = NeighborList<T>::cell_range(T(dmax / 2), e.model.max_gap(), e.skin);
+  if (cell.lx < 2 * reach || cell.ly < 2 * reach)
+    throw InputError(fmt::format("length_x = {:.4g} m, length_y = {:.4g} m: the periodic lengths must "
+                                 "exceed twice the pair-list range {:.4g} m", cell.lx, cell.ly, reach));
+  fmt::print("shear_cell: model {} ({}), N = {} free + {} wall particles, L_x = {:.4g} mm, L_y = {:.4g} mm\n",
+             model_name, prm.text.at("precision"), n_free, e.particles.size() - n_free, cell.lx * 1e3, cell.ly * 1e3);
+  fmt::print("shear_cell: dt = {:.3g} s = {:.3g} of the Hertz contact time {:.3g} s at {:.3g} m/s\n",
+             double(e.dt), double(e.dt) / t_contact, t_contact, v_impact);
+
+  fs::create_directories(dir / "snapshots");
+  Measure<Engine<T, Model>> measure{prm, cell, {}, {}, {}, 20};
+
+  // Compression: until the loaded wall has nearly stopped and carries sigma within 5%.
+  const double t_compress_max = 20 * (z_top_inner - z_floor) / prm["compression_speed"];
+  long calm = 0;
+  while (e.time < t_compress_max) {
+    e.run(200);
+    const double sb = -double(e.bodies[0].force[2]) / cell.area;
+    const bool settled = std::abs(double(e.bodies[0].velocity[2])) < 0.05 * prm["compression_speed"] &&
+                         std::abs(sb - sigma) < 0.1 * sigma;
+    calm = settled ? calm + 1 : 0;
+    if (calm >= 5) break;
+  }
+  fmt::print("shear_cell: compressed to sigma = {:g} Pa in {:.4g} s ({} steps)\n", sigma, e.time, e.step_count);
+
+  // Shear.
+  e.bodies[1].velocity[0] = T(prm["wall_speed"]);
+  const double t0 = e.time;
+  const auto h0 = measure.wall_planes(e);
+  const double h_start = h0.second - h0.first;
+  const double u_h = prm["wall_speed"];
+  // With u_h = 0 the cell is held for the time a wall at compression_speed takes for the strain.
+  const double u_ref = u_h > 0 ? u_h : prm["compression_speed"];
+  const double shear_time = prm["shear_strain"] * h_start / u_ref;
+  const double sample_dt = prm["sample_strain"] * h_start / u_ref;
+  const auto steps_total = std::int64_t(std::ceil(shear_time / double(e.dt)));
+  const auto sample_every = std::max<std::int64_t>(1, std::int64_t(sample_dt / double(e.dt)));
+  const auto snap_every = std::max<std::int64_t>(1, std::int64_t(prm["snapshot_strain"] * h_start / u_ref / double(e.dt)));
+  std::vector<Sample> samples;
+  std::vector<std::pair<double, std::string>> snapshots;
+  auto snapshot = [&] {
+    const auto& p = e.particles;
+    std::vector<double> xyz, radius, vel, nc, body;
+    measure(e, 0, false); // refreshes the contact numbers
+    for (std::size_t k = 0; k < p.size(); ++k) {
+      xyz.insert(xyz.end(), {double(p.x[k]), double(p.y[k]), double(p.z[k])});
+      vel.insert(vel.end(), {double(p.vx[k]), double(p.vy[k]), double(p.vz[k])});
+      radius.push_back(p.radius[k]), nc.push_back(measure.contacts[k]), body.push_back(p.body[k]);
+    }
+    const std::string name = fmt::format("snapshots/state_{:06d}.vtu", snapshots.size());
+    io::write_vtu(dir / name, xyz, {{"radius", 1, radius}, {"velocity", 3, vel}, {"contacts", 1, nc}, {"body", 1, body}});
+    snapshots.emplace_back(e.time, name);
+    io::write_pvd(dir / "snapshots.pvd", snapshots);
+  };
+  snapshot();
+  std::ofstream ts(dir / "timeseries.csv");
+  ts << sample_header << "\n";
+  auto last_print = std::chrono::steady_clock::now();
+  const auto shear_wall_start = last_print;
+  for (std::int64_t s = 1; s <= steps_total; ++s) {
+    e.step();
+    if (s % sample_every == 0) {
+      const auto smp = measure(e, u_ref * (e.time - t0) / h_start, false);
+      if (!std::isfinite(smp.h) || !std::isfinite(smp.kinetic) || !std::isfinite(smp.mu_eff))
+        throw std::runtime_error(fmt::format("step {}: non-finite state (h = {}, kinetic energy = {}); "
+                                             "try a smaller dt than {:.3g} s", e.step_count, smp.h, smp.kinetic, double(e.dt)));
+      samples.push_back(smp);
+      ts << fmt::format("{}\n", fmt::join(std::vector<double>{smp.t, smp.strain, smp.h, smp.phi, smp.sigma_top,
+          smp.sigma_bottom, smp.tau_top, smp.tau_bottom, smp.mu_eff, smp.tau_c, smp.tau_v, smp.z_c, smp.phi_nr,
+          smp.f_rattler, smp.t_g, smp.gamma_bulk, smp.profile_r2, smp.kinetic}, ","));
+    }
+    if (s % snap_every == 0) snapshot();
+    const auto now = std::chrono::steady_clock::now();
+    if (std::chrono::duration<double>(now - last_print).count() > 5 || s == steps_total) {
+      const double el = std::chrono::duration<double>(now - shear_wall_start).count();
+      const double rate = double(s) / el;
+      const auto& l = samples.empty() ? Sample{} : samples.back();
+      fmt::print("step {:>9} t {:.4f} s strain {:.3f} h {:.2f} mm mu_eff {:.3f} {:.0f} steps/s ETA {:.0f} s\n",
+                 e.step_count, e.time, u_ref * (e.time - t0) / h_start, l.h * 1e3, l.mu_eff, rate,
+                 double(steps_total - s) / rate);
+      std::fflush(stdout);
+      last_print = now;
+    }
+  }
+  ts.close();
+
+  // Steady state: h and mu_eff stationary (halves agree within 3 standard errors) from `start` on.
+  std::vector<std::vector<double>> cols(18);
+  for (const auto& smp : samples) {
+    const double* v = &smp.t;
+    for (std::size_t c = 0; c < 18; ++c) cols[c].push_back(v[c]);
+  }
+  const long start = stats::steady_start({&cols[2], &cols[8]});
+  const bool steady = start >= 0;
+  const std::size_t from = steady ? std::size_t(start) : samples.size() / 2;
+  // Mean velocity profile over the averaging window.
+  measure.profile_sum.clear(), measure.profile_count.clear();
+  auto est = [&](std::size_t c) { return stats::block_average(cols[c], from); };
+  const auto h = est(2), mu = est(8), phi = est(3);
+  json summary;
+  auto put = [&](const std::string& key, stats::Estimate v, const std::string& unit) {
+    summary[key] = {{"mean", v.mean}, {"stderr", v.stderr_}, {"unit", unit}};
+  };
+  auto scaled = [](stats::Estimate v, double f) { return stats::Estimate{v.mean * f, v.stderr_ * std::abs(f)}; };
+  // Derived numbers use the nominal gamma_dot = u_h / h (the paper's definition).
+  std::vector<double> gamma_series, ic, iv, is;
+  const double eta = model_name == "lubricated" ? prm["viscosity"] : 0.0;
+  for (double hh : cols[2]) {
+    const double g = u_h / hh;
+    gamma_series.push_back(g);
+    ic.push_back(g * d_mean / std::sqrt(sigma / rho));
+    iv.push_back(eta * g / sigma);
+    is.push_back(iv.back() + prm["alpha"] * ic.back() * ic.back());
+  }
+  put("mu_eff", mu, "1");
+  put("phi", phi, "1");
+  put("h", h, "m");
+  put("gamma_dot", stats::block_average(gamma_series, from), "1/s");
+  put("I_c", stats::block_average(ic, from), "1");
+  put("I_v", stats::block_average(iv, from), "1");
+  put("I_s", stats::block_average(is, from), "1");
+  std::vector<double> tau, sig;
+  for (const auto& smp : samples) tau.push_back((smp.tau_top + smp.tau_bottom) / 2), sig.push_back((smp.sigma_top + smp.sigma_bottom) / 2);
+  put("tau", stats::block_average(tau, from), "Pa");
+  put("sigma", stats::block_average(sig, from), "Pa");
+  put("tau_top", est(6), "Pa");
+  put("tau_bottom", est(7), "Pa");
+  put("tau_c", est(9), "Pa");
+  put("tau_v", est(10), "Pa");
+  put("Z_c", est(11), "1");
+  put("phi_NR", est(12), "1");
+  put("F", est(13), "1");
+  put("T_g", est(14), "1 (T_g / (rho_p gamma_dot^2 <d>^2))");
+  put("gamma_dot_bulk", est(15), "1/s");
+  put("profile_r2", est(16), "1");
+  (void)scaled;
+  summary["steady"] = steady;
+  summary["steady_from_strain"] = samples.empty() ? 0.0 : cols[1][from];
+  summary["samples_averaged"] = samples.size() - from;
+  summary["steps"] = e.step_count;
+  summary["dt"] = double(e.dt);
+  summary["wall_time_s"] = std::chrono::duration<double>(std::chrono::steady_clock::now() - wall_start).count();
+  summary["parameters"] = prm.to_json();
+  summary["parameters"]["length_x"] = cell.lx;
+
+  // Profile of the final state (u_x / u_h in bins of (z - z_b)/h) and force network slice.
+  measure(e, 0, true);
+  std::ofstream prof(dir / "profile.csv");
+  prof << "z_over_h,u_x_over_u_h,count\n";
+  for (std::size_t k = 0; k < measure.profile_sum.size(); ++k)
+    prof << fmt::format("{:.4f},{:.6g},{}\n", (k + 0.5) / measure.bins,
+                        measure.profile_count[k] > 0 ? measure.profile_sum[k] / measure.profile_count[k] / std::max(u_h, 1e-300) : 0.0,
+                        measure.profile_count[k]);
+  std::ofstream net(dir / "force_network.csv");
+  net << "x_a,z_a,x_b,z_b,f,strong\n";
+  std::vector<InteractionRecord<T>> slice;
+  double f_sum = 0;
+  std::size_t f_n = 0;
+  const double y_mid = cell.ly / 2;
+  for_each_interaction(e, [&](const auto& r) {
+    if (r.plane || r.channel != 0 || r.overlap <= 0) return;
+    const double f = std::sqrt(double(norm2(r.force)));
+    f_sum += f, ++f_n;
+    const double ya = e.particles.y[r.a];
+    if (std::abs(ya - y_mid) <= 1.5e-3) slice.push_back(r);
+  });
+  const double f_mean = f_n ? f_sum / double(f_n) : 0;
+  for (const auto& r : slice) {
+    const double f = std::sqrt(double(norm2(r.force)));
+    const auto& p = e.particles;
+    const double xb = p.x[r.a] - r.n.x * (p.radius[r.a] + p.radius[r.b] - r.overlap);
+    const double zb = p.z[r.a] - r.n.z * (p.radius[r.a] + p.radius[r.b] - r.overlap);
+    net << fmt::format("{:.6g},{:.6g},{:.6g},{:.6g},{:.6g},{}\n", double(p.x[r.a]), double(p.z[r.a]), xb, zb, f, f >= f_mean ? 1 : 0);
+  }
+  summary["force_network"] = {{"mean_contact_force_N", f_mean}, {"slice_y_m", {y_mid - 1.5e-3, y_mid + 1.5e-3}}};
+  std::ofstream(dir / "summary.json") << summary.dump(2) << "\n";
+  fmt::print("shear_cell: steady = {}, mu_eff = {:.4f} +- {:.4f}, phi = {:.4f} +- {:.4f}, I_c = {:.4g}; {} steps "
+             "in {:.1f} s; results in {}\n", steady, mu.mean, mu.stderr_, phi.mean, phi.stderr_,
+             summary["I_c"]["mean"].get<double>(), e.step_count, summary["wall_time_s"].get<double>(), dir.string());
+  if (prm.text.at("plots") == "true") {
+    const std::string cmd = fmt::format("/usr/bin/python3 '{}/tools/plot_shear.py' '{}'", DEM_SOURCE_DIR, dir.string());
+    if (std::system(cmd.c_str()) != 0) fmt::print(stderr, "shear_cell: warning: plotting failed ({})\n", cmd);
+  }
+  return 0;
+}
+
+template <class T>
+int dispatch(const Params& prm, const fs::path& dir) {
+  const Material mat{"grain", prm["youngs_modulus"], prm["poisson_ratio"], prm["density"], prm["restitution"], prm["friction"]};
+  HertzMindlin<T> contact({mat}, {});
+  const double d_mean = (prm["diameter_min"] + prm["diameter_max"]) / 2;
+  if (prm.text.at("model") == "dry") return run<T>(prm, Dry<T>(contact), dir, "dry");
+  PitoisLubrication<T> lub;
+  lub.viscosity = T(prm["viscosity"]);
+  lub.gap_min = T(prm["gap_min"] > 0 ? prm["gap_min"] : d_mean / 10);
+  lub.gap_max = T(prm["gap_max"] > 0 ? prm["gap_max"] : d_mean);
+  lub.coating_volume = T(prm["coating_volume"]);
+  lub.tangential = prm.text.at("lubrication_tangential") == "true" ? T(1) : T(0);
+  lub.validate();
+  return run<T>(prm, Lubricated<T>(contact, lub), dir, "lubricated");
+}
+
+} // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{"shear_cell: plane shear of a granular layer between rough walls under constant normal stress"};
+  std::string case_file, out;
+  std::vector<std::string> sets;
+  bool list_keys = false;
+  app.add_option("case", case_file, "case file (TOML, flat key = value); defaults when omitted");
+  app.add_option("--out", out, "output directory");
+  app.add_option("--set", sets, "override one key: --set key=value (repeatable)");
+  app.add_flag("--keys", list_keys, "list every key with unit, default and allowed range");
+  CLI11_PARSE(app, argc, argv);
+  if (list_keys) {
+    for (const auto& k : numeric_keys)
+      fmt::print("{:<22} {:<8} default {:<10g} {}\n", k.name, k.unit, k.fallback, k.doc);
+    for (const auto& [k, v] : text_keys) fmt::print("{:<22} {:<8} default {:<10} one of {}\n", k, "", text_defaults.at(k), fmt::join(v, ", "));
+    return 0;
+  }
+  try {
+    if (out.empty()) throw InputError("--out DIR is required");
+    const auto prm = read_params(case_file, sets);
+    if (prm.text.at("precision") == "float") return dispatch<float>(prm, out);
+    return dispatch<double>(prm, out);
+  } catch (const InputError& e) {
+    fmt::print(stderr, "shear_cell: error: {}\n", e.what());
+    return 2;
+  } catch (const std::exception& e) {
+    fmt::print(stderr, "shear_cell: stopped: {}\n", e.what());
+    return 3;
+  }
+}
