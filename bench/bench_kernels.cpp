@@ -4,6 +4,7 @@
 //   planes/dry/<real>/<path>      evaluate_planes on the particle-wall list
 //   rebuild/<model>/<real>        NeighborList::rebuild (wrap, cell sort, permute, both lists,
 //                                 history carry-over, j-incidence)
+//   carry_history/<model>/<real>  Interactions::carry_history_from alone (a part of rebuild)
 //   cellsort/<model>/<real>       CellList::sort alone;  permute/<real>: Particles::permute alone
 // The argument is the OpenMP thread count (1 unless stated). Every pair kernel run restores the
 // tangential history before each call (outside the timing), so each call sees the same state.
@@ -130,6 +131,26 @@ void BM_CellSort(benchmark::State& state) {
   set_rate_counters(state, double(p.size()), "particles/s", "ns/particle");
 }
 
+// The history carry-over of a rebuild alone (sort of the live old entries by key, one binary
+// search per new entry), old and new list being the relaxed scene's list.
+template <class T, class M>
+void BM_CarryHistory(benchmark::State& state) {
+  const auto& e = bench::relaxed<T, M>(n_particles);
+  omp_set_num_threads(int(state.range(0)));
+  const Interactions<T>& old = e.neighbors.pairs;
+  Interactions<T> fresh = old;
+  for (auto _ : state) {
+    fresh.carry_history_from(old);
+    benchmark::DoNotOptimize(fresh.hx.data());
+    benchmark::ClobberMemory();
+  }
+  std::size_t live = 0;
+  for (std::size_t q = 0; q < old.size(); ++q) live += old.hx[q] != 0 || old.hy[q] != 0 || old.hz[q] != 0;
+  state.counters["pairs"] = double(old.size());
+  state.counters["live"] = double(live);
+  set_rate_counters(state, double(old.size()), "pairs/s", "ns/pair");
+}
+
 template <class T>
 void BM_Permute(benchmark::State& state) {
   const auto& e = bench::relaxed<T, Dry<T>>(n_particles);
@@ -163,6 +184,8 @@ void register_real() {
   reg("planes/dry/" + r + "/simd", BM_Planes<T, Path::simd>)->Arg(1);
   reg("rebuild/dry/" + r, BM_Rebuild<T, Dry<T>>)->Arg(1)->Arg(2);
   reg("rebuild/lubricated/" + r, BM_Rebuild<T, Lubricated<T>>)->Arg(1)->Arg(2);
+  reg("carry_history/dry/" + r, BM_CarryHistory<T, Dry<T>>)->Arg(1);
+  reg("carry_history/lubricated/" + r, BM_CarryHistory<T, Lubricated<T>>)->Arg(1);
   reg("cellsort/dry/" + r, BM_CellSort<T, Dry<T>>)->Arg(1);
   reg("cellsort/lubricated/" + r, BM_CellSort<T, Lubricated<T>>)->Arg(1);
   reg("permute/" + r, BM_Permute<T>)->Arg(1);

@@ -1,17 +1,19 @@
 #pragma once
 // The scene shared by the benchmarks: a dense random polydisperse packing of glass-like spheres
-// (diameters uniform in [1, 1.5] mm, density 2650 kg/m^3, solid fraction 0.55) in a box periodic
-// in x and y with plane walls at z = 0 and z = H. Placement: uniformly random (overlaps allowed),
-// then a geometric overlap removal (every overlapping pair is pushed apart by half its overlap per
-// sweep, walls hold z in [r, H - r]) until the largest overlap is below 0.1 % of the contact
-// distance. Then random velocities (0.05 m/s per component) and spins, gravity, and a few hundred
-// real steps of the engine, so the lists, contacts and tangential histories are those of a dense
-// agitated state rather than of a lattice or of a random overlap-ridden placement.
+// (diameters uniform in [1, 1.5] mm, density 2650 kg/m^3, solid fraction 0.55) in a cubic box
+// periodic in x and y with plane walls at z = 0 and z = H. Placement: uniformly random (overlaps
+// allowed), then a geometric overlap removal (each sweep pushes every overlapping pair apart by
+// 1.8 x half its overlap; walls hold z in [r, H - r]) until the largest overlap is below 0.1 % of
+// the contact distance. Then random velocities (0.05 m/s per component) and spins, gravity, and a
+// few hundred real steps of the engine (Hertz-Mindlin, E = 1e7 Pa, dt = 3.6e-6 s), so the lists,
+// contacts and tangential histories are those of a dense agitated state rather than of a lattice
+// or of an overlap-ridden random placement.
 #include "core/engine.hpp"
 #include "models/compose.hpp"
 #include <algorithm>
 #include <cmath>
 #include <map>
+#include <utility>
 #include <memory>
 #include <numbers>
 #include <omp.h>
@@ -48,9 +50,9 @@ struct Packing {
 };
 
 // See the file comment. Deterministic for a seed (and for any thread count: each particle sums
-// its own pushes).
+// its own pushes). `push` > 1 over-relaxes the pushes (1.8: ~50 sweeps instead of ~400 at 1).
 inline Packing random_packing(std::size_t n, unsigned seed, double phi = solid_fraction,
-                              double tol = 1e-3, int max_sweeps = 5000) {
+                              double tol = 1e-3, double push = 1.8, int max_sweeps = 2000) {
   Packing pk;
   std::mt19937_64 rng(seed);
   std::uniform_real_distribution<double> dd(d_min, d_max), u(0, 1);
@@ -64,11 +66,13 @@ inline Packing random_packing(std::size_t n, unsigned seed, double phi = solid_f
     pk.x[k] = u(rng) * L, pk.y[k] = u(rng) * L;
     pk.z[k] = pk.r[k] + u(rng) * (H - 2 * pk.r[k]);
   }
+  // Cells at least d_max wide: every overlapping pair is in adjacent cells; with >= 3 cells per
+  // periodic axis the image of the neighbour cell is unique and its shift is known.
   const int nc = static_cast<int>(std::floor(L / d_max)), nz = std::max(1, static_cast<int>(std::floor(H / d_max)));
   if (nc < 3) throw std::invalid_argument("random_packing: box too small for the grid (n >= ~200)");
   const double inv_c = nc / L, inv_z = nz / H;
   std::vector<int> cell(n), start(std::size_t(nc * nc * nz) + 1), order(n);
-  std::vector<double> px(n), py(n), pz(n);
+  std::vector<double> sx(n), sy(n), sz(n), cx_(n), cy_(n), cz_(n), cr(n), px(n), py(n), pz(n);
   auto wrap = [L](double c) { c -= L * std::floor(c / L); return c >= L ? c - L : c; };
   for (int sweep = 0; sweep < max_sweeps; ++sweep) {
     std::fill(start.begin(), start.end(), 0);
@@ -83,40 +87,49 @@ inline Packing random_packing(std::size_t n, unsigned seed, double phi = solid_f
       std::vector<int> fill(start.begin(), start.end() - 1);
       for (std::size_t k = 0; k < n; ++k) order[std::size_t(fill[std::size_t(cell[k])]++)] = int(k);
     }
+    // Cell-ordered copies, so the inner loop streams.
+    for (std::size_t s = 0; s < n; ++s) {
+      const auto k = std::size_t(order[s]);
+      cx_[s] = pk.x[k], cy_[s] = pk.y[k], cz_[s] = pk.z[k], cr[s] = pk.r[k];
+    }
     double worst = 0;
 #pragma omp parallel for schedule(static) reduction(max : worst)
     for (std::size_t i = 0; i < n; ++i) {
-      const int c = cell[i], cx = c % nc, cy = (c / nc) % nc, cz = c / (nc * nc);
-      double sx = 0, sy = 0, sz = 0;
+      const int c = cell[std::size_t(order[i])], cx = c % nc, cy = (c / nc) % nc, cz = c / (nc * nc);
+      double ax = 0, ay = 0, az = 0;
       for (int dz = -1; dz <= 1; ++dz) {
         const int kz = cz + dz;
         if (kz < 0 || kz >= nz) continue;
-        for (int dy = -1; dy <= 1; ++dy)
+        for (int dy = -1; dy <= 1; ++dy) {
+          const int ky = cy + dy;
+          const double shift_y = ky < 0 ? -L : ky >= nc ? L : 0;
           for (int dx = -1; dx <= 1; ++dx) {
-            const int c2 = (cx + dx + nc) % nc + nc * ((cy + dy + nc) % nc + nc * kz);
-            for (int s = start[std::size_t(c2)]; s < start[std::size_t(c2) + 1]; ++s) {
-              const auto j = std::size_t(order[std::size_t(s)]);
-              if (j == i) continue;
-              double rx = pk.x[i] - pk.x[j], ry = pk.y[i] - pk.y[j];
-              const double rz = pk.z[i] - pk.z[j];
-              rx -= L * std::nearbyint(rx / L), ry -= L * std::nearbyint(ry / L);
-              const double contact = pk.r[i] + pk.r[j], d2 = rx * rx + ry * ry + rz * rz;
-              if (d2 >= contact * contact) continue;
+            const int kx = cx + dx;
+            const double shift_x = kx < 0 ? -L : kx >= nc ? L : 0;
+            const int c2 = (kx + nc) % nc + nc * ((ky + nc) % nc + nc * kz);
+            for (int j = start[std::size_t(c2)]; j < start[std::size_t(c2) + 1]; ++j) {
+              const double rx = cx_[i] - (cx_[std::size_t(j)] + shift_x);
+              const double ry = cy_[i] - (cy_[std::size_t(j)] + shift_y);
+              const double rz = cz_[i] - cz_[std::size_t(j)];
+              const double contact = cr[i] + cr[std::size_t(j)], d2 = rx * rx + ry * ry + rz * rz;
+              if (d2 >= contact * contact || std::size_t(j) == i) continue;
               const double d = std::sqrt(d2), ov = contact - d;
               worst = std::max(worst, ov / contact);
-              const double s_ = d > 0 ? 0.5 * ov / d : 0.0;
-              sx += s_ * rx, sy += s_ * ry, sz += s_ * rz;
+              const double s = d > 0 ? 0.5 * push * ov / d : 0.0;
+              ax += s * rx, ay += s * ry, az += s * rz;
             }
           }
+        }
       }
-      px[i] = sx, py[i] = sy, pz[i] = sz;
+      px[i] = ax, py[i] = ay, pz[i] = az;
     }
     pk.max_overlap = worst;
     pk.sweeps = sweep;
     if (worst < tol) break;
-    for (std::size_t k = 0; k < n; ++k) {
-      pk.x[k] = wrap(pk.x[k] + px[k]), pk.y[k] = wrap(pk.y[k] + py[k]);
-      pk.z[k] = std::clamp(pk.z[k] + pz[k], pk.r[k], H - pk.r[k]);
+    for (std::size_t s = 0; s < n; ++s) {
+      const auto k = std::size_t(order[s]);
+      pk.x[k] = wrap(pk.x[k] + px[s]), pk.y[k] = wrap(pk.y[k] + py[s]);
+      pk.z[k] = std::clamp(pk.z[k] + pz[s], pk.r[k], H - pk.r[k]);
     }
   }
   if (pk.max_overlap >= tol)
@@ -124,10 +137,18 @@ inline Packing random_packing(std::size_t n, unsigned seed, double phi = solid_f
   return pk;
 }
 
+// One packing per n, shared by every (real, model) scene.
+inline const Packing& packing(std::size_t n, unsigned seed) {
+  static std::map<std::pair<std::size_t, unsigned>, Packing> cache;
+  auto it = cache.find({n, seed});
+  if (it == cache.end()) it = cache.emplace(std::pair{n, seed}, random_packing(n, seed)).first;
+  return it->second;
+}
+
 // An engine on the packing above, set up and stepped `relax_steps` times.
 template <std::floating_point T, class M>
 std::unique_ptr<Engine<T, M>> build_engine(std::size_t n, int relax_steps, unsigned seed = 7) {
-  const Packing pk = random_packing(n, seed);
+  const Packing& pk = packing(n, seed);
   auto e = std::make_unique<Engine<T, M>>(make_model<T>(std::type_identity<M>{}));
   e->box.lower = {T(0), T(0), T(0)};
   e->box.upper = {T(pk.L), T(pk.L), T(pk.H)};

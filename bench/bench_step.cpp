@@ -30,6 +30,10 @@ void BM_Step(benchmark::State& state) {
       steps * double(n) * 1e-9, benchmark::Counter::kIsRate | benchmark::Counter::kInvert);
   state.counters["rebuilds/step"] = double(e.neighbors.rebuild_count() - rebuilds0) / steps;
   state.counters["pairs/particle"] = double(e.neighbors.pairs.size()) / double(n);
+  // Rebuilds the relaxation of the scene needed (beyond setup's), over its relax steps: the
+  // rebuild rate of this scene when the timed window is too short to contain one.
+  state.counters["relax_rebuilds"] = double(base.neighbors.rebuild_count() - 1);
+  state.counters["relax_steps"] = double(base.step_count);
 }
 
 template <class Fn>

@@ -1,6 +1,6 @@
 #pragma once
 // Walks the interactions of an engine's last force evaluation, one record per channel that carries
-// a force: who (stable ids; planes as -(k+1)), the overlap, the unit normal and the force on side a.
+// a force or overlaps: who (stable ids; planes as -(k+1)), the overlap, the unit normal and the force on side a.
 // Output, stress measurement and force networks read the engine through this one place.
 #include "core/pair_stage.hpp"
 #include <cmath>
@@ -25,6 +25,7 @@ void for_each_interaction(const Engine& e, F&& visit) {
   using T = typename Engine::real;
   const auto& p = e.particles;
   auto emit = [&](const auto& list, const auto& forces, bool plane) {
+    if (forces.fx[0].size() != list.size()) return; // no force evaluation since the last rebuild
     for (std::size_t q = 0; q < list.size(); ++q) {
       const auto a = std::size_t(list.a[q]), b = std::size_t(list.b[q]);
       Vec3<T> n;
@@ -43,7 +44,9 @@ void for_each_interaction(const Engine& e, F&& visit) {
       }
       for (int c = 0; c < Engine::channels; ++c) {
         const Vec3<T> f{forces.fx[c][q], forces.fy[c][q], forces.fz[c][q]};
-        if (f.x == 0 && f.y == 0 && f.z == 0) continue;
+        // Overlapping pairs are reported even when the clipped force is zero (a contact unloading
+        // faster than it relaxes): a contact is geometric.
+        if (f.x == 0 && f.y == 0 && f.z == 0 && !(overlap > 0)) continue;
         visit(InteractionRecord<T>{p.id[a], plane ? -std::int64_t(b) - 1 : p.id[b], a, b, plane, c,
                                    overlap, n, f});
       }

@@ -33,8 +33,10 @@ public:
 
   explicit Engine(Model m) : model(std::move(m)) {}
 
-  // Validates the state, builds the lists and computes the forces of the first half-kick.
-  void setup() {
+  // Validates the state, builds the lists and computes the forces of the first half-kick. A
+  // restored engine (`restored`: particles, forces, bodies and lists read from a checkpoint) keeps
+  // its lists and forces, so it continues exactly as the run that wrote the checkpoint.
+  void setup(bool restored = false) {
     validate_state(particles, box);
     for (std::size_t k = 0; k < particles.size(); ++k)
       if (particles.body[k] != free_body &&
@@ -49,6 +51,7 @@ public:
     }
     neighbors.configure(model.max_gap(), skin, model.material_count());
     plane_arrays_ = PlaneArrays<T>(planes);
+    if (restored) return;
     sync_body_particles();
     neighbors.rebuild(particles, box, planes);
     compute_forces();

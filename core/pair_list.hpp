@@ -30,6 +30,11 @@ struct Interactions {
   std::vector<index> a_begin;   // entries of particle p as a: [a_begin[p], a_begin[p+1])
 
   std::size_t size() const { return a.size(); }
+  // Every array, for checkpoints: a restored list is the list, not a rebuild of it.
+  template <class F>
+  void for_each_array(F&& f) {
+    f(a), f(b), f(type), f(key), f(a_is_low), f(hx), f(hy), f(hz), f(a_begin);
+  }
   void clear() {
     for (auto* v : {&a, &b, &type}) v->clear();
     key.clear();
@@ -78,6 +83,11 @@ public:
   // range: the largest surface gap at which any model acts (0 for contact-only models).
   void configure(T range, T skin, int n_materials) {
     gap_range_ = range, skin_ = skin, n_materials_ = n_materials;
+  }
+  template <class F>
+  void for_each_array(F&& f) {
+    pairs.for_each_array(f), planes.for_each_array(f);
+    f(b_begin), f(b_pairs), f(x0_), f(y0_), f(z0_);
   }
   T skin() const { return skin_; }
   T gap_range() const { return gap_range_; }

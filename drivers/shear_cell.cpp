@@ -6,10 +6,13 @@
 #include "case_input.hpp"
 #include "core/contacts.hpp"
 #include "core/engine.hpp"
+#include "core/io/checkpoint.hpp"
 #include "core/io/vtu.hpp"
 #include "core/statistics.hpp"
 #include <CLI/CLI.hpp>
 #include <chrono>
+#include <csignal>
+#include <optional>
 #include <filesystem>
 #include <fstream>
 #include <map>
@@ -59,6 +62,7 @@ const std::vector<Key> numeric_keys = {
     {"alpha", "", 0.03, 0, inf, false, "alpha in I_s = I_v + alpha I_c^2"},
     {"sample_strain", "", 0.02, 0, inf, true, "strain between measurement samples"},
     {"snapshot_strain", "", 1.0, 0, inf, true, "strain between VTU snapshots"},
+    {"checkpoint_strain", "", 0.5, 0, inf, true, "strain between checkpoints (DIR/checkpoint.bin)"},
     {"skin", "m", 0, 0, inf, false, "pair-list skin; 0 = 0.2 <d>"},
 };
 const std::map<std::string, std::vector<std::string>> text_keys = {
@@ -283,21 +287,78 @@ struct Measure {
   }
 };
 
-// ---- the run --------------------------------------------------------------------------------
-template <class T, class Model>
-int run(const Params& prm, Model model, const fs::path& dir, const std::string& model_name) {
-  const auto wall_start = std::chrono::steady_clock::now();
-  Engine<T, Model> e(std::move(model));
-  std::mt19937_64 rng{static_cast<std::uint64_t>(prm["seed"])};
-  const auto n_free = std::size_t(prm["particles"]);
-  const double dmin = prm["diameter_min"], dmax = prm["diameter_max"], rho = prm["density"];
-  const double d_mean = (dmin + dmax) / 2;
-  const double mean_d3 = dmax > dmin ? (std::pow(dmax, 4) - std::pow(dmin, 4)) / (4 * (dmax - dmin)) : dmin * dmin * dmin;
-  const double v_solid = double(n_free) * M_PI / 6 * mean_d3;
-  Cell cell{prm["length_x"], prm["length_y"], d_mean, 0, n_free};
-  if (cell.lx == 0) cell.lx = v_solid / (prm["fill_fraction"] * cell.ly * prm["height"]);
-  cell.area = cell.lx * cell.ly;
+// ---- the run: everything a checkpoint must capture to continue bit-identically --------------
+struct RunState {
+  std::string phase = "compression"; // then "shear"
+  long calm = 0;                     // compression: consecutive settled checks
+  double t_compress_max = 0, t0 = 0, h_start = 0;
+  std::int64_t shear_step = 0;
+  std::vector<Sample> samples;
+  std::vector<std::pair<double, std::string>> snapshots;
+};
 
+volatile std::sig_atomic_t stop_signal = 0;
+extern "C" void on_stop_signal(int sig) { stop_signal = sig; }
+
+Cell cell_of(const Params& prm) {
+  const auto n_free = std::size_t(prm["particles"]);
+  const double dmin = prm["diameter_min"], dmax = prm["diameter_max"];
+  const double mean_d3 = dmax > dmin ? (std::pow(dmax, 4) - std::pow(dmin, 4)) / (4 * (dmax - dmin)) : dmin * dmin * dmin;
+  Cell cell{prm["length_x"], prm["length_y"], (dmin + dmax) / 2, 0, n_free};
+  if (cell.lx == 0) cell.lx = double(n_free) * M_PI / 6 * mean_d3 / (prm["fill_fraction"] * cell.ly * prm["height"]);
+  cell.area = cell.lx * cell.ly;
+  return cell;
+}
+
+template <class E>
+void write_checkpoint(const fs::path& dir, const Params& prm, E& e, const RunState& st) {
+  io::CheckpointWriter w;
+  io::save_engine(w, e);
+  std::vector<double> flat;
+  for (const auto& smp : st.samples) flat.insert(flat.end(), &smp.t, &smp.t + sizeof(Sample) / sizeof(double));
+  w.array(flat);
+  json h;
+  h["parameters"] = prm.to_json();
+  h["box"] = {{"lower", e.box.lower}, {"upper", e.box.upper}, {"periodic", e.box.periodic}};
+  h["state"] = {{"phase", st.phase}, {"calm", st.calm}, {"t_compress_max", st.t_compress_max}, {"t0", st.t0},
+                {"h_start", st.h_start}, {"shear_step", st.shear_step}, {"snapshots", st.snapshots}};
+  w.save(dir / "checkpoint.bin", h);
+}
+
+template <class E>
+void read_checkpoint(io::CheckpointReader& r, E& e, RunState& st) {
+  io::load_engine(r, e);
+  std::vector<double> flat;
+  r.array(flat);
+  constexpr std::size_t width = sizeof(Sample) / sizeof(double);
+  for (std::size_t k = 0; k + width <= flat.size(); k += width) {
+    Sample smp;
+    std::copy(flat.begin() + long(k), flat.begin() + long(k + width), &smp.t);
+    st.samples.push_back(smp);
+  }
+  const auto& h = r.header();
+  for (int a = 0; a < 3; ++a) {
+    e.box.lower[a] = h["box"]["lower"][a].get<typename E::real>();
+    e.box.upper[a] = h["box"]["upper"][a].get<typename E::real>();
+    e.box.periodic[a] = h["box"]["periodic"][a].get<bool>();
+  }
+  const auto& s = h["state"];
+  st.phase = s["phase"], st.calm = s["calm"], st.t_compress_max = s["t_compress_max"], st.t0 = s["t0"];
+  st.h_start = s["h_start"], st.shear_step = s["shear_step"];
+  st.snapshots = s["snapshots"].get<std::vector<std::pair<double, std::string>>>();
+}
+
+void write_sample(std::ostream& ts, const Sample& smp) {
+  const double* v = &smp.t;
+  ts << fmt::format("{}\n", fmt::join(v, v + sizeof(Sample) / sizeof(double), ","));
+}
+
+template <class T, class Model>
+void build_scene(const Params& prm, Engine<T, Model>& e, const Cell& cell, RunState& st) {
+  std::mt19937_64 rng{static_cast<std::uint64_t>(prm["seed"])};
+  const std::size_t n_free = cell.n_free;
+  const double dmin = prm["diameter_min"], dmax = prm["diameter_max"], rho = prm["density"];
+  const double d_mean = cell.d_mean;
   // Free particles on a stretched FCC lattice with nearest-neighbour distance >= d_max (no overlap),
   // in a column starting one wall band above the bottom wall; the loaded wall then compresses it.
   const double a_fcc = dmax * std::sqrt(2.0) * 1.001;
@@ -306,7 +367,7 @@ int run(const Params& prm, Model model, const fs::path& dir, const std::string& 
     throw InputError(fmt::format("length_x = {:.4g} m or length_y = {:.4g} m is below one lattice cell "
                                  "{:.4g} m; allowed: both >= {:.4g} m", cell.lx, cell.ly, a_fcc, a_fcc));
   const double ax = cell.lx / nx, ay = cell.ly / ny;
-  const std::size_t per_layer = std::size_t(nx) * std::size_t(ny) * 2;
+  const std::size_t per_layer = std::size_t(nx) * std::size_t(ny) * 2; // sites per lattice layer
   const double az = a_fcc / 2;
   const double band = prm["wall_layer_thickness"] * dmax;
   const double z_floor = band + dmax; // bottom wall's inner face
@@ -320,7 +381,13 @@ int run(const Params& prm, Model model, const fs::path& dir, const std::string& 
           sites.push_back({(i + off) * ax, (j + 0.5 * s) * ay + (layer % 2) * 0.25 * ay,
                            z_floor + dmax / 2 + double(layer) * az});
         }
-  (void)per_layer;
+  // The bulk (3 <d> from each wall) must hold particles even after compression to phi ~ 0.6.
+  const double column = sites.back()[2] - sites.front()[2];
+  const std::size_t n_needed = std::size_t(std::ceil(12 * d_mean / az)) * per_layer / 2;
+  if (column < 12 * d_mean)
+    throw InputError(fmt::format("particles = {} is too few for L_x = {:.4g} m, L_y = {:.4g} m (a column {:.3g} mm "
+                                 "tall); allowed: particles >= {} for this cell", n_free, cell.lx, cell.ly,
+                                 column * 1e3, n_needed));
   const double z_top_inner = sites.back()[2] + dmax;
   e.box.lower = {T(0), T(0), T(0)};
   e.box.upper = {T(cell.lx), T(cell.ly), T(z_top_inner + band + 2 * dmax)};
@@ -356,48 +423,47 @@ int run(const Params& prm, Model model, const fs::path& dir, const std::string& 
     throw InputError(fmt::format("dt = {:.3g} s exceeds 0.2 of the Hertz contact time {:.3g} s; allowed: "
                                  "dt <= {:.3g} s", double(e.dt), t_contact, 0.2 * t_contact));
   e.skin = T(prm["skin"] > 0 ? prm["skin"] : 0.2 * d_mean);
-  if (prm["wall_speed"] < 0) reject("wall_speed", prm["wall_speed"], ">= 0 m/s");
-  e.setup();
   const double reach = NeighborList<T>::cell_range(T(dmax / 2), e.model.max_gap(), e.skin);
   if (cell.lx < 2 * reach || cell.ly < 2 * reach)
     throw InputError(fmt::format("length_x = {:.4g} m, length_y = {:.4g} m: the periodic lengths must "
-                                 "exceed twice the pair-list range {:.4g} m", cell.lx, cell.ly, reach));
-  fmt::print("shear_cell: model {} ({}), N = {} free + {} wall particles, L_x = {:.4g} mm, L_y = {:.4g} mm\n",
-             model_name, prm.text.at("precision"), n_free, e.particles.size() - n_free, cell.lx * 1e3, cell.ly * 1e3);
+                                 "exceed twice the pair-list range {:.4g} m; allowed: both >= {:.4g} m",
+                                 cell.lx, cell.ly, reach, 2 * reach));
+  e.setup();
+  st.t_compress_max = 20 * (z_top_inner - z_floor) / prm["compression_speed"];
   fmt::print("shear_cell: dt = {:.3g} s = {:.3g} of the Hertz contact time {:.3g} s at {:.3g} m/s\n",
              double(e.dt), double(e.dt) / t_contact, t_contact, v_impact);
+}
 
+template <class T, class Model>
+int run(const Params& prm, Model model, const fs::path& dir, const std::string& model_name,
+        io::CheckpointReader* restart) {
+  const auto wall_start = std::chrono::steady_clock::now();
+  Engine<T, Model> e(std::move(model));
+  const Cell cell = cell_of(prm);
+  const std::size_t n_free = cell.n_free;
+  const double sigma = prm["normal_stress"], rho = prm["density"], d_mean = cell.d_mean;
+  RunState st;
+  if (restart) {
+    read_checkpoint(*restart, e, st);
+    e.setup(true);
+    fmt::print("shear_cell: restarted from {} at step {} ({} phase)\n", (dir / "checkpoint.bin").string(),
+               e.step_count, st.phase);
+  } else {
+    build_scene(prm, e, cell, st);
+  }
+  fmt::print("shear_cell: model {} ({}), N = {} free + {} wall particles, L_x = {:.4g} mm, L_y = {:.4g} mm\n",
+             model_name, prm.text.at("precision"), n_free, e.particles.size() - n_free, cell.lx * 1e3, cell.ly * 1e3);
   fs::create_directories(dir / "snapshots");
   Measure<Engine<T, Model>> measure{prm, cell, {}, {}, {}, 20};
-
-  // Compression: until the loaded wall has nearly stopped and carries sigma within 5%.
-  const double t_compress_max = 20 * (z_top_inner - z_floor) / prm["compression_speed"];
-  long calm = 0;
-  while (e.time < t_compress_max) {
-    e.run(200);
-    const double sb = -double(e.bodies[0].force[2]) / cell.area;
-    const bool settled = std::abs(double(e.bodies[0].velocity[2])) < 0.05 * prm["compression_speed"] &&
-                         std::abs(sb - sigma) < 0.1 * sigma;
-    calm = settled ? calm + 1 : 0;
-    if (calm >= 5) break;
-  }
-  fmt::print("shear_cell: compressed to sigma = {:g} Pa in {:.4g} s ({} steps)\n", sigma, e.time, e.step_count);
-
-  // Shear.
-  e.bodies[1].velocity[0] = T(prm["wall_speed"]);
-  const double t0 = e.time;
-  const auto h0 = measure.wall_planes(e);
-  const double h_start = h0.second - h0.first;
-  const double u_h = prm["wall_speed"];
-  // With u_h = 0 the cell is held for the time a wall at compression_speed takes for the strain.
-  const double u_ref = u_h > 0 ? u_h : prm["compression_speed"];
-  const double shear_time = prm["shear_strain"] * h_start / u_ref;
-  const double sample_dt = prm["sample_strain"] * h_start / u_ref;
-  const auto steps_total = std::int64_t(std::ceil(shear_time / double(e.dt)));
-  const auto sample_every = std::max<std::int64_t>(1, std::int64_t(sample_dt / double(e.dt)));
-  const auto snap_every = std::max<std::int64_t>(1, std::int64_t(prm["snapshot_strain"] * h_start / u_ref / double(e.dt)));
-  std::vector<Sample> samples;
-  std::vector<std::pair<double, std::string>> snapshots;
+  std::signal(SIGINT, on_stop_signal);
+  std::signal(SIGTERM, on_stop_signal);
+  auto stop_requested = [&] {
+    if (!stop_signal) return false;
+    write_checkpoint(dir, prm, e, st);
+    fmt::print(stderr, "shear_cell: signal {} at step {}: checkpoint written; continue with "
+                       "shear_cell --restart {}\n", int(stop_signal), e.step_count, dir.string());
+    return true;
+  };
   auto snapshot = [&] {
     const auto& p = e.particles;
     std::vector<double> xyz, radius, vel, nc, body;
@@ -407,33 +473,71 @@ int run(const Params& prm, Model model, const fs::path& dir, const std::string& 
       vel.insert(vel.end(), {double(p.vx[k]), double(p.vy[k]), double(p.vz[k])});
       radius.push_back(p.radius[k]), nc.push_back(measure.contacts[k]), body.push_back(p.body[k]);
     }
-    const std::string name = fmt::format("snapshots/state_{:06d}.vtu", snapshots.size());
+    const std::string name = fmt::format("snapshots/state_{:06d}.vtu", st.snapshots.size());
     io::write_vtu(dir / name, xyz, {{"radius", 1, radius}, {"velocity", 3, vel}, {"contacts", 1, nc}, {"body", 1, body}});
-    snapshots.emplace_back(e.time, name);
-    io::write_pvd(dir / "snapshots.pvd", snapshots);
+    st.snapshots.emplace_back(e.time, name);
+    io::write_pvd(dir / "snapshots.pvd", st.snapshots);
   };
-  snapshot();
-  std::ofstream ts(dir / "timeseries.csv");
-  ts << sample_header << "\n";
+
+  // Compression: until the loaded wall has nearly stopped and carries sigma within 10%.
+  const double u_h = prm["wall_speed"];
+  if (st.phase == "compression") {
+    while (e.time < st.t_compress_max) {
+      e.run(200);
+      const double sb = -double(e.bodies[0].force[2]) / cell.area;
+      const bool settled = std::abs(double(e.bodies[0].velocity[2])) < 0.05 * prm["compression_speed"] &&
+                           std::abs(sb - sigma) < 0.1 * sigma;
+      st.calm = settled ? st.calm + 1 : 0;
+      if (st.calm >= 5) break;
+      if (stop_requested()) return 128 + int(stop_signal);
+    }
+    fmt::print("shear_cell: compressed to sigma = {:g} Pa in {:.4g} s ({} steps)\n", sigma, e.time, e.step_count);
+    e.bodies[1].velocity[0] = T(u_h);
+    st.phase = "shear";
+    st.t0 = e.time;
+    const auto h0 = measure.wall_planes(e);
+    st.h_start = h0.second - h0.first;
+    snapshot();
+    std::ofstream(dir / "timeseries.csv") << sample_header << "\n";
+    write_checkpoint(dir, prm, e, st);
+  } else {
+    std::ofstream ts(dir / "timeseries.csv"); // what was measured up to the checkpoint
+    ts << sample_header << "\n";
+    for (const auto& smp : st.samples) write_sample(ts, smp);
+  }
+
+  // Shear (with u_h = 0 the cell is held for the time a wall at compression_speed takes).
+  const double t0 = st.t0, h_start = st.h_start;
+  const double u_ref = u_h > 0 ? u_h : prm["compression_speed"];
+  const auto steps_for = [&](double strain) {
+    return std::max<std::int64_t>(1, std::int64_t(strain * h_start / u_ref / double(e.dt)));
+  };
+  const auto steps_total = std::int64_t(std::ceil(prm["shear_strain"] * h_start / u_ref / double(e.dt)));
+  const auto sample_every = steps_for(prm["sample_strain"]), snap_every = steps_for(prm["snapshot_strain"]);
+  const auto checkpoint_every = steps_for(prm["checkpoint_strain"]);
+  auto& samples = st.samples;
+  std::ofstream ts(dir / "timeseries.csv", std::ios::app);
   auto last_print = std::chrono::steady_clock::now();
   const auto shear_wall_start = last_print;
-  for (std::int64_t s = 1; s <= steps_total; ++s) {
+  const std::int64_t first_step = st.shear_step + 1;
+  for (std::int64_t s = first_step; s <= steps_total; ++s) {
     e.step();
+    st.shear_step = s;
     if (s % sample_every == 0) {
       const auto smp = measure(e, u_ref * (e.time - t0) / h_start, false);
       if (!std::isfinite(smp.h) || !std::isfinite(smp.kinetic) || !std::isfinite(smp.mu_eff))
         throw std::runtime_error(fmt::format("step {}: non-finite state (h = {}, kinetic energy = {}); "
                                              "try a smaller dt than {:.3g} s", e.step_count, smp.h, smp.kinetic, double(e.dt)));
       samples.push_back(smp);
-      ts << fmt::format("{}\n", fmt::join(std::vector<double>{smp.t, smp.strain, smp.h, smp.phi, smp.sigma_top,
-          smp.sigma_bottom, smp.tau_top, smp.tau_bottom, smp.mu_eff, smp.tau_c, smp.tau_v, smp.z_c, smp.phi_nr,
-          smp.f_rattler, smp.t_g, smp.gamma_bulk, smp.profile_r2, smp.kinetic}, ","));
+      write_sample(ts, smp);
     }
     if (s % snap_every == 0) snapshot();
+    if (s % checkpoint_every == 0) ts.flush(), write_checkpoint(dir, prm, e, st);
+    if (stop_requested()) return 128 + int(stop_signal);
     const auto now = std::chrono::steady_clock::now();
     if (std::chrono::duration<double>(now - last_print).count() > 5 || s == steps_total) {
-      const double el = std::chrono::duration<double>(now - shear_wall_start).count();
-      const double rate = double(s) / el;
+      const double el = std::max(1e-9, std::chrono::duration<double>(now - shear_wall_start).count());
+      const double rate = double(s - first_step + 1) / el;
       const auto& l = samples.empty() ? Sample{} : samples.back();
       fmt::print("step {:>9} t {:.4f} s strain {:.3f} h {:.2f} mm mu_eff {:.3f} {:.0f} steps/s ETA {:.0f} s\n",
                  e.step_count, e.time, u_ref * (e.time - t0) / h_start, l.h * 1e3, l.mu_eff, rate,
@@ -443,6 +547,7 @@ int run(const Params& prm, Model model, const fs::path& dir, const std::string& 
     }
   }
   ts.close();
+  auto& snapshots = st.snapshots;
 
   // Steady state: h and mu_eff stationary (halves agree within 3 standard errors) from `start` on.
   std::vector<std::vector<double>> cols(18);
@@ -503,8 +608,12 @@ int run(const Params& prm, Model model, const fs::path& dir, const std::string& 
   summary["parameters"] = prm.to_json();
   summary["parameters"]["length_x"] = cell.lx;
 
-  // Profile of the final state (u_x / u_h in bins of (z - z_b)/h) and force network slice.
-  measure(e, 0, true);
+  // The final state: its snapshot, its own measurements (checkable against that snapshot), the
+  // velocity profile (u_x / u_h in bins of (z - z_b)/h) and the force-network slice.
+  if (snapshots.back().first != e.time) snapshot();
+  const auto fin = measure(e, 0, true);
+  summary["final"] = {{"time", e.time}, {"h", fin.h}, {"phi", fin.phi}, {"Z_c", fin.z_c},
+                      {"phi_NR", fin.phi_nr}, {"T_g", fin.t_g}, {"snapshot", snapshots.back().second}};
   std::ofstream prof(dir / "profile.csv");
   prof << "z_over_h,u_x_over_u_h,count\n";
   for (std::size_t k = 0; k < measure.profile_sum.size(); ++k)
@@ -545,11 +654,11 @@ int run(const Params& prm, Model model, const fs::path& dir, const std::string& 
 }
 
 template <class T>
-int dispatch(const Params& prm, const fs::path& dir) {
+int dispatch(const Params& prm, const fs::path& dir, io::CheckpointReader* restart) {
   const Material mat{"grain", prm["youngs_modulus"], prm["poisson_ratio"], prm["density"], prm["restitution"], prm["friction"]};
   HertzMindlin<T> contact({mat}, {});
   const double d_mean = (prm["diameter_min"] + prm["diameter_max"]) / 2;
-  if (prm.text.at("model") == "dry") return run<T>(prm, Dry<T>(contact), dir, "dry");
+  if (prm.text.at("model") == "dry") return run<T>(prm, Dry<T>(contact), dir, "dry", restart);
   PitoisLubrication<T> lub;
   lub.viscosity = T(prm["viscosity"]);
   lub.gap_min = T(prm["gap_min"] > 0 ? prm["gap_min"] : d_mean / 10);
@@ -557,7 +666,7 @@ int dispatch(const Params& prm, const fs::path& dir) {
   lub.coating_volume = T(prm["coating_volume"]);
   lub.tangential = prm.text.at("lubrication_tangential") == "true" ? T(1) : T(0);
   lub.validate();
-  return run<T>(prm, Lubricated<T>(contact, lub), dir, "lubricated");
+  return run<T>(prm, Lubricated<T>(contact, lub), dir, "lubricated", restart);
 }
 
 } // namespace
@@ -570,6 +679,8 @@ int main(int argc, char** argv) {
   app.add_option("case", case_file, "case file (TOML, flat key = value); defaults when omitted");
   app.add_option("--out", out, "output directory");
   app.add_option("--set", sets, "override one key: --set key=value (repeatable)");
+  std::string restart_dir;
+  app.add_option("--restart", restart_dir, "continue the run in DIR from its checkpoint");
   app.add_flag("--keys", list_keys, "list every key with unit, default and allowed range");
   CLI11_PARSE(app, argc, argv);
   if (list_keys) {
@@ -579,10 +690,22 @@ int main(int argc, char** argv) {
     return 0;
   }
   try {
-    if (out.empty()) throw InputError("--out DIR is required");
-    const auto prm = read_params(case_file, sets);
-    if (prm.text.at("precision") == "float") return dispatch<float>(prm, out);
-    return dispatch<double>(prm, out);
+    std::optional<io::CheckpointReader> checkpoint;
+    Params prm;
+    if (!restart_dir.empty()) {
+      if (!case_file.empty() || !sets.empty()) throw InputError("--restart takes no case file and no --set");
+      out = restart_dir;
+      checkpoint.emplace(fs::path(out) / "checkpoint.bin");
+      const auto& saved = checkpoint->header()["parameters"];
+      for (const auto& [k, v] : saved.items())
+        set_value(prm, k, v.is_string() ? v.get<std::string>() : fmt::format("{:.17g}", v.get<double>()), "checkpoint");
+    } else {
+      if (out.empty()) throw InputError("--out DIR is required");
+      prm = read_params(case_file, sets);
+    }
+    io::CheckpointReader* restart = checkpoint ? &*checkpoint : nullptr;
+    if (prm.text.at("precision") == "float") return dispatch<float>(prm, out, restart);
+    return dispatch<double>(prm, out, restart);
   } catch (const InputError& e) {
     fmt::print(stderr, "shear_cell: error: {}\n", e.what());
     return 2;

@@ -6,8 +6,9 @@ function(dem_test name)
   add_executable(${name} ${name}.cpp test_main.cpp)
   target_link_libraries(${name} PRIVATE dem doctest::doctest tomlplusplus::tomlplusplus)
   add_test(NAME ${name} COMMAND ${name})
+  # One thread per test: ctest runs tests side by side, and oversubscribed OpenMP spins badly.
   set_tests_properties(${name} PROPERTIES LABELS "${T_LABELS}"
-                       ENVIRONMENT "DEM_BUILD=${CMAKE_BINARY_DIR};DEM_SOURCE=${CMAKE_SOURCE_DIR}")
+                       ENVIRONMENT "DEM_BUILD=${CMAKE_BINARY_DIR};DEM_SOURCE=${CMAKE_SOURCE_DIR};OMP_NUM_THREADS=1")
 endfunction()
 
 dem_test(test_pair_list LABELS "core;sanitize")
@@ -20,3 +21,6 @@ dem_test(test_simd LABELS "models;sanitize")
 dem_test(test_conservation LABELS "models")
 dem_test(test_collide_cli LABELS "drivers")
 add_dependencies(test_collide_cli collide)
+dem_test(test_shear_cell LABELS "drivers")
+target_link_libraries(test_shear_cell PRIVATE nlohmann_json::nlohmann_json)
+add_dependencies(test_shear_cell shear_cell)

@@ -1,0 +1,235 @@
+// The shear_cell binary on small cells (500 free spheres, 8 x 8 mm): short runs that check physics.
+#include <cmath>
+#include <cstdlib>
+#include <doctest/doctest.h>
+#include <filesystem>
+#include <fstream>
+#include <map>
+#include <nlohmann/json.hpp>
+#include <sstream>
+
+namespace fs = std::filesystem;
+using json = nlohmann::json;
+
+namespace {
+const std::string small = " --set particles=500 --set length_x=0.008 --set length_y=0.008 --set plots=false";
+
+json run_cell(const std::string& name, const std::string& sets, int expect_code = 0, std::string* log = nullptr) {
+  const fs::path dir = fs::temp_directory_path() / ("dem_shear_" + name);
+  fs::remove_all(dir);
+  const std::string cmd = std::string(std::getenv("DEM_BUILD")) + "/drivers/shear_cell --out " + dir.string() +
+                          sets + " > " + dir.string() + ".log 2>&1";
+  const int status = std::system(cmd.c_str());
+  std::stringstream s;
+  s << std::ifstream(dir.string() + ".log").rdbuf();
+  if (log) *log = s.str();
+  INFO(s.str());
+  REQUIRE(WEXITSTATUS(status) == expect_code);
+  if (expect_code != 0) return {};
+  return json::parse(std::ifstream(dir / "summary.json"));
+}
+
+double mean(const json& s, const char* k) { return s[k]["mean"].get<double>(); }
+double err(const json& s, const char* k) { return s[k]["stderr"].get<double>(); }
+
+// Reads the named ASCII DataArray of a VTU file (and "Points" for positions).
+std::vector<double> vtu_array(const fs::path& file, const std::string& name) {
+  std::ifstream in(file);
+  std::string text((std::istreambuf_iterator<char>(in)), {});
+  const std::string tag = name == "Points" ? "<Points>" : "Name=\"" + name + "\"";
+  auto at = text.find(tag);
+  REQUIRE(at != std::string::npos);
+  at = text.find('>', text.find("<DataArray", name == "Points" ? at : text.rfind("<DataArray", at))) + 1;
+  std::stringstream s(text.substr(at, text.find("</DataArray>", at) - at));
+  std::vector<double> v;
+  for (double x; s >> x;) v.push_back(x);
+  return v;
+}
+} // namespace
+
+TEST_CASE("at rest (u_h = 0) the packing carries sigma on both walls") {
+  const auto s = run_cell("static", small + " --set wall_speed=0 --set shear_strain=0.3");
+  // Static force balance of the free particles: top and bottom normal stresses both equal sigma =
+  // 200 Pa. The residual kinetic energy after compression is small; 5% covers its inertial share.
+  const auto& p = s["parameters"];
+  CHECK(p["normal_stress"].get<double>() == 200);
+  std::ifstream ts(fs::temp_directory_path() / "dem_shear_static" / "timeseries.csv");
+  std::string line;
+  std::getline(ts, line);
+  double top = 0, bottom = 0;
+  int n = 0;
+  while (std::getline(ts, line)) {
+    std::stringstream row(line);
+    std::vector<double> v;
+    for (std::string f; std::getline(row, f, ',');) v.push_back(std::stod(f));
+    top += v[4], bottom += v[5], ++n;
+  }
+  REQUIRE(n > 10);
+  CHECK(top / n == doctest::Approx(200).epsilon(0.05));
+  CHECK(bottom / n == doctest::Approx(200).epsilon(0.05));
+  CHECK(std::abs(mean(s, "mu_eff")) < 0.1); // no shear: only frozen-in tangential forces
+}
+
+TEST_CASE("dry shear: momentum balance, literature mu_eff and phi at small I_c, mu_eff rising with I_c") {
+  // I_c = gamma_dot <d> / sqrt(sigma/rho): u_h = 0.15 m/s over h ~ 15 mm gives I_c ~ 0.045,
+  // u_h = 2 m/s gives I_c ~ 0.5.
+  const auto slow = run_cell("dry_slow", small + " --set wall_speed=0.15 --set shear_strain=2.5");
+  const auto fast = run_cell("dry_fast", small + " --set wall_speed=2.0 --set shear_strain=3");
+  INFO("I_c slow " << mean(slow, "I_c") << ", fast " << mean(fast, "I_c"));
+  // Momentum balance of the free particles: in steady state the shear stress on the two walls is
+  // the same, within the combined standard errors (3 sigma) of the two time averages.
+  for (const auto* s : {&slow, &fast}) {
+    const double d = std::abs(mean(*s, "tau_top") - mean(*s, "tau_bottom"));
+    CHECK(d <= 3 * std::hypot(err(*s, "tau_top"), err(*s, "tau_bottom")) + 0.02 * mean(*s, "tau"));
+  }
+  // 3-D frictional spheres, mu_p = 0.5 (PHYSICS.md: mu_s 0.36-0.38, phi_c 0.59-0.60; mu rises
+  // with I by ~0.26 I/(I + 0.28)): at I_c ~ 0.045, mu_eff 0.39-0.42 and phi ~0.58-0.60. The band
+  // allows for a 500-sphere cell with wall slip: mu_eff 0.28-0.52, phi 0.55-0.62.
+  CHECK(mean(slow, "I_c") < 0.06);
+  CHECK(mean(slow, "mu_eff") > 0.28);
+  CHECK(mean(slow, "mu_eff") < 0.52);
+  CHECK(mean(slow, "phi") > 0.55);
+  CHECK(mean(slow, "phi") < 0.62);
+  CHECK(mean(fast, "I_c") > 5 * mean(slow, "I_c"));
+  CHECK(mean(fast, "mu_eff") - mean(slow, "mu_eff") > 2 * std::hypot(err(fast, "mu_eff"), err(slow, "mu_eff")));
+  CHECK(mean(fast, "phi") < mean(slow, "phi")); // dilation with I_c
+}
+
+TEST_CASE("lubricated shear at fixed u_h: mu_eff grows with viscosity") {
+  const std::string base = small + " --set model=lubricated --set wall_speed=0.3 --set shear_strain=2";
+  const auto thin = run_cell("lub_thin", base + " --set viscosity=0.001");
+  const auto thick = run_cell("lub_thick", base + " --set viscosity=0.3");
+  INFO("I_v thin " << mean(thin, "I_v") << ", thick " << mean(thick, "I_v"));
+  CHECK(mean(thick, "I_v") > 100 * mean(thin, "I_v"));
+  CHECK(mean(thick, "mu_eff") - mean(thin, "mu_eff") > 2 * std::hypot(err(thick, "mu_eff"), err(thin, "mu_eff")));
+  CHECK(std::abs(mean(thick, "tau_v")) > std::abs(mean(thin, "tau_v")));
+}
+
+TEST_CASE("Z_c, phi_NR and T_g recomputed from the final snapshot agree with the driver") {
+  const auto s = run_cell("snapshot", small + " --set wall_speed=0.3 --set shear_strain=1");
+  const fs::path vtu = fs::temp_directory_path() / "dem_shear_snapshot" / s["final"]["snapshot"].get<std::string>();
+  const auto xyz = vtu_array(vtu, "Points"), r = vtu_array(vtu, "radius"), v = vtu_array(vtu, "velocity"),
+             body = vtu_array(vtu, "body");
+  const double lx = s["parameters"]["length_x"].get<double>(), ly = s["parameters"]["length_y"].get<double>();
+  const std::size_t n = r.size();
+  REQUIRE(xyz.size() == 3 * n);
+  // Contacts: overlapping pairs (minimum image in x and y), brute force.
+  std::vector<int> contacts(n, 0);
+  for (std::size_t i = 0; i < n; ++i)
+    for (std::size_t j = i + 1; j < n; ++j) {
+      if (body[i] >= 0 && body[i] == body[j]) continue;
+      double dx = xyz[3 * i] - xyz[3 * j], dy = xyz[3 * i + 1] - xyz[3 * j + 1];
+      const double dz = xyz[3 * i + 2] - xyz[3 * j + 2];
+      dx -= lx * std::nearbyint(dx / lx), dy -= ly * std::nearbyint(dy / ly);
+      if (std::sqrt(dx * dx + dy * dy + dz * dz) < r[i] + r[j]) ++contacts[i], ++contacts[j];
+    }
+  double zs[2] = {0, 0}, zn[2] = {0, 0}, free_n = 0, z_sum = 0;
+  for (std::size_t k = 0; k < n; ++k)
+    if (body[k] >= 0) zs[int(body[k])] += xyz[3 * k + 2], zn[int(body[k])] += 1;
+    else free_n += 1, z_sum += contacts[k];
+  const double zb = zs[0] / zn[0], zt = zs[1] / zn[1], h = zt - zb;
+  const double d_mean = 1.25e-3, a = zb + 3 * d_mean, b = zt - 3 * d_mean;
+  // Solid fraction of non-rattlers in the bulk slab: sphere-slab volumes by numerical quadrature
+  // (independent of the driver's closed form).
+  double nr = 0, all = 0;
+  for (std::size_t k = 0; k < n; ++k) {
+    if (body[k] >= 0) continue;
+    const double c = xyz[3 * k + 2], rk = r[k];
+    double vol = 0;
+    const int m = 400;
+    for (int q = 0; q < m; ++q) {
+      const double z = c - rk + (q + 0.5) * 2 * rk / m;
+      if (z >= a && z <= b) vol += M_PI * (rk * rk - (z - c) * (z - c)) * 2 * rk / m;
+    }
+    all += vol;
+    if (contacts[k] > 1) nr += vol;
+  }
+  const auto& fin = s["final"];
+  CHECK(fin["h"].get<double>() == doctest::Approx(h).epsilon(1e-6));
+  // Z_c: positions are written with 9 significant digits (1e-11 m at 2 cm) against overlaps of
+  // ~1e-6 m, so the same contacts are found: equal to 1e-9 (a borderline pair would shift 1/500).
+  CHECK(fin["Z_c"].get<double>() == doctest::Approx(z_sum / free_n).epsilon(1e-9));
+  // Quadrature with 400 slices: relative error ~1e-5 of each sphere's volume.
+  const double area = lx * ly;
+  CHECK(fin["phi"].get<double>() == doctest::Approx(all / (area * (b - a))).epsilon(1e-3));
+  CHECK(fin["phi_NR"].get<double>() == doctest::Approx(nr / (area * (b - a))).epsilon(0.02));
+  // T_g: velocity fluctuations about the mean of 20 bins of z/h, per component, in the slab.
+  std::vector<double> bu(60, 0), bn(20, 0);
+  auto bin = [&](double z) { return std::size_t(std::clamp(int((z - zb) / h * 20), 0, 19)); };
+  for (std::size_t k = 0; k < n; ++k)
+    if (body[k] < 0) {
+      const auto q = bin(xyz[3 * k + 2]);
+      for (int c = 0; c < 3; ++c) bu[3 * q + std::size_t(c)] += v[3 * k + std::size_t(c)];
+      bn[q] += 1;
+    }
+  double fl = 0, cnt = 0;
+  for (std::size_t k = 0; k < n; ++k) {
+    const double z = xyz[3 * k + 2];
+    if (body[k] >= 0 || z < a || z > b) continue;
+    const auto q = bin(z);
+    for (int c = 0; c < 3; ++c) {
+      const double du = v[3 * k + std::size_t(c)] - bu[3 * q + std::size_t(c)] / bn[q];
+      fl += du * du / 3;
+    }
+    cnt += 1;
+  }
+  const double gamma = 0.3 / h;
+  const double tg = fin["phi"].get<double>() * fl / cnt / (gamma * gamma * d_mean * d_mean);
+  // Velocities are written with 8 significant digits: T_g agrees to ~1e-6; allow 1e-3.
+  CHECK(fin["T_g"].get<double>() == doctest::Approx(tg).epsilon(1e-3));
+}
+
+TEST_CASE("bad input stops before anything runs") {
+  std::string log;
+  run_cell("bad_sigma", small + " --set normal_stress=-5", 2, &log);
+  CHECK(log.find("normal_stress = -5 is not allowed") != std::string::npos);
+  run_cell("bad_speed", small + " --set wall_speed=-1", 2, &log);
+  CHECK(log.find("wall_speed = -1 is not allowed") != std::string::npos);
+  run_cell("bad_key", small + " --set normal_stres=100", 2, &log);
+  CHECK(log.find("unknown key 'normal_stres'") != std::string::npos);
+  run_cell("narrow", " --set particles=500 --set length_x=0.0025 --set length_y=0.008", 2, &log);
+  CHECK(log.find("pair-list range") != std::string::npos);
+  run_cell("tiny", " --set particles=500 --set length_x=0.001 --set length_y=0.008", 2, &log);
+  CHECK(log.find("below one lattice cell") != std::string::npos);
+  run_cell("few", " --set particles=40 --set length_x=0.008 --set length_y=0.008", 2, &log);
+  CHECK(log.find("particles = 40 is too few") != std::string::npos);
+}
+
+TEST_CASE("SIGTERM writes a checkpoint; --restart continues to a bit-identical result") {
+  const std::string sets = small + " --set wall_speed=0.3 --set shear_strain=0.6 --set checkpoint_strain=0.25";
+  const auto full = run_cell("restart_full", sets);
+  const fs::path dir = fs::temp_directory_path() / "dem_shear_restart_part";
+  fs::remove_all(dir);
+  const std::string bin = std::string(std::getenv("DEM_BUILD")) + "/drivers/shear_cell";
+  // Interrupted after 4 s (in compression or in shear: both must continue exactly).
+  const int first = std::system(("timeout -s TERM 4 " + bin + " --out " + dir.string() + sets + " > /dev/null 2>&1").c_str());
+  REQUIRE(WEXITSTATUS(first) == 124); // killed by the signal, not finished
+  REQUIRE(fs::exists(dir / "checkpoint.bin"));
+  // A corrupt copy is refused with a clear error.
+  const fs::path bad = fs::temp_directory_path() / "dem_shear_restart_bad";
+  fs::remove_all(bad);
+  fs::create_directories(bad);
+  fs::copy_file(dir / "checkpoint.bin", bad / "checkpoint.bin");
+  fs::resize_file(bad / "checkpoint.bin", fs::file_size(bad / "checkpoint.bin") - 100);
+  const int refused = std::system((bin + " --restart " + bad.string() + " > " + bad.string() + "/log 2>&1").c_str());
+  CHECK(WEXITSTATUS(refused) == 2);
+  std::stringstream log;
+  log << std::ifstream(bad / "log").rdbuf();
+  CHECK(log.str().find("truncated or corrupt") != std::string::npos);
+
+  const int second = std::system((bin + " --restart " + dir.string() + " > /dev/null 2>&1").c_str());
+  REQUIRE(WEXITSTATUS(second) == 0);
+  auto part = json::parse(std::ifstream(dir / "summary.json"));
+  auto whole = full;
+  part.erase("wall_time_s"), whole.erase("wall_time_s");
+  CHECK(part == whole);
+  auto text = [](const fs::path& f) {
+    std::stringstream s;
+    s << std::ifstream(f).rdbuf();
+    return s.str();
+  };
+  const fs::path full_dir = fs::temp_directory_path() / "dem_shear_restart_full";
+  CHECK(text(dir / "timeseries.csv") == text(full_dir / "timeseries.csv"));
+  const std::string last = full["final"]["snapshot"];
+  CHECK(text(dir / last) == text(full_dir / last));
+}
