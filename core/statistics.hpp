@@ -45,13 +45,13 @@ inline bool stationary(const std::vector<double>& x, std::size_t begin) {
   return std::isfinite(se) && std::abs(a.mean - b.mean) <= 3 * se + 1e-12 * std::abs(a.mean);
 }
 
-// The first sample (in steps of a tenth of the series, keeping at least 40% of it) from which every
-// given series is stationary; -1 if none.
-inline long steady_start(const std::vector<const std::vector<double>*>& series) {
-  if (series.empty() || series[0]->empty()) return -1;
-  const std::size_t n = series[0]->size();
+// The first sample at or after `earliest` (trying steps of a tenth of the rest, keeping at least
+// 40% of it) from which every given series is stationary; -1 if none.
+inline long steady_start(const std::vector<const std::vector<double>*>& series, std::size_t earliest = 0) {
+  if (series.empty() || series[0]->size() <= earliest) return -1;
+  const std::size_t n = series[0]->size() - earliest;
   for (int tenth = 0; tenth <= 6; ++tenth) {
-    const std::size_t begin = n * std::size_t(tenth) / 10;
+    const std::size_t begin = earliest + n * std::size_t(tenth) / 10;
     bool ok = true;
     for (const auto* s : series) ok = ok && stationary(*s, begin);
     if (ok) return long(begin);

@@ -58,9 +58,10 @@ const std::vector<Key> numeric_keys = {
     {"coating_volume", "m^3", inf, 0, inf, true, "V of the liquid bridge; inf = fully flooded (G_f = 1)"},
     {"wall_layer_thickness", "", 1.0, 0.2, 5, false, "band of glued-particle centres, in d_max"},
     {"wall_mass", "kg", 0, 0, inf, false, "mass of the loaded wall; 0 = the mass of its particles"},
-    {"compression_speed", "m/s", 0.2, 0, inf, true, "terminal speed of the loaded wall (sets its damping sigma A / v)"},
+    {"compression_speed", "m/s", 0.2, 0, inf, true, "terminal speed of the loaded wall (its damper sigma A / v, kept in shear: zero mean force in steady state)"},
     {"alpha", "", 0.03, 0, inf, false, "alpha in I_s = I_v + alpha I_c^2"},
     {"sample_strain", "", 0.02, 0, inf, true, "strain between measurement samples"},
+    {"transient_strain", "", 1.0, 0, inf, false, "strain at the start that is never averaged"},
     {"snapshot_strain", "", 1.0, 0, inf, true, "strain between VTU snapshots"},
     {"checkpoint_strain", "", 0.5, 0, inf, true, "strain between checkpoints (DIR/checkpoint.bin)"},
     {"skin", "m", 0, 0, inf, false, "pair-list skin; 0 = 0.2 <d>"},
@@ -222,7 +223,9 @@ struct Measure {
     s.sigma_top = double(e.bodies[1].force[2]) / A;
     s.tau_bottom = double(e.bodies[0].force[0]) / A;
     s.tau_top = -double(e.bodies[1].force[0]) / A;
-    s.mu_eff = (s.tau_top + s.tau_bottom) / (s.sigma_top + s.sigma_bottom);
+    // mu_eff = tau / sigma with the imposed sigma: the measured wall normal stress averages to it
+    // but fluctuates with the loaded wall's motion, which would bias a ratio of two noisy numbers.
+    s.mu_eff = (s.tau_top + s.tau_bottom) / (2 * prm["normal_stress"]);
     // Contact and viscous x-forces between wall particles and free particles, per area, signed as
     // the shear stress on each wall, averaged over the two walls (paper's tau_c,d and tau_v,d).
     contacts.assign(p.size(), 0);
@@ -555,9 +558,11 @@ int run(const Params& prm, Model model, const fs::path& dir, const std::string& 
     const double* v = &smp.t;
     for (std::size_t c = 0; c < 18; ++c) cols[c].push_back(v[c]);
   }
-  const long start = stats::steady_start({&cols[2], &cols[8]});
+  // The start-up transient (the first transient_strain) is never averaged.
+  const auto earliest = std::size_t(std::lower_bound(cols[1].begin(), cols[1].end(), prm["transient_strain"]) - cols[1].begin());
+  const long start = stats::steady_start({&cols[2], &cols[8]}, earliest);
   const bool steady = start >= 0;
-  const std::size_t from = steady ? std::size_t(start) : samples.size() / 2;
+  const std::size_t from = steady ? std::size_t(start) : std::max(earliest, samples.size() / 2);
   // Mean velocity profile over the averaging window.
   measure.profile_sum.clear(), measure.profile_count.clear();
   auto est = [&](std::size_t c) { return stats::block_average(cols[c], from); };

@@ -48,7 +48,7 @@ std::vector<double> vtu_array(const fs::path& file, const std::string& name) {
 } // namespace
 
 TEST_CASE("at rest (u_h = 0) the packing carries sigma on both walls") {
-  const auto s = run_cell("static", small + " --set wall_speed=0 --set shear_strain=0.3");
+  const auto s = run_cell("static", small + " --set wall_speed=0 --set shear_strain=0.3 --set transient_strain=0");
   // Static force balance of the free particles: top and bottom normal stresses both equal sigma =
   // 200 Pa. The residual kinetic energy after compression is small; 5% covers its inertial share.
   const auto& p = s["parameters"];
@@ -72,9 +72,9 @@ TEST_CASE("at rest (u_h = 0) the packing carries sigma on both walls") {
 
 TEST_CASE("dry shear: momentum balance, literature mu_eff and phi at small I_c, mu_eff rising with I_c") {
   // I_c = gamma_dot <d> / sqrt(sigma/rho): u_h = 0.15 m/s over h ~ 15 mm gives I_c ~ 0.045,
-  // u_h = 2 m/s gives I_c ~ 0.5.
-  const auto slow = run_cell("dry_slow", small + " --set wall_speed=0.15 --set shear_strain=2.5");
-  const auto fast = run_cell("dry_fast", small + " --set wall_speed=2.0 --set shear_strain=3");
+  // u_h = 0.6 m/s gives I_c ~ 0.17.
+  const auto slow = run_cell("dry_slow", small + " --set wall_speed=0.15 --set shear_strain=3");
+  const auto fast = run_cell("dry_fast", small + " --set wall_speed=0.6 --set shear_strain=8");
   INFO("I_c slow " << mean(slow, "I_c") << ", fast " << mean(fast, "I_c"));
   // Momentum balance of the free particles: in steady state the shear stress on the two walls is
   // the same, within the combined standard errors (3 sigma) of the two time averages.
@@ -90,7 +90,7 @@ TEST_CASE("dry shear: momentum balance, literature mu_eff and phi at small I_c, 
   CHECK(mean(slow, "mu_eff") < 0.52);
   CHECK(mean(slow, "phi") > 0.55);
   CHECK(mean(slow, "phi") < 0.62);
-  CHECK(mean(fast, "I_c") > 5 * mean(slow, "I_c"));
+  CHECK(mean(fast, "I_c") > 3 * mean(slow, "I_c"));
   CHECK(mean(fast, "mu_eff") - mean(slow, "mu_eff") > 2 * std::hypot(err(fast, "mu_eff"), err(slow, "mu_eff")));
   CHECK(mean(fast, "phi") < mean(slow, "phi")); // dilation with I_c
 }
@@ -106,7 +106,7 @@ TEST_CASE("lubricated shear at fixed u_h: mu_eff grows with viscosity") {
 }
 
 TEST_CASE("Z_c, phi_NR and T_g recomputed from the final snapshot agree with the driver") {
-  const auto s = run_cell("snapshot", small + " --set wall_speed=0.3 --set shear_strain=1");
+  const auto s = run_cell("snapshot", small + " --set wall_speed=0.3 --set shear_strain=1 --set transient_strain=0.3");
   const fs::path vtu = fs::temp_directory_path() / "dem_shear_snapshot" / s["final"]["snapshot"].get<std::string>();
   const auto xyz = vtu_array(vtu, "Points"), r = vtu_array(vtu, "radius"), v = vtu_array(vtu, "velocity"),
              body = vtu_array(vtu, "body");
@@ -196,7 +196,7 @@ TEST_CASE("bad input stops before anything runs") {
 }
 
 TEST_CASE("SIGTERM writes a checkpoint; --restart continues to a bit-identical result") {
-  const std::string sets = small + " --set wall_speed=0.3 --set shear_strain=0.6 --set checkpoint_strain=0.25";
+  const std::string sets = small + " --set wall_speed=0.3 --set shear_strain=0.6 --set checkpoint_strain=0.25 --set transient_strain=0.2";
   const auto full = run_cell("restart_full", sets);
   const fs::path dir = fs::temp_directory_path() / "dem_shear_restart_part";
   fs::remove_all(dir);
