@@ -191,9 +191,17 @@ void register_real() {
   reg("permute/" + r, BM_Permute<T>)->Arg(1);
 }
 
+// bench/CMakeLists.txt compiles this file once per real type (DEM_BENCH_REAL), so that each kernel
+// is compiled in a translation unit like the drivers' and gets the same inlining: with xsimd 8.1,
+// whether GCC inlines the emulated gathers' mask construction depends on the size of the unit, and
+// with all eight kernels in one unit the double SIMD kernel ran ~1.5x slower than in the drivers.
 [[maybe_unused]] const bool registered = [] {
+#ifdef DEM_BENCH_REAL
+  register_real<DEM_BENCH_REAL>();
+#else
   register_real<float>();
   register_real<double>();
+#endif
   return true;
 }();
 

@@ -40,7 +40,7 @@ const std::vector<Key> numeric_keys = {
     {"viscosity", "Pa s", 1e-3, 0, inf, false, "eta of the interstitial fluid (lubricated model)"},
     {"shear_strain", "", 5, 0, 1e6, true, "total strain u_h t / h to shear (the run's length)"},
     {"seed", "", 1, 0, 4e9, false, "random seed of sizes and positions"},
-    {"dt", "s", 0, 0, inf, false, "time step; 0 = default from the stable-step estimate"},
+    {"dt", "s", 0, 0, inf, false, "time step; 0 = min(dt_fraction t_c, half the lubrication limit)"},
     {"dt_fraction", "", 0.02, 0, 0.2, true, "default dt as a fraction of the Hertz contact time"},
     {"diameter_min", "m", 1.0e-3, 0, inf, true, "smallest diameter (uniform distribution)"},
     {"diameter_max", "m", 1.5e-3, 0, inf, true, "largest diameter"},
@@ -65,15 +65,17 @@ const std::vector<Key> numeric_keys = {
     {"snapshot_strain", "", 1.0, 0, inf, true, "strain between VTU snapshots"},
     {"checkpoint_strain", "", 0.5, 0, inf, true, "strain between checkpoints (DIR/checkpoint.bin)"},
     {"skin", "m", 0, 0, inf, false, "pair-list skin; 0 = 0.2 <d>"},
+    {"max_overlap", "", 0.1, 0, 1, true, "watchdog: largest overlap allowed, as a fraction of the smaller radius"},
 };
 const std::map<std::string, std::vector<std::string>> text_keys = {
     {"model", {"dry", "lubricated"}},
     {"precision", {"double", "float"}},
     {"lubrication_tangential", {"true", "false"}},
     {"plots", {"true", "false"}},
+    {"force_dt", {"true", "false"}},
 };
 const std::map<std::string, std::string> text_defaults = {
-    {"model", "dry"}, {"precision", "double"}, {"lubrication_tangential", "true"}, {"plots", "true"}};
+    {"model", "dry"}, {"precision", "double"}, {"lubrication_tangential", "true"}, {"plots", "true"}, {"force_dt", "false"}};
 
 struct Params {
   std::map<std::string, double> num;
@@ -130,9 +132,9 @@ Params read_params(const std::string& file, const std::vector<std::string>& sets
     for (const auto& [k, node] : root) {
       const std::string key(k.str());
       std::string value;
-      if (auto s = node.value<std::string>()) value = *s;
-      else if (auto b = node.value<bool>()) value = *b ? "true" : "false";
-      else if (auto d = node.value<double>()) value = fmt::format("{:.17g}", *d);
+      if (node.is_string()) value = *node.value<std::string>();
+      else if (node.is_boolean()) value = *node.value<bool>() ? "true" : "false";
+      else if (node.is_number()) value = fmt::format("{:.17g}", *node.value<double>());
       else throw InputError(fmt::format("{}: key '{}' must be a number or a string", file, key));
       set_value(p, key, value, file);
     }
@@ -163,28 +165,26 @@ double sphere_in_slab(double c, double r, double a, double b) {
 }
 
 template <class T>
-void random_wall(Particles<T>& p, std::mt19937_64& rng, const Params& prm, const Cell& c, double z_inner,
-                 double direction, int body) {
-  // Random sequential addition of glued spheres in a band behind z_inner: random x, y, sizes from
-  // the flow's distribution, centre heights spread over wall_layer_thickness d_max; no overlaps.
+void rough_wall(Particles<T>& p, std::mt19937_64& rng, const Params& prm, const Cell& c, double z_inner,
+                double direction, int body) {
+  // Glued spheres on a triangular lattice of spacing <= <d> (they may overlap: a body's own
+  // particles never interact), so the largest hole between three of them (circumradius
+  // s/sqrt(3) - r_min < 0.3 mm) is too small for a free sphere to pass; roughness comes from
+  // sizes drawn from the flow's distribution and centre heights spread over
+  // wall_layer_thickness * d_max behind the inner face.
   std::uniform_real_distribution<double> u(0, 1), d(prm["diameter_min"], prm["diameter_max"]);
+  const double spacing = (prm["diameter_min"] + prm["diameter_max"]) / 2;
+  const int nx = std::max(1, int(std::ceil(c.lx / spacing)));
+  int ny = std::max(2, int(std::ceil(c.ly / (spacing * std::sqrt(3.0) / 2))));
+  ny += ny % 2; // an even number of rows keeps the lattice periodic in y
+  const double sx = c.lx / nx, sy = c.ly / ny;
   const double band = prm["wall_layer_thickness"] * prm["diameter_max"];
-  std::vector<std::array<double, 4>> placed;
-  int failures = 0;
-  while (failures < 4000) {
-    const double r = d(rng) / 2, x = u(rng) * c.lx, y = u(rng) * c.ly;
-    const double z = z_inner - direction * (prm["diameter_max"] / 2 + u(rng) * band);
-    bool free_spot = true;
-    for (const auto& q : placed) {
-      double dx = std::abs(x - q[0]), dy = std::abs(y - q[1]);
-      dx = std::min(dx, c.lx - dx), dy = std::min(dy, c.ly - dy);
-      const double dz = z - q[2], reach = r + q[3];
-      if (dx * dx + dy * dy + dz * dz < reach * reach) { free_spot = false; break; }
+  for (int j = 0; j < ny; ++j)
+    for (int i = 0; i < nx; ++i) {
+      const double r = d(rng) / 2;
+      const double z = z_inner - direction * (prm["diameter_max"] / 2 + u(rng) * band);
+      p.add(T((i + 0.5 * (j % 2)) * sx), T((j + 0.5) * sy), T(z), T(r), T(prm["density"]), 0, body);
     }
-    if (!free_spot) { ++failures; continue; }
-    placed.push_back({x, y, z, r});
-  }
-  for (const auto& q : placed) p.add(T(q[0]), T(q[1]), T(q[2]), T(q[3]), T(prm["density"]), 0, body);
 }
 
 // ---- measurements ---------------------------------------------------------------------------
@@ -289,6 +289,46 @@ struct Measure {
     return s;
   }
 };
+
+// ---- watchdog -------------------------------------------------------------------------------
+// At every sample: a non-finite state, an overlap above max_overlap of the smaller radius, kinetic
+// energy above 100 times that of all free particles moving at the fastest wall speed, or a free
+// particle beyond a wall stops the run with the step, the particle, the quantity and a smaller dt
+// to try; the last checkpoint is left as it was.
+template <class E>
+void watchdog(const E& e, const Params& prm, double kinetic, double kinetic_scale) {
+  const auto& p = e.particles;
+  auto stop = [&](const std::string& what) {
+    throw std::runtime_error(fmt::format("step {} (t = {:.6g} s): {}; the last checkpoint is kept; try dt = {:.3g} s "
+                                         "(now {:.3g} s)", e.step_count, e.time, what, double(e.dt) / 4, double(e.dt)));
+  };
+  double z_low = inf, z_high = -inf;
+  for (std::size_t k = 0; k < p.size(); ++k) {
+    if (!std::isfinite(p.x[k]) || !std::isfinite(p.y[k]) || !std::isfinite(p.z[k]) || !std::isfinite(p.vx[k]) ||
+        !std::isfinite(p.vy[k]) || !std::isfinite(p.vz[k]))
+      stop(fmt::format("particle {} has a non-finite position or velocity", p.id[k]));
+    if (p.body[k] == 0) z_low = std::min(z_low, double(p.z[k]));
+    if (p.body[k] == 1) z_high = std::max(z_high, double(p.z[k]));
+  }
+  // Free particles may nestle into the rough walls' holes; beyond d_max past the outermost glued
+  // centre they have gone through.
+  z_low -= prm["diameter_max"], z_high += prm["diameter_max"];
+  for (std::size_t k = 0; k < p.size(); ++k)
+    if (p.body[k] == free_body && (p.z[k] < z_low || p.z[k] > z_high))
+      stop(fmt::format("particle {} at z = {:.6g} m has left the cell through a wall ({:.6g} .. {:.6g} m)", p.id[k],
+                       double(p.z[k]), z_low, z_high));
+  if (kinetic > 100 * kinetic_scale)
+    stop(fmt::format("kinetic energy {:.3g} J is over 100 times {:.3g} J (all particles at the wall speed)", kinetic,
+                     kinetic_scale));
+  const double limit = prm["max_overlap"];
+  for_each_interaction(e, [&](const auto& r) {
+    if (r.plane || r.channel != 0) return;
+    const double rmin = std::min(p.radius[r.a], p.radius[r.b]);
+    if (r.overlap > limit * rmin)
+      stop(fmt::format("particles {} and {} overlap by {:.3g} of the smaller radius (limit max_overlap = {})", r.a_id,
+                       r.b_id, r.overlap / rmin, limit));
+  });
+}
 
 // ---- the run: everything a checkpoint must capture to continue bit-identically --------------
 struct RunState {
@@ -396,8 +436,8 @@ void build_scene(const Params& prm, Engine<T, Model>& e, const Cell& cell, RunSt
   e.box.upper = {T(cell.lx), T(cell.ly), T(z_top_inner + band + 2 * dmax)};
   e.box.periodic = {true, true, false};
   for (const auto& s : sites) e.particles.add(T(s[0]), T(s[1]), T(s[2]), T(size(rng) / 2), T(rho));
-  random_wall(e.particles, rng, prm, cell, z_floor, +1, 0);
-  random_wall(e.particles, rng, prm, cell, z_top_inner, -1, 1);
+  rough_wall(e.particles, rng, prm, cell, z_floor, +1, 0);
+  rough_wall(e.particles, rng, prm, cell, z_top_inner, -1, 1);
   std::normal_distribution<double> jiggle(0, 0.01);
   for (std::size_t k = 0; k < n_free; ++k)
     e.particles.vx[k] = T(jiggle(rng)), e.particles.vy[k] = T(jiggle(rng)), e.particles.vz[k] = T(jiggle(rng));
@@ -413,18 +453,31 @@ void build_scene(const Params& prm, Engine<T, Model>& e, const Cell& cell, RunSt
   e.bodies[0].external_force = {T(0), T(0), T(sigma * cell.area)};
   e.bodies[0].damping = T(sigma * cell.area / prm["compression_speed"]);
 
-  // Time step: a fraction of the Hertz contact time of the smallest pair at the fastest expected
-  // impact (twice the faster of u_h and the compression speed).
-  const Material mat{"grain", prm["youngs_modulus"], prm["poisson_ratio"], rho, prm["restitution"], prm["friction"]};
+  // Stable time step (PHYSICS.md, time-step limits). Contact: the Hertz contact time t_c of the
+  // smallest pair at the fastest expected impact (twice the faster of u_h and the compression
+  // speed); velocity Verlet is refused above 0.2 t_c. Lubrication: explicit viscous damping is
+  // stable for dt < 2 m*/c with c = 6 pi eta R*^2 G_f^2 / gap_min (G_f <= 1) summed over the 12
+  // neighbours a sphere can have at gap_min; the default takes half of it.
   const double e_star = prm["youngs_modulus"] / (2 * (1 - prm["poisson_ratio"] * prm["poisson_ratio"]));
   const double m_min = rho * M_PI / 6 * dmin * dmin * dmin, r_star = dmin / 4;
   const double v_impact = 2 * std::max(prm["wall_speed"], prm["compression_speed"]);
   const double delta_max = std::pow(15 * (m_min / 2) * v_impact * v_impact / (16 * e_star * std::sqrt(r_star)), 0.4);
   const double t_contact = 2.9433 * delta_max / v_impact;
-  e.dt = T(prm["dt"] > 0 ? prm["dt"] : prm["dt_fraction"] * t_contact);
-  if (double(e.dt) > 0.2 * t_contact)
-    throw InputError(fmt::format("dt = {:.3g} s exceeds 0.2 of the Hertz contact time {:.3g} s; allowed: "
-                                 "dt <= {:.3g} s", double(e.dt), t_contact, 0.2 * t_contact));
+  double dt_lubrication = inf;
+  if (e.model.max_gap() > 0) {
+    const double eta = prm["viscosity"], gap_min = prm["gap_min"] > 0 ? prm["gap_min"] : d_mean / 10;
+    const double c = 12 * 6 * M_PI * eta * r_star * r_star / gap_min;
+    dt_lubrication = c > 0 ? 2 * (m_min / 2) / c : inf;
+  }
+  const double dt_limit = std::min(0.2 * t_contact, dt_lubrication);
+  const double dt_default = std::min(prm["dt_fraction"] * t_contact, 0.5 * dt_lubrication);
+  e.dt = T(prm["dt"] > 0 ? prm["dt"] : dt_default);
+  fmt::print("shear_cell: stable step: contact 0.2 t_c = {:.3g} s (t_c = {:.3g} s at {:.3g} m/s), lubrication "
+             "2 m*/sum(c) = {:.3g} s; {} binds\n", 0.2 * t_contact, t_contact, v_impact, dt_lubrication,
+             dt_lubrication < 0.2 * t_contact ? "lubrication" : "contact");
+  if (double(e.dt) > dt_limit && prm.text.at("force_dt") != "true")
+    throw InputError(fmt::format("dt = {:.3g} s is above the stable step {:.3g} s; allowed: dt <= {:.3g} s "
+                                 "(or force_dt = true to run anyway)", double(e.dt), dt_limit, dt_limit));
   e.skin = T(prm["skin"] > 0 ? prm["skin"] : 0.2 * d_mean);
   const double reach = NeighborList<T>::cell_range(T(dmax / 2), e.model.max_gap(), e.skin);
   if (cell.lx < 2 * reach || cell.ly < 2 * reach)
@@ -433,8 +486,7 @@ void build_scene(const Params& prm, Engine<T, Model>& e, const Cell& cell, RunSt
                                  cell.lx, cell.ly, reach, 2 * reach));
   e.setup();
   st.t_compress_max = 20 * (z_top_inner - z_floor) / prm["compression_speed"];
-  fmt::print("shear_cell: dt = {:.3g} s = {:.3g} of the Hertz contact time {:.3g} s at {:.3g} m/s\n",
-             double(e.dt), double(e.dt) / t_contact, t_contact, v_impact);
+  fmt::print("shear_cell: dt = {:.3g} s = {:.3g} t_c\n", double(e.dt), double(e.dt) / t_contact);
 }
 
 template <class T, class Model>
@@ -519,6 +571,10 @@ int run(const Params& prm, Model model, const fs::path& dir, const std::string& 
   const auto sample_every = steps_for(prm["sample_strain"]), snap_every = steps_for(prm["snapshot_strain"]);
   const auto checkpoint_every = steps_for(prm["checkpoint_strain"]);
   auto& samples = st.samples;
+  double free_mass = 0;
+  for (std::size_t k = 0; k < e.particles.size(); ++k)
+    if (e.particles.body[k] == free_body) free_mass += double(e.particles.mass[k]);
+  const double kinetic_scale = 0.5 * free_mass * std::pow(std::max(u_h, prm["compression_speed"]), 2);
   std::ofstream ts(dir / "timeseries.csv", std::ios::app);
   auto last_print = std::chrono::steady_clock::now();
   const auto shear_wall_start = last_print;
@@ -528,9 +584,7 @@ int run(const Params& prm, Model model, const fs::path& dir, const std::string& 
     st.shear_step = s;
     if (s % sample_every == 0) {
       const auto smp = measure(e, u_ref * (e.time - t0) / h_start, false);
-      if (!std::isfinite(smp.h) || !std::isfinite(smp.kinetic) || !std::isfinite(smp.mu_eff))
-        throw std::runtime_error(fmt::format("step {}: non-finite state (h = {}, kinetic energy = {}); "
-                                             "try a smaller dt than {:.3g} s", e.step_count, smp.h, smp.kinetic, double(e.dt)));
+      watchdog(e, prm, smp.kinetic, kinetic_scale);
       samples.push_back(smp);
       write_sample(ts, smp);
     }
@@ -560,7 +614,8 @@ int run(const Params& prm, Model model, const fs::path& dir, const std::string& 
   }
   // The start-up transient (the first transient_strain) is never averaged.
   const auto earliest = std::size_t(std::lower_bound(cols[1].begin(), cols[1].end(), prm["transient_strain"]) - cols[1].begin());
-  const long start = stats::steady_start({&cols[2], &cols[8]}, earliest);
+  // Kinetic energy joins h and mu_eff: a velocity profile still developing shows in it first.
+  const long start = stats::steady_start({&cols[2], &cols[8], &cols[17]}, earliest);
   const bool steady = start >= 0;
   const std::size_t from = steady ? std::size_t(start) : std::max(earliest, samples.size() / 2);
   // Mean velocity profile over the averaging window.

@@ -77,8 +77,12 @@ TEST_CASE("dry shear: momentum balance, literature mu_eff and phi at small I_c, 
   const auto fast = run_cell("dry_fast", small + " --set wall_speed=0.6 --set shear_strain=8");
   INFO("I_c slow " << mean(slow, "I_c") << ", fast " << mean(fast, "I_c"));
   // Momentum balance of the free particles: in steady state the shear stress on the two walls is
-  // the same, within the combined standard errors (3 sigma) of the two time averages.
+  // the same, within the combined standard errors (3 sigma) of the two time averages. (While the
+  // velocity profile still develops, the difference is the growth of the particles' momentum;
+  // the driver's steady test includes the kinetic energy for that reason.)
+  REQUIRE(slow["steady"].get<bool>());
   for (const auto* s : {&slow, &fast}) {
+    if (!(*s)["steady"].get<bool>()) continue;
     const double d = std::abs(mean(*s, "tau_top") - mean(*s, "tau_bottom"));
     CHECK(d <= 3 * std::hypot(err(*s, "tau_top"), err(*s, "tau_bottom")) + 0.02 * mean(*s, "tau"));
   }
@@ -179,6 +183,23 @@ TEST_CASE("Z_c, phi_NR and T_g recomputed from the final snapshot agree with the
   CHECK(fin["T_g"].get<double>() == doctest::Approx(tg).epsilon(1e-3));
 }
 
+TEST_CASE("a TOML case file sets the keys; --set overrides it; a misspelled key is refused") {
+  const fs::path file = fs::temp_directory_path() / "dem_shear_case.toml";
+  std::ofstream(file) << "model = \"dry\"\nparticles = 40\nnormal_stress = 150.0\nlength_x = 0.008\n"
+                         "length_y = 0.008\nplots = false\n";
+  std::string log;
+  // particles = 40 from the file is too few: the file was read (the message names its value).
+  run_cell("case_file", " " + file.string(), 2, &log);
+  CHECK(log.find("particles = 40 is too few") != std::string::npos);
+  const auto s = run_cell("case_file_set", " " + file.string() + " --set particles=500 --set wall_speed=0.3 "
+                                                                 "--set shear_strain=0.3 --set transient_strain=0");
+  CHECK(s["parameters"]["normal_stress"].get<double>() == 150.0);
+  CHECK(s["parameters"]["particles"].get<double>() == 500);
+  std::ofstream(file) << "normal_stres = 150.0\n";
+  run_cell("case_file_bad", " " + file.string(), 2, &log);
+  CHECK(log.find("unknown key 'normal_stres'") != std::string::npos);
+}
+
 TEST_CASE("bad input stops before anything runs") {
   std::string log;
   run_cell("bad_sigma", small + " --set normal_stress=-5", 2, &log);
@@ -232,4 +253,28 @@ TEST_CASE("SIGTERM writes a checkpoint; --restart continues to a bit-identical r
   CHECK(text(dir / "timeseries.csv") == text(full_dir / "timeseries.csv"));
   const std::string last = full["final"]["snapshot"];
   CHECK(text(dir / last) == text(full_dir / last));
+}
+
+TEST_CASE("stability: eta = 1e4 cP runs at the lubrication-limited default dt; bad dt is refused") {
+  std::string log;
+  // At eta = 10 Pa s the lubrication limit 2 m*/(12 c) (~1.2e-6 s for the smallest pair) binds
+  // below the contact limit; the default dt is half of it, and the run must stay finite and within
+  // the watchdog's bounds (no overlap > 0.1 R, no runaway kinetic energy).
+  const auto s = run_cell("eta_max", small + " --set model=lubricated --set viscosity=10 --set wall_speed=0.3 "
+                                             "--set shear_strain=0.2 --set transient_strain=0",
+                          0, &log);
+  CHECK(log.find("lubrication binds") != std::string::npos);
+  CHECK(std::isfinite(mean(s, "mu_eff")));
+  CHECK(s["dt"].get<double>() < 1e-6);
+  run_cell("dt_too_big", small + " --set dt=1e-4", 2, &log);
+  CHECK(log.find("dt = 0.0001 s is above the stable step") != std::string::npos);
+}
+
+TEST_CASE("the watchdog stops a run with step, particles, quantity and a suggested dt") {
+  std::string log;
+  // An overlap limit far below the ~1e-3 R of sigma = 200 Pa must trip at the first sample.
+  run_cell("watchdog", small + " --set wall_speed=0.3 --set shear_strain=0.2 --set max_overlap=1e-6", 3, &log);
+  CHECK(log.find("overlap by") != std::string::npos);
+  CHECK(log.find("try dt =") != std::string::npos);
+  CHECK(fs::exists(fs::temp_directory_path() / "dem_shear_watchdog" / "checkpoint.bin"));
 }
