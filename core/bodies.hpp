@@ -10,7 +10,7 @@ namespace dem {
 
 template <std::floating_point T>
 struct RigidBody {
-  std::array<T, 3> velocity{0, 0, 0};       // m/s; held fixed on driven axes
+  std::array<T, 3> velocity{0, 0, 0}; // m/s; held fixed on driven axes
   std::array<bool, 3> free_axis{false, false, false};
   T mass = 1;                               // kg, used on free axes
   std::array<T, 3> external_force{0, 0, 0}; // N, e.g. sigma * area on the loaded wall

@@ -54,10 +54,12 @@ public:
       cell_[k] = cell_of(p.x[k], p.y[k], p.z[k]);
       ++start_[static_cast<std::size_t>(cell_[k]) + 1];
     }
-    for (std::size_t c = 1; c < start_.size(); ++c) start_[c] += start_[c - 1];
+    for (std::size_t c = 1; c < start_.size(); ++c)
+      start_[c] += start_[c - 1];
     std::vector<index> order(n);
     std::vector<index> fill(start_.begin(), start_.end() - 1);
-    for (std::size_t k = 0; k < n; ++k) order[static_cast<std::size_t>(fill[cell_[k]]++)] = index(k);
+    for (std::size_t k = 0; k < n; ++k)
+      order[static_cast<std::size_t>(fill[cell_[k]]++)] = index(k);
     return order;
   }
 
@@ -76,8 +78,10 @@ public:
           bool inside = true;
           for (int a = 0; a < 3; ++a) {
             if (k[a] < 0 || k[a] >= n_[a]) {
-              if (!periodic_[a]) inside = false;
-              else k[a] = (k[a] + n_[a]) % n_[a];
+              if (!periodic_[a])
+                inside = false;
+              else
+                k[a] = (k[a] + n_[a]) % n_[a];
             }
           }
           if (inside) out[static_cast<std::size_t>(count++)] = k[0] + n_[0] * (k[1] + n_[1] * k[2]);

@@ -1,7 +1,8 @@
 #pragma once
 // Walks the interactions of an engine's last force evaluation, one record per channel that carries
-// a force or overlaps: who (stable ids; planes as -(k+1)), the overlap, the unit normal and the force on side a.
-// Output, stress measurement and force networks read the engine through this one place.
+// a force or overlaps: who (stable ids; planes as -(k+1)), the overlap, the unit normal and the
+// force on side a. Output, stress measurement and force networks read the engine through this one
+// place.
 #include "core/pair_stage.hpp"
 #include <cmath>
 
@@ -9,15 +10,17 @@ namespace dem {
 
 template <class T>
 struct InteractionRecord {
-  std::int64_t a_id, b_id;   // b_id < 0: plane -(b_id+1)
-  std::size_t a, b;          // storage index of side a; of side b (or the plane index)
+  std::int64_t a_id, b_id; // b_id < 0: plane -(b_id+1)
+  std::size_t a, b;        // storage index of side a; of side b (or the plane index)
   bool plane;
   int channel;
-  T overlap;                 // -gap (m)
-  Vec3<T> n;                 // unit normal from b to a
-  Vec3<T> force;             // on a (N)
+  T overlap;     // -gap (m)
+  Vec3<T> n;     // unit normal from b to a
+  Vec3<T> force; // on a (N)
   T normal_force() const { return dot(force, n); }
-  T tangential_force() const { return std::sqrt(std::max(norm2(force - normal_force() * n), T(0))); }
+  T tangential_force() const {
+    return std::sqrt(std::max(norm2(force - normal_force() * n), T(0)));
+  }
 };
 
 template <class Engine, class F>
@@ -36,7 +39,8 @@ void for_each_interaction(const Engine& e, F&& visit) {
         overlap = p.radius[a] - ((p.x[a] - w.point[0]) * n.x + (p.y[a] - w.point[1]) * n.y +
                                  (p.z[a] - w.point[2]) * n.z);
       } else {
-        const Vec3<T> r{e.box.minimum_image(p.x[a] - p.x[b], 0), e.box.minimum_image(p.y[a] - p.y[b], 1),
+        const Vec3<T> r{e.box.minimum_image(p.x[a] - p.x[b], 0),
+                        e.box.minimum_image(p.y[a] - p.y[b], 1),
                         e.box.minimum_image(p.z[a] - p.z[b], 2)};
         const T d = std::sqrt(norm2(r));
         n = (T(1) / d) * r;

@@ -26,7 +26,7 @@ public:
   T skin = T(-1);                    // m; negative = 0.2 <d> at setup
   double time = 0;                   // s
   std::int64_t step_count = 0;
-  Path path = Path::simd;            // scalar: the reference path, for checks
+  Path path = Path::simd; // scalar: the reference path, for checks
 
   NeighborList<T> neighbors;
   InteractionForces<T, channels> pair_forces, plane_forces;
@@ -46,7 +46,8 @@ public:
     if (!(dt > 0) || !std::isfinite(dt)) reject("dt", dt, "finite dt > 0 (s)");
     if (skin < 0) {
       T mean_r = 0;
-      for (auto r : particles.radius) mean_r += r;
+      for (auto r : particles.radius)
+        mean_r += r;
       skin = particles.size() ? T(0.4) * mean_r / T(particles.size()) : T(0);
     }
     neighbors.configure(model.max_gap(), skin, model.material_count());
@@ -62,7 +63,8 @@ public:
     auto& p = particles;
     kick(h);
     for (auto& b : bodies)
-      for (int a = 0; a < 3; ++a) b.displacement[a] += dt * b.velocity[a];
+      for (int a = 0; a < 3; ++a)
+        b.displacement[a] += dt * b.velocity[a];
 #pragma omp parallel for schedule(static)
     for (std::size_t k = 0; k < p.size(); ++k) {
       if (p.body[k] == free_body) {
@@ -81,7 +83,8 @@ public:
   }
 
   void run(std::int64_t steps) {
-    for (std::int64_t s = 0; s < steps; ++s) step();
+    for (std::int64_t s = 0; s < steps; ++s)
+      step();
   }
 
   // Forces and torques on every particle and the summed force on every body.
@@ -97,20 +100,25 @@ public:
     for (std::size_t k = 0; k < p.size(); ++k) {
       T f[3] = {0, 0, 0}, t[3] = {0, 0, 0};
       for (auto q = std::size_t(pl.a_begin[k]); q < std::size_t(pl.a_begin[k + 1]); ++q) {
-        for (int c = 0; c < channels; ++c) f[0] += F.fx[c][q], f[1] += F.fy[c][q], f[2] += F.fz[c][q];
+        for (int c = 0; c < channels; ++c)
+          f[0] += F.fx[c][q], f[1] += F.fy[c][q], f[2] += F.fz[c][q];
         if constexpr (Model::needs_rotation) t[0] += F.tax[q], t[1] += F.tay[q], t[2] += F.taz[q];
       }
-      for (auto m = std::size_t(neighbors.b_begin[k]); m < std::size_t(neighbors.b_begin[k + 1]); ++m) {
+      for (auto m = std::size_t(neighbors.b_begin[k]); m < std::size_t(neighbors.b_begin[k + 1]);
+           ++m) {
         const auto q = std::size_t(neighbors.b_pairs[m]);
-        for (int c = 0; c < channels; ++c) f[0] -= F.fx[c][q], f[1] -= F.fy[c][q], f[2] -= F.fz[c][q];
+        for (int c = 0; c < channels; ++c)
+          f[0] -= F.fx[c][q], f[1] -= F.fy[c][q], f[2] -= F.fz[c][q];
         if constexpr (Model::needs_rotation) t[0] += F.tbx[q], t[1] += F.tby[q], t[2] += F.tbz[q];
       }
       for (auto q = std::size_t(pw.a_begin[k]); q < std::size_t(pw.a_begin[k + 1]); ++q) {
-        for (int c = 0; c < channels; ++c) f[0] += W.fx[c][q], f[1] += W.fy[c][q], f[2] += W.fz[c][q];
+        for (int c = 0; c < channels; ++c)
+          f[0] += W.fx[c][q], f[1] += W.fy[c][q], f[2] += W.fz[c][q];
         if constexpr (Model::needs_rotation) t[0] += W.tax[q], t[1] += W.tay[q], t[2] += W.taz[q];
       }
       if (p.body[k] == free_body)
-        for (int a = 0; a < 3; ++a) f[a] += p.mass[k] * gravity[a];
+        for (int a = 0; a < 3; ++a)
+          f[a] += p.mass[k] * gravity[a];
       p.fx[k] = f[0], p.fy[k] = f[1], p.fz[k] = f[2];
       p.tx[k] = t[0], p.ty[k] = t[1], p.tz[k] = t[2];
     }
@@ -122,7 +130,8 @@ public:
         b[0] += p.fx[k], b[1] += p.fy[k], b[2] += p.fz[k];
       });
       for (std::size_t b = 0; b < nb; ++b)
-        for (int a = 0; a < 3; ++a) bodies[b].force[a] = T(sum[3 * b + std::size_t(a)]);
+        for (int a = 0; a < 3; ++a)
+          bodies[b].force[a] = T(sum[3 * b + std::size_t(a)]);
     }
   }
 
@@ -130,12 +139,15 @@ private:
   void evaluate_pairs_on(Path which, Interactions<T>& list, InteractionForces<T, channels>& out,
                          bool sphere_pairs) {
     if (sphere_pairs) {
-      if (which == Path::simd) evaluate_pairs<Path::simd>(model, particles, box, list, out, dt);
-      else evaluate_pairs<Path::scalar>(model, particles, box, list, out, dt);
+      if (which == Path::simd)
+        evaluate_pairs<Path::simd>(model, particles, box, list, out, dt);
+      else
+        evaluate_pairs<Path::scalar>(model, particles, box, list, out, dt);
     } else {
       if (which == Path::simd)
         evaluate_planes<Path::simd>(model, particles, plane_arrays_, list, out, dt);
-      else evaluate_planes<Path::scalar>(model, particles, plane_arrays_, list, out, dt);
+      else
+        evaluate_planes<Path::scalar>(model, particles, plane_arrays_, list, out, dt);
     }
   }
 
@@ -155,7 +167,8 @@ private:
     for (auto& b : bodies)
       for (int a = 0; a < 3; ++a)
         if (b.free_axis[a])
-          b.velocity[a] += h * (b.force[a] + b.external_force[a] - b.damping * b.velocity[a]) / b.mass;
+          b.velocity[a] +=
+              h * (b.force[a] + b.external_force[a] - b.damping * b.velocity[a]) / b.mass;
   }
 
   // Glued particles move with their body and do not spin.

@@ -12,7 +12,8 @@ struct InputError : std::runtime_error {
 
 // "key = value is out of range; allowed: range"
 template <class V>
-[[noreturn]] inline void reject(const std::string& key, const V& value, const std::string& allowed) {
+[[noreturn]] inline void reject(const std::string& key, const V& value,
+                                const std::string& allowed) {
   throw InputError(fmt::format("{} = {} is not allowed; allowed: {}", key, value, allowed));
 }
 

@@ -11,30 +11,29 @@ namespace dem {
 
 template <class B>
 struct PairKinematics {
-  Vec3<B> n;            // unit normal from j to i (from the plane into the particle)
-  B gap;                // surface gap |r_ij| - R_i - R_j (m); negative = overlap
-  B r_eff, m_eff;       // R* = R_i R_j/(R_i+R_j), m* = m_i m_j/(m_i+m_j); sphere-plane: R, m
-  B v_n;                // (v_i - v_j) . n (m/s); negative while approaching
-  Vec3<B> v_t;          // tangential velocity of i's surface relative to j's at the contact point
-  index_of<B> type;     // material-pair index
-  B dt;                 // time step (s), for models that integrate a history
+  Vec3<B> n;        // unit normal from j to i (from the plane into the particle)
+  B gap;            // surface gap |r_ij| - R_i - R_j (m); negative = overlap
+  B r_eff, m_eff;   // R* = R_i R_j/(R_i+R_j), m* = m_i m_j/(m_i+m_j); sphere-plane: R, m
+  B v_n;            // (v_i - v_j) . n (m/s); negative while approaching
+  Vec3<B> v_t;      // tangential velocity of i's surface relative to j's at the contact point
+  index_of<B> type; // material-pair index
+  B dt;             // time step (s), for models that integrate a history
 };
 
 template <class B>
 struct ChannelForce {
-  B normal = B(0);      // along n, on i (positive = repulsive)
+  B normal = B(0);                      // along n, on i (positive = repulsive)
   Vec3<B> tangential = Vec3<B>::zero(); // on i; the torque follows from the contact lever arms
 };
 
 template <class M>
 concept PairModel = requires(const M& m, const PairKinematics<typename M::real>& k,
-                             Vec3<typename M::real>& history,
-                             ChannelForce<typename M::real>* out) {
+                             Vec3<typename M::real>& history, ChannelForce<typename M::real>* out) {
   typename M::real;
-  { M::channels } -> std::convertible_to<int>;            // output channels it writes
+  { M::channels } -> std::convertible_to<int>; // output channels it writes
   { M::channel_names } -> std::convertible_to<std::array<std::string_view, M::channels>>;
-  { M::has_history } -> std::convertible_to<bool>;        // keeps a per-pair 3-vector
-  { M::needs_rotation } -> std::convertible_to<bool>;     // produces tangential forces
+  { M::has_history } -> std::convertible_to<bool>;          // keeps a per-pair 3-vector
+  { M::needs_rotation } -> std::convertible_to<bool>;       // produces tangential forces
   { m.max_gap() } -> std::convertible_to<typename M::real>; // largest gap at which it acts (m)
   { m.material_count() } -> std::convertible_to<int>;
   m.evaluate(k, history, out);

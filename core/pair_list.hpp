@@ -22,12 +22,12 @@ inline std::uint64_t pair_key(std::int64_t a, std::int64_t b) {
 template <std::floating_point T>
 struct Interactions {
   using index = index_t<T>;
-  std::vector<index> a, b;      // storage index of i, and of j (or the plane index)
-  std::vector<index> type;      // material-pair index: mat_a * n_materials + mat_b
+  std::vector<index> a, b; // storage index of i, and of j (or the plane index)
+  std::vector<index> type; // material-pair index: mat_a * n_materials + mat_b
   std::vector<std::uint64_t> key;
   std::vector<std::uint8_t> a_is_low; // 1 if id(a) < id(b): history is oriented from a to b
-  std::vector<T> hx, hy, hz;    // history, zero for an entry not in contact
-  std::vector<index> a_begin;   // entries of particle p as a: [a_begin[p], a_begin[p+1])
+  std::vector<T> hx, hy, hz;          // history, zero for an entry not in contact
+  std::vector<index> a_begin;         // entries of particle p as a: [a_begin[p], a_begin[p+1])
 
   std::size_t size() const { return a.size(); }
   // Every array, for checkpoints: a restored list is the list, not a rebuild of it.
@@ -36,10 +36,12 @@ struct Interactions {
     f(a), f(b), f(type), f(key), f(a_is_low), f(hx), f(hy), f(hz), f(a_begin);
   }
   void clear() {
-    for (auto* v : {&a, &b, &type}) v->clear();
+    for (auto* v : {&a, &b, &type})
+      v->clear();
     key.clear();
     a_is_low.clear();
-    for (auto* v : {&hx, &hy, &hz}) v->clear();
+    for (auto* v : {&hx, &hy, &hz})
+      v->clear();
   }
   void push(index ia, index ib) { a.push_back(ia), b.push_back(ib); }
   void append(const Interactions& o) {
@@ -48,8 +50,10 @@ struct Interactions {
   }
   void finish(std::size_t n_particles) {
     a_begin.assign(n_particles + 1, 0);
-    for (auto k : a) ++a_begin[static_cast<std::size_t>(k) + 1];
-    for (std::size_t p = 0; p < n_particles; ++p) a_begin[p + 1] += a_begin[p];
+    for (auto k : a)
+      ++a_begin[static_cast<std::size_t>(k) + 1];
+    for (std::size_t p = 0; p < n_particles; ++p)
+      a_begin[p + 1] += a_begin[p];
     hx.assign(size(), T(0)), hy.assign(size(), T(0)), hz.assign(size(), T(0));
   }
 
@@ -78,7 +82,8 @@ public:
   using index = index_t<T>;
 
   Interactions<T> pairs, planes;
-  std::vector<index> b_begin, b_pairs; // pairs of particle p as j: b_pairs[b_begin[p]..b_begin[p+1])
+  std::vector<index> b_begin,
+      b_pairs; // pairs of particle p as j: b_pairs[b_begin[p]..b_begin[p+1])
 
   // range: the largest surface gap at which any model acts (0 for contact-only models).
   void configure(T range, T skin, int n_materials) {
@@ -116,8 +121,8 @@ public:
   // history over. Particles of the same rigid body never interact.
   void rebuild(Particles<T>& p, const Box<T>& box, std::span<const Plane<T>> walls) {
     const std::size_t n = p.size();
-    for (std::size_t k = 0; k < n; ++k) p.x[k] = box.wrap(p.x[k], 0), p.y[k] = box.wrap(p.y[k], 1),
-                                       p.z[k] = box.wrap(p.z[k], 2);
+    for (std::size_t k = 0; k < n; ++k)
+      p.x[k] = box.wrap(p.x[k], 0), p.y[k] = box.wrap(p.y[k], 1), p.z[k] = box.wrap(p.z[k], 2);
     const T r_max = n ? *std::max_element(p.radius.begin(), p.radius.end()) : T(0);
     cells_.setup(box, cell_range(r_max, gap_range_, skin_));
     p.permute(cells_.sort(p));
@@ -130,8 +135,10 @@ public:
 
     // Incidence of each particle as j, in increasing pair order (a fixed summation order).
     b_begin.assign(n + 1, 0);
-    for (auto j : pairs.b) ++b_begin[static_cast<std::size_t>(j) + 1];
-    for (std::size_t k = 0; k < n; ++k) b_begin[k + 1] += b_begin[k];
+    for (auto j : pairs.b)
+      ++b_begin[static_cast<std::size_t>(j) + 1];
+    for (std::size_t k = 0; k < n; ++k)
+      b_begin[k + 1] += b_begin[k];
     b_pairs.resize(pairs.size());
     std::vector<index> fill(b_begin.begin(), b_begin.end() - 1);
     for (std::size_t q = 0; q < pairs.size(); ++q)
@@ -172,7 +179,8 @@ private:
       }
     }
     pairs.clear();
-    for (auto& t : part) pairs.append(t);
+    for (auto& t : part)
+      pairs.append(t);
     pairs.finish(p.size());
     pairs.key.resize(pairs.size());
     pairs.type.resize(pairs.size());

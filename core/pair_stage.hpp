@@ -17,8 +17,10 @@ struct InteractionForces {
   std::vector<T> tax, tay, taz;             // torque on side a (N m)
   std::vector<T> tbx, tby, tbz;             // torque on side b
   void resize(std::size_t n) {
-    for (int c = 0; c < C; ++c) fx[c].resize(n), fy[c].resize(n), fz[c].resize(n);
-    for (auto* v : {&tax, &tay, &taz, &tbx, &tby, &tbz}) v->resize(n);
+    for (int c = 0; c < C; ++c)
+      fx[c].resize(n), fy[c].resize(n), fz[c].resize(n);
+    for (auto* v : {&tax, &tay, &taz, &tbx, &tby, &tbz})
+      v->resize(n);
   }
 };
 
@@ -47,8 +49,7 @@ template <class B, PairModel Model, class T, int C>
 inline void evaluate_and_store(const Model& model, PairKinematics<B>& kin, const Vec3<B>& w_a,
                                const Vec3<B>& w_b, B lever_a, B lever_b, Interactions<T>& list,
                                InteractionForces<T, C>& out, std::size_t q) {
-  if constexpr (Model::needs_rotation)
-    kin.v_t -= cross(lever_a * w_a + lever_b * w_b, kin.n);
+  if constexpr (Model::needs_rotation) kin.v_t -= cross(lever_a * w_a + lever_b * w_b, kin.n);
   Vec3<B> hist = Vec3<B>::zero();
   if constexpr (Model::has_history)
     hist = {simd::load<B>(list.hx.data() + q), simd::load<B>(list.hy.data() + q),
@@ -153,10 +154,13 @@ void evaluate_all(Interactions<T>& list, InteractionForces<T, C>& out, Block&& b
   const std::size_t full = n / W;
 #pragma omp parallel for schedule(static)
   for (std::size_t blk = 0; blk < full; ++blk) {
-    if constexpr (path == Path::simd) block(Batch{}, blk * W);
-    else block(T{}, blk * W);
+    if constexpr (path == Path::simd)
+      block(Batch{}, blk * W);
+    else
+      block(T{}, blk * W);
   }
-  for (std::size_t q = full * W; q < n; ++q) block(T{}, q);
+  for (std::size_t q = full * W; q < n; ++q)
+    block(T{}, q);
 }
 
 template <Path path = Path::simd, PairModel Model, class T, int C>

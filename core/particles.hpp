@@ -18,22 +18,22 @@ struct Particles {
   using real = T;
   using index = index_t<T>;
 
-  std::vector<std::int64_t> id;            // stable id: survives every re-ordering
-  std::vector<T> x, y, z;                  // position (m)
-  std::vector<T> vx, vy, vz;               // velocity (m/s)
-  std::vector<T> wx, wy, wz;               // angular velocity (rad/s)
-  std::vector<T> fx, fy, fz;               // force (N), summed each step
-  std::vector<T> tx, ty, tz;               // torque (N m)
-  std::vector<T> radius, mass, inv_mass;   // m, kg, 1/kg
-  std::vector<T> inv_inertia;              // 1/(kg m^2); solid sphere I = 2/5 m R^2
-  std::vector<index> material;             // index into the model's material table
-  std::vector<index> body;                 // free_body, or the rigid wall body it is glued to
+  std::vector<std::int64_t> id;          // stable id: survives every re-ordering
+  std::vector<T> x, y, z;                // position (m)
+  std::vector<T> vx, vy, vz;             // velocity (m/s)
+  std::vector<T> wx, wy, wz;             // angular velocity (rad/s)
+  std::vector<T> fx, fy, fz;             // force (N), summed each step
+  std::vector<T> tx, ty, tz;             // torque (N m)
+  std::vector<T> radius, mass, inv_mass; // m, kg, 1/kg
+  std::vector<T> inv_inertia;            // 1/(kg m^2); solid sphere I = 2/5 m R^2
+  std::vector<index> material;           // index into the model's material table
+  std::vector<index> body;               // free_body, or the rigid wall body it is glued to
 
   template <class F>
   void for_each_field(F&& f) {
     f(id);
-    for (auto* v : {&x, &y, &z, &vx, &vy, &vz, &wx, &wy, &wz, &fx, &fy, &fz, &tx, &ty, &tz,
-                    &radius, &mass, &inv_mass, &inv_inertia})
+    for (auto* v : {&x, &y, &z, &vx, &vy, &vz, &wx, &wy, &wz, &fx, &fy, &fz, &tx, &ty, &tz, &radius,
+                    &mass, &inv_mass, &inv_inertia})
       f(*v);
     f(material);
     f(body);
@@ -61,7 +61,8 @@ struct Particles {
   void permute(std::span<const index> order) {
     for_each_field([&](auto& v) {
       auto old = v;
-      for (std::size_t k = 0; k < order.size(); ++k) v[k] = old[static_cast<std::size_t>(order[k])];
+      for (std::size_t k = 0; k < order.size(); ++k)
+        v[k] = old[static_cast<std::size_t>(order[k])];
     });
   }
 };

@@ -17,10 +17,12 @@ std::vector<double> blocked_sum(std::size_t n, std::size_t width, F&& f) {
 #pragma omp parallel for schedule(static)
   for (std::size_t b = 0; b < blocks; ++b) {
     double* acc = part.data() + b * width;
-    for (std::size_t k = b * reduce_block; k < std::min(n, (b + 1) * reduce_block); ++k) f(k, acc);
+    for (std::size_t k = b * reduce_block; k < std::min(n, (b + 1) * reduce_block); ++k)
+      f(k, acc);
   }
   for (std::size_t b = 0; b < blocks; ++b)
-    for (std::size_t w = 0; w < width; ++w) total[w] += part[b * width + w];
+    for (std::size_t w = 0; w < width; ++w)
+      total[w] += part[b * width + w];
   return total;
 }
 

@@ -1,6 +1,7 @@
 #pragma once
 // One vocabulary for scalar and SIMD arithmetic, so each kernel is written once as a template on
-// its value type B: B = float/double is the scalar reference path, B = xsimd::batch<T> the SIMD one.
+// its value type B: B = float/double is the scalar reference path, B = xsimd::batch<T> the SIMD
+// one.
 #include <cmath>
 #include <concepts>
 #include <cstdint>
@@ -32,32 +33,58 @@ using index_of = typename lanes<B>::index;
 
 namespace simd {
 template <std::floating_point T>
-inline T sqrt(T x) { return std::sqrt(x); }
+inline T sqrt(T x) {
+  return std::sqrt(x);
+}
 template <std::floating_point T>
-inline T log(T x) { return std::log(x); }
+inline T log(T x) {
+  return std::log(x);
+}
 template <std::floating_point T>
-inline T abs(T x) { return std::abs(x); }
+inline T abs(T x) {
+  return std::abs(x);
+}
 template <std::floating_point T>
-inline T max(T a, T b) { return a > b ? a : b; }
+inline T max(T a, T b) {
+  return a > b ? a : b;
+}
 template <std::floating_point T>
-inline T min(T a, T b) { return a < b ? a : b; }
+inline T min(T a, T b) {
+  return a < b ? a : b;
+}
 template <std::floating_point T>
-inline T round_nearest(T x) { return std::nearbyint(x); }
+inline T round_nearest(T x) {
+  return std::nearbyint(x);
+}
 template <std::floating_point T>
-inline T select(bool c, T a, T b) { return c ? a : b; }
+inline T select(bool c, T a, T b) {
+  return c ? a : b;
+}
 
 template <class T, class A>
-inline auto sqrt(const xsimd::batch<T, A>& x) { return xsimd::sqrt(x); }
+inline auto sqrt(const xsimd::batch<T, A>& x) {
+  return xsimd::sqrt(x);
+}
 template <class T, class A>
-inline auto log(const xsimd::batch<T, A>& x) { return xsimd::log(x); }
+inline auto log(const xsimd::batch<T, A>& x) {
+  return xsimd::log(x);
+}
 template <class T, class A>
-inline auto abs(const xsimd::batch<T, A>& x) { return xsimd::abs(x); }
+inline auto abs(const xsimd::batch<T, A>& x) {
+  return xsimd::abs(x);
+}
 template <class T, class A>
-inline auto max(const xsimd::batch<T, A>& a, const xsimd::batch<T, A>& b) { return xsimd::max(a, b); }
+inline auto max(const xsimd::batch<T, A>& a, const xsimd::batch<T, A>& b) {
+  return xsimd::max(a, b);
+}
 template <class T, class A>
-inline auto min(const xsimd::batch<T, A>& a, const xsimd::batch<T, A>& b) { return xsimd::min(a, b); }
+inline auto min(const xsimd::batch<T, A>& a, const xsimd::batch<T, A>& b) {
+  return xsimd::min(a, b);
+}
 template <class T, class A>
-inline auto round_nearest(const xsimd::batch<T, A>& x) { return xsimd::nearbyint(x); }
+inline auto round_nearest(const xsimd::batch<T, A>& x) {
+  return xsimd::nearbyint(x);
+}
 template <class T, class A>
 inline auto select(const xsimd::batch_bool<T, A>& c, const xsimd::batch<T, A>& a,
                    const xsimd::batch<T, A>& b) {
@@ -67,18 +94,24 @@ inline auto select(const xsimd::batch_bool<T, A>& c, const xsimd::batch<T, A>& a
 // Loads: contiguous (pair arrays) and indexed (particle arrays gathered through pair indices).
 template <class B, class S>
 inline B load(const S* p) {
-  if constexpr (std::is_arithmetic_v<B>) return *p;
-  else return B::load_unaligned(p);
+  if constexpr (std::is_arithmetic_v<B>)
+    return *p;
+  else
+    return B::load_unaligned(p);
 }
 template <class B, class S>
 inline void store(S* p, const B& v) {
-  if constexpr (std::is_arithmetic_v<B>) *p = v;
-  else v.store_unaligned(p);
+  if constexpr (std::is_arithmetic_v<B>)
+    *p = v;
+  else
+    v.store_unaligned(p);
 }
 template <class B, class S, class I>
 inline B gather(const S* base, const I& idx) {
-  if constexpr (std::is_arithmetic_v<B>) return base[idx];
-  else return B::gather(base, idx);
+  if constexpr (std::is_arithmetic_v<B>)
+    return base[idx];
+  else
+    return B::gather(base, idx);
 }
 } // namespace simd
 } // namespace dem

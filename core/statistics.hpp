@@ -28,7 +28,8 @@ inline Estimate block_average(const std::vector<double>& x, std::size_t begin, i
   }
   const double m = std::accumulate(means.begin(), means.end(), 0.0) / double(blocks);
   double var = 0;
-  for (double v : means) var += (v - m) * (v - m);
+  for (double v : means)
+    var += (v - m) * (v - m);
   e.stderr_ = std::sqrt(var / double(blocks - 1) / double(blocks));
   return e;
 }
@@ -47,25 +48,30 @@ inline bool stationary(const std::vector<double>& x, std::size_t begin) {
 
 // The first sample at or after `earliest` (trying steps of a tenth of the rest, keeping at least
 // 40% of it) from which every given series is stationary; -1 if none.
-inline long steady_start(const std::vector<const std::vector<double>*>& series, std::size_t earliest = 0) {
+inline long steady_start(const std::vector<const std::vector<double>*>& series,
+                         std::size_t earliest = 0) {
   if (series.empty() || series[0]->size() <= earliest) return -1;
   const std::size_t n = series[0]->size() - earliest;
   for (int tenth = 0; tenth <= 6; ++tenth) {
     const std::size_t begin = earliest + n * std::size_t(tenth) / 10;
     bool ok = true;
-    for (const auto* s : series) ok = ok && stationary(*s, begin);
+    for (const auto* s : series)
+      ok = ok && stationary(*s, begin);
     if (ok) return long(begin);
   }
   return -1;
 }
 
 // Least-squares slope of y(x) and the coefficient of determination R^2 (linearity of a profile).
-inline std::pair<double, double> linear_fit(const std::vector<double>& x, const std::vector<double>& y) {
+inline std::pair<double, double> linear_fit(const std::vector<double>& x,
+                                            const std::vector<double>& y) {
   const double n = double(x.size());
-  const double mx = std::accumulate(x.begin(), x.end(), 0.0) / n, my = std::accumulate(y.begin(), y.end(), 0.0) / n;
+  const double mx = std::accumulate(x.begin(), x.end(), 0.0) / n,
+               my = std::accumulate(y.begin(), y.end(), 0.0) / n;
   double sxy = 0, sxx = 0, syy = 0;
   for (std::size_t k = 0; k < x.size(); ++k)
-    sxy += (x[k] - mx) * (y[k] - my), sxx += (x[k] - mx) * (x[k] - mx), syy += (y[k] - my) * (y[k] - my);
+    sxy += (x[k] - mx) * (y[k] - my), sxx += (x[k] - mx) * (x[k] - mx),
+        syy += (y[k] - my) * (y[k] - my);
   const double slope = sxy / sxx;
   return {slope, syy > 0 ? sxy * sxy / (sxx * syy) : 1.0};
 }

@@ -16,8 +16,8 @@ inline void check_keys(const toml::table& t, const std::string& where,
   for (const auto& [k, v] : t) {
     const std::string key(k.str());
     if (std::find(allowed.begin(), allowed.end(), key) == allowed.end())
-      throw InputError(fmt::format("unknown key '{}' in {}; allowed: {}", key, where,
-                                   fmt::join(allowed, ", ")));
+      throw InputError(
+          fmt::format("unknown key '{}' in {}; allowed: {}", key, where, fmt::join(allowed, ", ")));
   }
 }
 
@@ -81,7 +81,8 @@ inline std::vector<Material> materials(const toml::table& root) {
     for (std::size_t k = 0; k < arr->size(); ++k) {
       const auto& t = *(*arr)[k].as_table();
       const std::string where = fmt::format("[[material]] #{}", k + 1);
-      check_keys(t, where, {"name", "youngs_modulus", "poisson_ratio", "density", "restitution", "friction"});
+      check_keys(t, where,
+                 {"name", "youngs_modulus", "poisson_ratio", "density", "restitution", "friction"});
       Material m;
       m.name = text(t, where, "name");
       m.youngs_modulus = number(t, where, "youngs_modulus", m.youngs_modulus);
@@ -101,7 +102,8 @@ inline int material_index(const std::vector<Material>& mats, const std::string& 
   for (std::size_t k = 0; k < mats.size(); ++k)
     if (mats[k].name == name) return int(k);
   std::vector<std::string> names;
-  for (const auto& m : mats) names.push_back(m.name);
+  for (const auto& m : mats)
+    names.push_back(m.name);
   throw InputError(fmt::format("{}: material = '{}' is not defined; allowed: {}", where, name,
                                fmt::join(names, ", ")));
 }
@@ -117,7 +119,8 @@ inline std::vector<PairOverride> pair_overrides(const toml::table& root,
       check_keys(t, where, {"materials", "restitution", "friction"});
       const auto* names = t.get("materials") ? t.get("materials")->as_array() : nullptr;
       if (!names || names->size() != 2 || !(*names)[0].is_string() || !(*names)[1].is_string())
-        throw InputError(where + ": materials must be two material names, e.g. [\"glass\", \"steel\"]");
+        throw InputError(where +
+                         ": materials must be two material names, e.g. [\"glass\", \"steel\"]");
       PairOverride o;
       o.a = material_index(mats, *(*names)[0].value<std::string>(), where);
       o.b = material_index(mats, *(*names)[1].value<std::string>(), where);
@@ -137,7 +140,8 @@ PitoisLubrication<T> lubrication(const toml::table& t, const std::string& where)
   lub.viscosity = T(number(t, where, "viscosity"));
   lub.gap_min = T(number(t, where, "gap_min", double(lub.gap_min)));
   lub.gap_max = T(number(t, where, "gap_max", double(lub.gap_max)));
-  lub.coating_volume = T(number(t, where, "coating_volume", std::numeric_limits<double>::infinity()));
+  lub.coating_volume =
+      T(number(t, where, "coating_volume", std::numeric_limits<double>::infinity()));
   if (const auto* n = t.get("tangential")) {
     auto b = n->value<bool>();
     if (!b) throw InputError(where + ".tangential must be true or false");
@@ -151,8 +155,8 @@ inline toml::table parse_file(const std::string& path) {
   try {
     return toml::parse_file(path);
   } catch (const toml::parse_error& e) {
-    throw InputError(fmt::format("{}:{}:{}: {}", path, e.source().begin.line, e.source().begin.column,
-                                 e.description()));
+    throw InputError(fmt::format("{}:{}:{}: {}", path, e.source().begin.line,
+                                 e.source().begin.column, e.description()));
   }
 }
 

@@ -27,17 +27,20 @@ template <class E>
 void write_state(const E& e, Output& out) {
   const auto& p = e.particles;
   std::vector<std::size_t> by_id(p.size());
-  for (std::size_t k = 0; k < p.size(); ++k) by_id[std::size_t(p.id[k])] = k;
+  for (std::size_t k = 0; k < p.size(); ++k)
+    by_id[std::size_t(p.id[k])] = k;
   for (std::size_t id = 0; id < p.size(); ++id) {
     const auto k = by_id[id];
-    fmt::print(out.traj, "{:.9g},{},{:.9g},{:.9g},{:.9g},{:.9g},{:.9g},{:.9g},{:.9g},{:.9g},{:.9g}\n",
-               e.time, id, p.x[k], p.y[k], p.z[k], p.vx[k], p.vy[k], p.vz[k], p.wx[k], p.wy[k], p.wz[k]);
+    fmt::print(out.traj,
+               "{:.9g},{},{:.9g},{:.9g},{:.9g},{:.9g},{:.9g},{:.9g},{:.9g},{:.9g},{:.9g}\n", e.time,
+               id, p.x[k], p.y[k], p.z[k], p.vx[k], p.vy[k], p.vz[k], p.wx[k], p.wy[k], p.wz[k]);
   }
   for_each_interaction(e, [&](const auto& r) {
     const auto lo = r.plane ? r.a_id : std::min(r.a_id, r.b_id);
     const auto hi = r.plane ? r.b_id : std::max(r.a_id, r.b_id);
     fmt::print(out.contacts, "{:.9g},{},{},{:.9g},{:.9g},{:.9g},{}\n", e.time, lo, hi, r.overlap,
-               r.normal_force(), r.tangential_force(), E::model_type::channel_names[std::size_t(r.channel)]);
+               r.normal_force(), r.tangential_force(),
+               E::model_type::channel_names[std::size_t(r.channel)]);
   });
 }
 
@@ -70,11 +73,12 @@ int simulate(const toml::table& root, Model model, const fs::path& dir) {
     const auto x = vec3(t, where, "position");
     const auto v = vec3(t, where, "velocity", std::array<double, 3>{0, 0, 0});
     const auto w = vec3(t, where, "angular_velocity", std::array<double, 3>{0, 0, 0});
-    const auto s = e.particles.add(T(x[0]), T(x[1]), T(x[2]), T(r), T(mats[std::size_t(mat)].density),
-                                   index_t<T>(mat));
+    const auto s = e.particles.add(T(x[0]), T(x[1]), T(x[2]), T(r),
+                                   T(mats[std::size_t(mat)].density), index_t<T>(mat));
     e.particles.vx[s] = T(v[0]), e.particles.vy[s] = T(v[1]), e.particles.vz[s] = T(v[2]);
     e.particles.wx[s] = T(w[0]), e.particles.wy[s] = T(w[1]), e.particles.wz[s] = T(w[2]);
-    for (int a = 0; a < 3; ++a) lo[a] = std::min(lo[a], x[a]), hi[a] = std::max(hi[a], x[a]);
+    for (int a = 0; a < 3; ++a)
+      lo[a] = std::min(lo[a], x[a]), hi[a] = std::max(hi[a], x[a]);
     r_max = std::max(r_max, r);
   }
   if (const auto* planes = array_of_tables(root, "plane"))
@@ -86,7 +90,8 @@ int simulate(const toml::table& root, Model model, const fs::path& dir) {
       const double len = std::hypot(nr[0], nr[1], nr[2]);
       if (!(len > 0)) throw InputError(where + ": normal must be a non-zero vector");
       Plane<T> pl;
-      for (int a = 0; a < 3; ++a) pl.point[a] = T(pt[a]), pl.normal[a] = T(nr[a] / len);
+      for (int a = 0; a < 3; ++a)
+        pl.point[a] = T(pt[a]), pl.normal[a] = T(nr[a] / len);
       pl.material = material_index(mats, text(t, where, "material", mats[0].name), where);
       e.planes.push_back(pl);
     }
@@ -94,7 +99,9 @@ int simulate(const toml::table& root, Model model, const fs::path& dir) {
     check_keys(*box, "[box]", {"lower", "upper", "periodic"});
     const auto l = vec3(*box, "[box]", "lower"), u = vec3(*box, "[box]", "upper");
     for (int a = 0; a < 3; ++a) {
-      if (!(u[a] > l[a])) throw InputError(fmt::format("[box] upper[{}] = {} must exceed lower[{}] = {}", a, u[a], a, l[a]));
+      if (!(u[a] > l[a]))
+        throw InputError(
+            fmt::format("[box] upper[{}] = {} must exceed lower[{}] = {}", a, u[a], a, l[a]));
       e.box.lower[a] = T(l[a]), e.box.upper[a] = T(u[a]);
     }
     const auto* per = box->get("periodic") ? box->get("periodic")->as_array() : nullptr;
@@ -105,11 +112,13 @@ int simulate(const toml::table& root, Model model, const fs::path& dir) {
         if (!b) throw InputError("[box] periodic must be three booleans");
         e.box.periodic[a] = *b;
       }
-    } else e.box.periodic = {false, false, false};
+    } else
+      e.box.periodic = {false, false, false};
   } else {
     // No box: a closed one around the particles, wide enough for them to fly apart a little.
     const double margin = 20 * r_max;
-    for (int a = 0; a < 3; ++a) e.box.lower[a] = T(lo[a] - margin), e.box.upper[a] = T(hi[a] + margin);
+    for (int a = 0; a < 3; ++a)
+      e.box.lower[a] = T(lo[a] - margin), e.box.upper[a] = T(hi[a] + margin);
     e.box.periodic = {false, false, false};
   }
 
@@ -128,8 +137,8 @@ int simulate(const toml::table& root, Model model, const fs::path& dir) {
     e.step();
     if (s % every == 0 || s == steps) write_state(e, out);
   }
-  fmt::print("collide: {} particles, {} steps of {:.4g} s, output in {}\n", e.particles.size(), steps,
-             double(e.dt), dir.string());
+  fmt::print("collide: {} particles, {} steps of {:.4g} s, output in {}\n", e.particles.size(),
+             steps, double(e.dt), dir.string());
   return 0;
 }
 
@@ -156,7 +165,8 @@ int dispatch_model(const toml::table& root, const fs::path& dir) {
 int run_scene(const std::string& scene, const fs::path& dir) {
   using namespace dem::input;
   const auto root = parse_file(scene);
-  check_keys(root, "the scene", {"run", "model", "material", "pair", "particle", "plane", "box", "lubrication"});
+  check_keys(root, "the scene",
+             {"run", "model", "material", "pair", "particle", "plane", "box", "lubrication"});
   const auto* run = root["run"].as_table();
   if (!run) throw InputError("the scene needs a [run] table with dt, duration, output_interval");
   check_keys(*run, "[run]", {"dt", "duration", "output_interval", "precision", "skin", "gravity"});

@@ -12,11 +12,11 @@
 #include <CLI/CLI.hpp>
 #include <chrono>
 #include <csignal>
-#include <optional>
 #include <filesystem>
 #include <fstream>
 #include <map>
 #include <nlohmann/json.hpp>
+#include <optional>
 #include <random>
 
 using namespace dem;
@@ -40,7 +40,8 @@ const std::vector<Key> numeric_keys = {
     {"viscosity", "Pa s", 1e-3, 0, inf, false, "eta of the interstitial fluid (lubricated model)"},
     {"shear_strain", "", 5, 0, 1e6, true, "total strain u_h t / h to shear (the run's length)"},
     {"seed", "", 1, 0, 4e9, false, "random seed of sizes and positions"},
-    {"dt", "s", 0, 0, inf, false, "time step; 0 = min(dt_fraction t_c, half the lubrication limit)"},
+    {"dt", "s", 0, 0, inf, false,
+     "time step; 0 = min(dt_fraction t_c, half the lubrication limit)"},
     {"dt_fraction", "", 0.02, 0, 0.2, true, "default dt as a fraction of the Hertz contact time"},
     {"diameter_min", "m", 1.0e-3, 0, inf, true, "smallest diameter (uniform distribution)"},
     {"diameter_max", "m", 1.5e-3, 0, inf, true, "largest diameter"},
@@ -51,21 +52,26 @@ const std::vector<Key> numeric_keys = {
     {"friction", "", 0.5, 0, inf, false, "interparticle Coulomb friction mu_p"},
     {"length_y", "m", 0.03, 0, inf, true, "L_y (paper: 30 mm)"},
     {"height", "m", 0.0583, 0, inf, true, "nominal wall gap h used to size L_x (paper: 58.3 mm)"},
-    {"fill_fraction", "", 0.58, 0.05, 0.74, false, "solid fraction at which N fills L_x L_y height"},
+    {"fill_fraction", "", 0.58, 0.05, 0.74, false,
+     "solid fraction at which N fills L_x L_y height"},
     {"length_x", "m", 0, 0, inf, false, "L_x; 0 = sized from fill_fraction"},
     {"gap_min", "m", 0, 0, inf, false, "delta_g,min; 0 = <d>/10"},
     {"gap_max", "m", 0, 0, inf, false, "delta_g,max; 0 = <d>"},
-    {"coating_volume", "m^3", inf, 0, inf, true, "V of the liquid bridge; inf = fully flooded (G_f = 1)"},
+    {"coating_volume", "m^3", inf, 0, inf, true,
+     "V of the liquid bridge; inf = fully flooded (G_f = 1)"},
     {"wall_layer_thickness", "", 1.0, 0.2, 5, false, "band of glued-particle centres, in d_max"},
     {"wall_mass", "kg", 0, 0, inf, false, "mass of the loaded wall; 0 = the mass of its particles"},
-    {"compression_speed", "m/s", 0.2, 0, inf, true, "terminal speed of the loaded wall (its damper sigma A / v, kept in shear: zero mean force in steady state)"},
+    {"compression_speed", "m/s", 0.2, 0, inf, true,
+     "terminal speed of the loaded wall (its damper sigma A / v, kept in shear: zero mean force in "
+     "steady state)"},
     {"alpha", "", 0.03, 0, inf, false, "alpha in I_s = I_v + alpha I_c^2"},
     {"sample_strain", "", 0.02, 0, inf, true, "strain between measurement samples"},
     {"transient_strain", "", 1.0, 0, inf, false, "strain at the start that is never averaged"},
     {"snapshot_strain", "", 1.0, 0, inf, true, "strain between VTU snapshots"},
     {"checkpoint_strain", "", 0.5, 0, inf, true, "strain between checkpoints (DIR/checkpoint.bin)"},
     {"skin", "m", 0, 0, inf, false, "pair-list skin; 0 = 0.2 <d>"},
-    {"max_overlap", "", 0.1, 0, 1, true, "watchdog: largest overlap allowed, as a fraction of the smaller radius"},
+    {"max_overlap", "", 0.1, 0, 1, true,
+     "watchdog: largest overlap allowed, as a fraction of the smaller radius"},
 };
 const std::map<std::string, std::vector<std::string>> text_keys = {
     {"model", {"dry", "lubricated"}},
@@ -74,8 +80,11 @@ const std::map<std::string, std::vector<std::string>> text_keys = {
     {"plots", {"true", "false"}},
     {"force_dt", {"true", "false"}},
 };
-const std::map<std::string, std::string> text_defaults = {
-    {"model", "dry"}, {"precision", "double"}, {"lubrication_tangential", "true"}, {"plots", "true"}, {"force_dt", "false"}};
+const std::map<std::string, std::string> text_defaults = {{"model", "dry"},
+                                                          {"precision", "double"},
+                                                          {"lubrication_tangential", "true"},
+                                                          {"plots", "true"},
+                                                          {"force_dt", "false"}};
 
 struct Params {
   std::map<std::string, double> num;
@@ -83,13 +92,16 @@ struct Params {
   double operator[](const std::string& k) const { return num.at(k); }
   json to_json() const {
     json j;
-    for (const auto& [k, v] : num) j[k] = std::isinf(v) ? json("inf") : json(v);
-    for (const auto& [k, v] : text) j[k] = v;
+    for (const auto& [k, v] : num)
+      j[k] = std::isinf(v) ? json("inf") : json(v);
+    for (const auto& [k, v] : text)
+      j[k] = v;
     return j;
   }
 };
 
-void set_value(Params& p, const std::string& key, const std::string& value, const std::string& where) {
+void set_value(Params& p, const std::string& key, const std::string& value,
+               const std::string& where) {
   if (text_keys.count(key)) {
     const auto& allowed = text_keys.at(key);
     if (std::find(allowed.begin(), allowed.end(), value) == allowed.end())
@@ -98,12 +110,16 @@ void set_value(Params& p, const std::string& key, const std::string& value, cons
     p.text[key] = value;
     return;
   }
-  const auto it = std::find_if(numeric_keys.begin(), numeric_keys.end(), [&](const Key& k) { return k.name == key; });
+  const auto it = std::find_if(numeric_keys.begin(), numeric_keys.end(),
+                               [&](const Key& k) { return k.name == key; });
   if (it == numeric_keys.end()) {
     std::vector<std::string> names;
-    for (const auto& k : numeric_keys) names.push_back(k.name);
-    for (const auto& [k, v] : text_keys) names.push_back(k);
-    throw InputError(fmt::format("{}: unknown key '{}'; allowed: {}", where, key, fmt::join(names, ", ")));
+    for (const auto& k : numeric_keys)
+      names.push_back(k.name);
+    for (const auto& [k, v] : text_keys)
+      names.push_back(k);
+    throw InputError(
+        fmt::format("{}: unknown key '{}'; allowed: {}", where, key, fmt::join(names, ", ")));
   }
   double v;
   try {
@@ -111,12 +127,13 @@ void set_value(Params& p, const std::string& key, const std::string& value, cons
     v = (value == "inf") ? inf : std::stod(value, &used);
     if (value != "inf" && used != value.size()) throw std::invalid_argument(value);
   } catch (const std::exception&) {
-    throw InputError(fmt::format("{}: {} = '{}' is not a number ({})", where, key, value, it->unit));
+    throw InputError(
+        fmt::format("{}: {} = '{}' is not a number ({})", where, key, value, it->unit));
   }
   const bool ok = (it->lo_open ? v > it->lo : v >= it->lo) && v <= it->hi;
   if (!ok || std::isnan(v))
-    throw InputError(fmt::format("{}: {} = {} is not allowed; allowed: {} {} {} <= {}{}", where, key, v,
-                                 it->lo, it->lo_open ? "<" : "<=", key, it->hi,
+    throw InputError(fmt::format("{}: {} = {} is not allowed; allowed: {} {} {} <= {}{}", where,
+                                 key, v, it->lo, it->lo_open ? "<" : "<=", key, it->hi,
                                  it->unit.empty() ? "" : " " + it->unit));
   if ((key == "particles" || key == "seed") && v != std::floor(v))
     throw InputError(fmt::format("{}: {} = {} must be a whole number", where, key, v));
@@ -125,17 +142,22 @@ void set_value(Params& p, const std::string& key, const std::string& value, cons
 
 Params read_params(const std::string& file, const std::vector<std::string>& sets) {
   Params p;
-  for (const auto& k : numeric_keys) p.num[k.name] = k.fallback;
+  for (const auto& k : numeric_keys)
+    p.num[k.name] = k.fallback;
   p.text = text_defaults;
   if (!file.empty()) {
     const auto root = input::parse_file(file);
     for (const auto& [k, node] : root) {
       const std::string key(k.str());
       std::string value;
-      if (node.is_string()) value = *node.value<std::string>();
-      else if (node.is_boolean()) value = *node.value<bool>() ? "true" : "false";
-      else if (node.is_number()) value = fmt::format("{:.17g}", *node.value<double>());
-      else throw InputError(fmt::format("{}: key '{}' must be a number or a string", file, key));
+      if (node.is_string())
+        value = *node.value<std::string>();
+      else if (node.is_boolean())
+        value = *node.value<bool>() ? "true" : "false";
+      else if (node.is_number())
+        value = fmt::format("{:.17g}", *node.value<double>());
+      else
+        throw InputError(fmt::format("{}: key '{}' must be a number or a string", file, key));
       set_value(p, key, value, file);
     }
   }
@@ -145,8 +167,9 @@ Params read_params(const std::string& file, const std::vector<std::string>& sets
     set_value(p, s.substr(0, eq), s.substr(eq + 1), "--set");
   }
   if (!(p["diameter_max"] >= p["diameter_min"]))
-    throw InputError(fmt::format("diameter_max = {} m is below diameter_min = {} m; allowed: diameter_max >= diameter_min",
-                                 p["diameter_max"], p["diameter_min"]));
+    throw InputError(fmt::format(
+        "diameter_max = {} m is below diameter_min = {} m; allowed: diameter_max >= diameter_min",
+        p["diameter_max"], p["diameter_min"]));
   return p;
 }
 
@@ -165,8 +188,8 @@ double sphere_in_slab(double c, double r, double a, double b) {
 }
 
 template <class T>
-void rough_wall(Particles<T>& p, std::mt19937_64& rng, const Params& prm, const Cell& c, double z_inner,
-                double direction, int body) {
+void rough_wall(Particles<T>& p, std::mt19937_64& rng, const Params& prm, const Cell& c,
+                double z_inner, double direction, int body) {
   // Glued spheres on a triangular lattice of spacing <= <d> (they may overlap: a body's own
   // particles never interact), so the largest hole between three of them (circumradius
   // s/sqrt(3) - r_min < 0.3 mm) is too small for a free sphere to pass; roughness comes from
@@ -200,7 +223,7 @@ template <class E>
 struct Measure {
   const Params& prm;
   Cell cell;
-  std::vector<int> contacts; // per storage slot, of the last measurement
+  std::vector<int> contacts;                      // per storage slot, of the last measurement
   std::vector<double> profile_sum, profile_count; // u_x in bins of (z - z_b)/h
   int bins = 20;
 
@@ -267,7 +290,8 @@ struct Measure {
       kinetic += 0.5 * p.mass[k] * (p.vx[k] * p.vx[k] + p.vy[k] * p.vy[k] + p.vz[k] * p.vz[k]);
       if (p.z[k] < a || p.z[k] > b) continue;
       const auto bk = std::size_t(bin_of(p.z[k]));
-      const double du[3] = {p.vx[k] - bin_u[3 * bk] / bin_n[bk], p.vy[k] - bin_u[3 * bk + 1] / bin_n[bk],
+      const double du[3] = {p.vx[k] - bin_u[3 * bk] / bin_n[bk],
+                            p.vy[k] - bin_u[3 * bk + 1] / bin_n[bk],
                             p.vz[k] - bin_u[3 * bk + 2] / bin_n[bk]};
       fluct += (du[0] * du[0] + du[1] * du[1] + du[2] * du[2]) / 3;
       n_bulk += 1;
@@ -279,7 +303,8 @@ struct Measure {
     std::vector<double> zc, ux;
     for (int k = bins / 4; k < bins - bins / 4; ++k)
       if (bin_n[std::size_t(k)] > 0)
-        zc.push_back((k + 0.5) / bins * s.h), ux.push_back(bin_u[3 * std::size_t(k)] / bin_n[std::size_t(k)]);
+        zc.push_back((k + 0.5) / bins * s.h),
+            ux.push_back(bin_u[3 * std::size_t(k)] / bin_n[std::size_t(k)]);
     if (zc.size() >= 3) std::tie(s.gamma_bulk, s.profile_r2) = stats::linear_fit(zc, ux);
     if (accumulate_profile) {
       profile_sum.resize(std::size_t(bins)), profile_count.resize(std::size_t(bins));
@@ -299,13 +324,15 @@ template <class E>
 void watchdog(const E& e, const Params& prm, double kinetic, double kinetic_scale) {
   const auto& p = e.particles;
   auto stop = [&](const std::string& what) {
-    throw std::runtime_error(fmt::format("step {} (t = {:.6g} s): {}; the last checkpoint is kept; try dt = {:.3g} s "
-                                         "(now {:.3g} s)", e.step_count, e.time, what, double(e.dt) / 4, double(e.dt)));
+    throw std::runtime_error(
+        fmt::format("step {} (t = {:.6g} s): {}; the last checkpoint is kept; try dt = {:.3g} s "
+                    "(now {:.3g} s)",
+                    e.step_count, e.time, what, double(e.dt) / 4, double(e.dt)));
   };
   double z_low = inf, z_high = -inf;
   for (std::size_t k = 0; k < p.size(); ++k) {
-    if (!std::isfinite(p.x[k]) || !std::isfinite(p.y[k]) || !std::isfinite(p.z[k]) || !std::isfinite(p.vx[k]) ||
-        !std::isfinite(p.vy[k]) || !std::isfinite(p.vz[k]))
+    if (!std::isfinite(p.x[k]) || !std::isfinite(p.y[k]) || !std::isfinite(p.z[k]) ||
+        !std::isfinite(p.vx[k]) || !std::isfinite(p.vy[k]) || !std::isfinite(p.vz[k]))
       stop(fmt::format("particle {} has a non-finite position or velocity", p.id[k]));
     if (p.body[k] == 0) z_low = std::min(z_low, double(p.z[k]));
     if (p.body[k] == 1) z_high = std::max(z_high, double(p.z[k]));
@@ -315,18 +342,21 @@ void watchdog(const E& e, const Params& prm, double kinetic, double kinetic_scal
   z_low -= prm["diameter_max"], z_high += prm["diameter_max"];
   for (std::size_t k = 0; k < p.size(); ++k)
     if (p.body[k] == free_body && (p.z[k] < z_low || p.z[k] > z_high))
-      stop(fmt::format("particle {} at z = {:.6g} m has left the cell through a wall ({:.6g} .. {:.6g} m)", p.id[k],
-                       double(p.z[k]), z_low, z_high));
+      stop(fmt::format(
+          "particle {} at z = {:.6g} m has left the cell through a wall ({:.6g} .. {:.6g} m)",
+          p.id[k], double(p.z[k]), z_low, z_high));
   if (kinetic > 100 * kinetic_scale)
-    stop(fmt::format("kinetic energy {:.3g} J is over 100 times {:.3g} J (all particles at the wall speed)", kinetic,
-                     kinetic_scale));
+    stop(fmt::format(
+        "kinetic energy {:.3g} J is over 100 times {:.3g} J (all particles at the wall speed)",
+        kinetic, kinetic_scale));
   const double limit = prm["max_overlap"];
   for_each_interaction(e, [&](const auto& r) {
     if (r.plane || r.channel != 0) return;
     const double rmin = std::min(p.radius[r.a], p.radius[r.b]);
     if (r.overlap > limit * rmin)
-      stop(fmt::format("particles {} and {} overlap by {:.3g} of the smaller radius (limit max_overlap = {})", r.a_id,
-                       r.b_id, r.overlap / rmin, limit));
+      stop(fmt::format(
+          "particles {} and {} overlap by {:.3g} of the smaller radius (limit max_overlap = {})",
+          r.a_id, r.b_id, r.overlap / rmin, limit));
   });
 }
 
@@ -346,9 +376,12 @@ extern "C" void on_stop_signal(int sig) { stop_signal = sig; }
 Cell cell_of(const Params& prm) {
   const auto n_free = std::size_t(prm["particles"]);
   const double dmin = prm["diameter_min"], dmax = prm["diameter_max"];
-  const double mean_d3 = dmax > dmin ? (std::pow(dmax, 4) - std::pow(dmin, 4)) / (4 * (dmax - dmin)) : dmin * dmin * dmin;
+  const double mean_d3 = dmax > dmin ? (std::pow(dmax, 4) - std::pow(dmin, 4)) / (4 * (dmax - dmin))
+                                     : dmin * dmin * dmin;
   Cell cell{prm["length_x"], prm["length_y"], (dmin + dmax) / 2, 0, n_free};
-  if (cell.lx == 0) cell.lx = double(n_free) * M_PI / 6 * mean_d3 / (prm["fill_fraction"] * cell.ly * prm["height"]);
+  if (cell.lx == 0)
+    cell.lx =
+        double(n_free) * M_PI / 6 * mean_d3 / (prm["fill_fraction"] * cell.ly * prm["height"]);
   cell.area = cell.lx * cell.ly;
   return cell;
 }
@@ -358,13 +391,19 @@ void write_checkpoint(const fs::path& dir, const Params& prm, E& e, const RunSta
   io::CheckpointWriter w;
   io::save_engine(w, e);
   std::vector<double> flat;
-  for (const auto& smp : st.samples) flat.insert(flat.end(), &smp.t, &smp.t + sizeof(Sample) / sizeof(double));
+  for (const auto& smp : st.samples)
+    flat.insert(flat.end(), &smp.t, &smp.t + sizeof(Sample) / sizeof(double));
   w.array(flat);
   json h;
   h["parameters"] = prm.to_json();
   h["box"] = {{"lower", e.box.lower}, {"upper", e.box.upper}, {"periodic", e.box.periodic}};
-  h["state"] = {{"phase", st.phase}, {"calm", st.calm}, {"t_compress_max", st.t_compress_max}, {"t0", st.t0},
-                {"h_start", st.h_start}, {"shear_step", st.shear_step}, {"snapshots", st.snapshots}};
+  h["state"] = {{"phase", st.phase},
+                {"calm", st.calm},
+                {"t_compress_max", st.t_compress_max},
+                {"t0", st.t0},
+                {"h_start", st.h_start},
+                {"shear_step", st.shear_step},
+                {"snapshots", st.snapshots}};
   w.save(dir / "checkpoint.bin", h);
 }
 
@@ -386,7 +425,8 @@ void read_checkpoint(io::CheckpointReader& r, E& e, RunState& st) {
     e.box.periodic[a] = h["box"]["periodic"][a].get<bool>();
   }
   const auto& s = h["state"];
-  st.phase = s["phase"], st.calm = s["calm"], st.t_compress_max = s["t_compress_max"], st.t0 = s["t0"];
+  st.phase = s["phase"], st.calm = s["calm"], st.t_compress_max = s["t_compress_max"],
+  st.t0 = s["t0"];
   st.h_start = s["h_start"], st.shear_step = s["shear_step"];
   st.snapshots = s["snapshots"].get<std::vector<std::pair<double, std::string>>>();
 }
@@ -402,13 +442,16 @@ void build_scene(const Params& prm, Engine<T, Model>& e, const Cell& cell, RunSt
   const std::size_t n_free = cell.n_free;
   const double dmin = prm["diameter_min"], dmax = prm["diameter_max"], rho = prm["density"];
   const double d_mean = cell.d_mean;
-  // Free particles on a stretched FCC lattice with nearest-neighbour distance >= d_max (no overlap),
-  // in a column starting one wall band above the bottom wall; the loaded wall then compresses it.
+  // Free particles on a stretched FCC lattice with nearest-neighbour distance >= d_max (no
+  // overlap), in a column starting one wall band above the bottom wall; the loaded wall then
+  // compresses it.
   const double a_fcc = dmax * std::sqrt(2.0) * 1.001;
   const int nx = int(cell.lx / a_fcc), ny = int(cell.ly / a_fcc);
   if (nx < 1 || ny < 1)
-    throw InputError(fmt::format("length_x = {:.4g} m or length_y = {:.4g} m is below one lattice cell "
-                                 "{:.4g} m; allowed: both >= {:.4g} m", cell.lx, cell.ly, a_fcc, a_fcc));
+    throw InputError(
+        fmt::format("length_x = {:.4g} m or length_y = {:.4g} m is below one lattice cell "
+                    "{:.4g} m; allowed: both >= {:.4g} m",
+                    cell.lx, cell.ly, a_fcc, a_fcc));
   const double ax = cell.lx / nx, ay = cell.ly / ny;
   const std::size_t per_layer = std::size_t(nx) * std::size_t(ny) * 2; // sites per lattice layer
   const double az = a_fcc / 2;
@@ -428,19 +471,22 @@ void build_scene(const Params& prm, Engine<T, Model>& e, const Cell& cell, RunSt
   const double column = sites.back()[2] - sites.front()[2];
   const std::size_t n_needed = std::size_t(std::ceil(12 * d_mean / az)) * per_layer / 2;
   if (column < 12 * d_mean)
-    throw InputError(fmt::format("particles = {} is too few for L_x = {:.4g} m, L_y = {:.4g} m (a column {:.3g} mm "
-                                 "tall); allowed: particles >= {} for this cell", n_free, cell.lx, cell.ly,
-                                 column * 1e3, n_needed));
+    throw InputError(fmt::format(
+        "particles = {} is too few for L_x = {:.4g} m, L_y = {:.4g} m (a column {:.3g} mm "
+        "tall); allowed: particles >= {} for this cell",
+        n_free, cell.lx, cell.ly, column * 1e3, n_needed));
   const double z_top_inner = sites.back()[2] + dmax;
   e.box.lower = {T(0), T(0), T(0)};
   e.box.upper = {T(cell.lx), T(cell.ly), T(z_top_inner + band + 2 * dmax)};
   e.box.periodic = {true, true, false};
-  for (const auto& s : sites) e.particles.add(T(s[0]), T(s[1]), T(s[2]), T(size(rng) / 2), T(rho));
+  for (const auto& s : sites)
+    e.particles.add(T(s[0]), T(s[1]), T(s[2]), T(size(rng) / 2), T(rho));
   rough_wall(e.particles, rng, prm, cell, z_floor, +1, 0);
   rough_wall(e.particles, rng, prm, cell, z_top_inner, -1, 1);
   std::normal_distribution<double> jiggle(0, 0.01);
   for (std::size_t k = 0; k < n_free; ++k)
-    e.particles.vx[k] = T(jiggle(rng)), e.particles.vy[k] = T(jiggle(rng)), e.particles.vz[k] = T(jiggle(rng));
+    e.particles.vx[k] = T(jiggle(rng)), e.particles.vy[k] = T(jiggle(rng)),
+    e.particles.vz[k] = T(jiggle(rng));
 
   // Walls: 0 = bottom, loaded by sigma and free in z; 1 = top, driven in x (u_h after compression).
   const double sigma = prm["normal_stress"];
@@ -458,32 +504,40 @@ void build_scene(const Params& prm, Engine<T, Model>& e, const Cell& cell, RunSt
   // speed); velocity Verlet is refused above 0.2 t_c. Lubrication: explicit viscous damping is
   // stable for dt < 2 m*/c with c = 6 pi eta R*^2 G_f^2 / gap_min (G_f <= 1) summed over the 12
   // neighbours a sphere can have at gap_min; the default takes half of it.
-  const double e_star = prm["youngs_modulus"] / (2 * (1 - prm["poisson_ratio"] * prm["poisson_ratio"]));
+  const double e_star =
+      prm["youngs_modulus"] / (2 * (1 - prm["poisson_ratio"] * prm["poisson_ratio"]));
   const double m_min = rho * M_PI / 6 * dmin * dmin * dmin, r_star = dmin / 4;
   const double v_impact = 2 * std::max(prm["wall_speed"], prm["compression_speed"]);
-  const double delta_max = std::pow(15 * (m_min / 2) * v_impact * v_impact / (16 * e_star * std::sqrt(r_star)), 0.4);
+  const double delta_max =
+      std::pow(15 * (m_min / 2) * v_impact * v_impact / (16 * e_star * std::sqrt(r_star)), 0.4);
   const double t_contact = 2.9433 * delta_max / v_impact;
   double dt_lubrication = inf;
   if (e.model.max_gap() > 0) {
-    const double eta = prm["viscosity"], gap_min = prm["gap_min"] > 0 ? prm["gap_min"] : d_mean / 10;
+    const double eta = prm["viscosity"],
+                 gap_min = prm["gap_min"] > 0 ? prm["gap_min"] : d_mean / 10;
     const double c = 12 * 6 * M_PI * eta * r_star * r_star / gap_min;
     dt_lubrication = c > 0 ? 2 * (m_min / 2) / c : inf;
   }
   const double dt_limit = std::min(0.2 * t_contact, dt_lubrication);
   const double dt_default = std::min(prm["dt_fraction"] * t_contact, 0.5 * dt_lubrication);
   e.dt = T(prm["dt"] > 0 ? prm["dt"] : dt_default);
-  fmt::print("shear_cell: stable step: contact 0.2 t_c = {:.3g} s (t_c = {:.3g} s at {:.3g} m/s), lubrication "
-             "2 m*/sum(c) = {:.3g} s; {} binds\n", 0.2 * t_contact, t_contact, v_impact, dt_lubrication,
+  fmt::print("shear_cell: stable step: contact 0.2 t_c = {:.3g} s (t_c = {:.3g} s at {:.3g} m/s), "
+             "lubrication "
+             "2 m*/sum(c) = {:.3g} s; {} binds\n",
+             0.2 * t_contact, t_contact, v_impact, dt_lubrication,
              dt_lubrication < 0.2 * t_contact ? "lubrication" : "contact");
   if (double(e.dt) > dt_limit && prm.text.at("force_dt") != "true")
-    throw InputError(fmt::format("dt = {:.3g} s is above the stable step {:.3g} s; allowed: dt <= {:.3g} s "
-                                 "(or force_dt = true to run anyway)", double(e.dt), dt_limit, dt_limit));
+    throw InputError(
+        fmt::format("dt = {:.3g} s is above the stable step {:.3g} s; allowed: dt <= {:.3g} s "
+                    "(or force_dt = true to run anyway)",
+                    double(e.dt), dt_limit, dt_limit));
   e.skin = T(prm["skin"] > 0 ? prm["skin"] : 0.2 * d_mean);
   const double reach = NeighborList<T>::cell_range(T(dmax / 2), e.model.max_gap(), e.skin);
   if (cell.lx < 2 * reach || cell.ly < 2 * reach)
-    throw InputError(fmt::format("length_x = {:.4g} m, length_y = {:.4g} m: the periodic lengths must "
-                                 "exceed twice the pair-list range {:.4g} m; allowed: both >= {:.4g} m",
-                                 cell.lx, cell.ly, reach, 2 * reach));
+    throw InputError(
+        fmt::format("length_x = {:.4g} m, length_y = {:.4g} m: the periodic lengths must "
+                    "exceed twice the pair-list range {:.4g} m; allowed: both >= {:.4g} m",
+                    cell.lx, cell.ly, reach, 2 * reach));
   e.setup();
   st.t_compress_max = 20 * (z_top_inner - z_floor) / prm["compression_speed"];
   fmt::print("shear_cell: dt = {:.3g} s = {:.3g} t_c\n", double(e.dt), double(e.dt) / t_contact);
@@ -501,13 +555,15 @@ int run(const Params& prm, Model model, const fs::path& dir, const std::string& 
   if (restart) {
     read_checkpoint(*restart, e, st);
     e.setup(true);
-    fmt::print("shear_cell: restarted from {} at step {} ({} phase)\n", (dir / "checkpoint.bin").string(),
-               e.step_count, st.phase);
+    fmt::print("shear_cell: restarted from {} at step {} ({} phase)\n",
+               (dir / "checkpoint.bin").string(), e.step_count, st.phase);
   } else {
     build_scene(prm, e, cell, st);
   }
-  fmt::print("shear_cell: model {} ({}), N = {} free + {} wall particles, L_x = {:.4g} mm, L_y = {:.4g} mm\n",
-             model_name, prm.text.at("precision"), n_free, e.particles.size() - n_free, cell.lx * 1e3, cell.ly * 1e3);
+  fmt::print("shear_cell: model {} ({}), N = {} free + {} wall particles, L_x = {:.4g} mm, L_y = "
+             "{:.4g} mm\n",
+             model_name, prm.text.at("precision"), n_free, e.particles.size() - n_free,
+             cell.lx * 1e3, cell.ly * 1e3);
   fs::create_directories(dir / "snapshots");
   Measure<Engine<T, Model>> measure{prm, cell, {}, {}, {}, 20};
   std::signal(SIGINT, on_stop_signal);
@@ -515,8 +571,10 @@ int run(const Params& prm, Model model, const fs::path& dir, const std::string& 
   auto stop_requested = [&] {
     if (!stop_signal) return false;
     write_checkpoint(dir, prm, e, st);
-    fmt::print(stderr, "shear_cell: signal {} at step {}: checkpoint written; continue with "
-                       "shear_cell --restart {}\n", int(stop_signal), e.step_count, dir.string());
+    fmt::print(stderr,
+               "shear_cell: signal {} at step {}: checkpoint written; continue with "
+               "shear_cell --restart {}\n",
+               int(stop_signal), e.step_count, dir.string());
     return true;
   };
   auto snapshot = [&] {
@@ -529,7 +587,9 @@ int run(const Params& prm, Model model, const fs::path& dir, const std::string& 
       radius.push_back(p.radius[k]), nc.push_back(measure.contacts[k]), body.push_back(p.body[k]);
     }
     const std::string name = fmt::format("snapshots/state_{:06d}.vtu", st.snapshots.size());
-    io::write_vtu(dir / name, xyz, {{"radius", 1, radius}, {"velocity", 3, vel}, {"contacts", 1, nc}, {"body", 1, body}});
+    io::write_vtu(
+        dir / name, xyz,
+        {{"radius", 1, radius}, {"velocity", 3, vel}, {"contacts", 1, nc}, {"body", 1, body}});
     st.snapshots.emplace_back(e.time, name);
     io::write_pvd(dir / "snapshots.pvd", st.snapshots);
   };
@@ -540,13 +600,15 @@ int run(const Params& prm, Model model, const fs::path& dir, const std::string& 
     while (e.time < st.t_compress_max) {
       e.run(200);
       const double sb = -double(e.bodies[0].force[2]) / cell.area;
-      const bool settled = std::abs(double(e.bodies[0].velocity[2])) < 0.05 * prm["compression_speed"] &&
-                           std::abs(sb - sigma) < 0.1 * sigma;
+      const bool settled =
+          std::abs(double(e.bodies[0].velocity[2])) < 0.05 * prm["compression_speed"] &&
+          std::abs(sb - sigma) < 0.1 * sigma;
       st.calm = settled ? st.calm + 1 : 0;
       if (st.calm >= 5) break;
       if (stop_requested()) return 128 + int(stop_signal);
     }
-    fmt::print("shear_cell: compressed to sigma = {:g} Pa in {:.4g} s ({} steps)\n", sigma, e.time, e.step_count);
+    fmt::print("shear_cell: compressed to sigma = {:g} Pa in {:.4g} s ({} steps)\n", sigma, e.time,
+               e.step_count);
     e.bodies[1].velocity[0] = T(u_h);
     st.phase = "shear";
     st.t0 = e.time;
@@ -558,7 +620,8 @@ int run(const Params& prm, Model model, const fs::path& dir, const std::string& 
   } else {
     std::ofstream ts(dir / "timeseries.csv"); // what was measured up to the checkpoint
     ts << sample_header << "\n";
-    for (const auto& smp : st.samples) write_sample(ts, smp);
+    for (const auto& smp : st.samples)
+      write_sample(ts, smp);
   }
 
   // Shear (with u_h = 0 the cell is held for the time a wall at compression_speed takes).
@@ -567,14 +630,17 @@ int run(const Params& prm, Model model, const fs::path& dir, const std::string& 
   const auto steps_for = [&](double strain) {
     return std::max<std::int64_t>(1, std::int64_t(strain * h_start / u_ref / double(e.dt)));
   };
-  const auto steps_total = std::int64_t(std::ceil(prm["shear_strain"] * h_start / u_ref / double(e.dt)));
-  const auto sample_every = steps_for(prm["sample_strain"]), snap_every = steps_for(prm["snapshot_strain"]);
+  const auto steps_total =
+      std::int64_t(std::ceil(prm["shear_strain"] * h_start / u_ref / double(e.dt)));
+  const auto sample_every = steps_for(prm["sample_strain"]),
+             snap_every = steps_for(prm["snapshot_strain"]);
   const auto checkpoint_every = steps_for(prm["checkpoint_strain"]);
   auto& samples = st.samples;
   double free_mass = 0;
   for (std::size_t k = 0; k < e.particles.size(); ++k)
     if (e.particles.body[k] == free_body) free_mass += double(e.particles.mass[k]);
-  const double kinetic_scale = 0.5 * free_mass * std::pow(std::max(u_h, prm["compression_speed"]), 2);
+  const double kinetic_scale =
+      0.5 * free_mass * std::pow(std::max(u_h, prm["compression_speed"]), 2);
   std::ofstream ts(dir / "timeseries.csv", std::ios::app);
   auto last_print = std::chrono::steady_clock::now();
   const auto shear_wall_start = last_print;
@@ -593,10 +659,12 @@ int run(const Params& prm, Model model, const fs::path& dir, const std::string& 
     if (stop_requested()) return 128 + int(stop_signal);
     const auto now = std::chrono::steady_clock::now();
     if (std::chrono::duration<double>(now - last_print).count() > 5 || s == steps_total) {
-      const double el = std::max(1e-9, std::chrono::duration<double>(now - shear_wall_start).count());
+      const double el =
+          std::max(1e-9, std::chrono::duration<double>(now - shear_wall_start).count());
       const double rate = double(s - first_step + 1) / el;
       const auto& l = samples.empty() ? Sample{} : samples.back();
-      fmt::print("step {:>9} t {:.4f} s strain {:.3f} h {:.2f} mm mu_eff {:.3f} {:.0f} steps/s ETA {:.0f} s\n",
+      fmt::print("step {:>9} t {:.4f} s strain {:.3f} h {:.2f} mm mu_eff {:.3f} {:.0f} steps/s ETA "
+                 "{:.0f} s\n",
                  e.step_count, e.time, u_ref * (e.time - t0) / h_start, l.h * 1e3, l.mu_eff, rate,
                  double(steps_total - s) / rate);
       std::fflush(stdout);
@@ -610,10 +678,12 @@ int run(const Params& prm, Model model, const fs::path& dir, const std::string& 
   std::vector<std::vector<double>> cols(18);
   for (const auto& smp : samples) {
     const double* v = &smp.t;
-    for (std::size_t c = 0; c < 18; ++c) cols[c].push_back(v[c]);
+    for (std::size_t c = 0; c < 18; ++c)
+      cols[c].push_back(v[c]);
   }
   // The start-up transient (the first transient_strain) is never averaged.
-  const auto earliest = std::size_t(std::lower_bound(cols[1].begin(), cols[1].end(), prm["transient_strain"]) - cols[1].begin());
+  const auto earliest = std::size_t(
+      std::lower_bound(cols[1].begin(), cols[1].end(), prm["transient_strain"]) - cols[1].begin());
   // Kinetic energy joins h and mu_eff: a velocity profile still developing shows in it first.
   const long start = stats::steady_start({&cols[2], &cols[8], &cols[17]}, earliest);
   const bool steady = start >= 0;
@@ -626,7 +696,9 @@ int run(const Params& prm, Model model, const fs::path& dir, const std::string& 
   auto put = [&](const std::string& key, stats::Estimate v, const std::string& unit) {
     summary[key] = {{"mean", v.mean}, {"stderr", v.stderr_}, {"unit", unit}};
   };
-  auto scaled = [](stats::Estimate v, double f) { return stats::Estimate{v.mean * f, v.stderr_ * std::abs(f)}; };
+  auto scaled = [](stats::Estimate v, double f) {
+    return stats::Estimate{v.mean * f, v.stderr_ * std::abs(f)};
+  };
   // Derived numbers use the nominal gamma_dot = u_h / h (the paper's definition).
   std::vector<double> gamma_series, ic, iv, is;
   const double eta = model_name == "lubricated" ? prm["viscosity"] : 0.0;
@@ -645,7 +717,9 @@ int run(const Params& prm, Model model, const fs::path& dir, const std::string& 
   put("I_v", stats::block_average(iv, from), "1");
   put("I_s", stats::block_average(is, from), "1");
   std::vector<double> tau, sig;
-  for (const auto& smp : samples) tau.push_back((smp.tau_top + smp.tau_bottom) / 2), sig.push_back((smp.sigma_top + smp.sigma_bottom) / 2);
+  for (const auto& smp : samples)
+    tau.push_back((smp.tau_top + smp.tau_bottom) / 2),
+        sig.push_back((smp.sigma_top + smp.sigma_bottom) / 2);
   put("tau", stats::block_average(tau, from), "Pa");
   put("sigma", stats::block_average(sig, from), "Pa");
   put("tau_top", est(6), "Pa");
@@ -664,7 +738,8 @@ int run(const Params& prm, Model model, const fs::path& dir, const std::string& 
   summary["samples_averaged"] = samples.size() - from;
   summary["steps"] = e.step_count;
   summary["dt"] = double(e.dt);
-  summary["wall_time_s"] = std::chrono::duration<double>(std::chrono::steady_clock::now() - wall_start).count();
+  summary["wall_time_s"] =
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - wall_start).count();
   summary["parameters"] = prm.to_json();
   summary["parameters"]["length_x"] = cell.lx;
 
@@ -672,13 +747,21 @@ int run(const Params& prm, Model model, const fs::path& dir, const std::string& 
   // velocity profile (u_x / u_h in bins of (z - z_b)/h) and the force-network slice.
   if (snapshots.back().first != e.time) snapshot();
   const auto fin = measure(e, 0, true);
-  summary["final"] = {{"time", e.time}, {"h", fin.h}, {"phi", fin.phi}, {"Z_c", fin.z_c},
-                      {"phi_NR", fin.phi_nr}, {"T_g", fin.t_g}, {"snapshot", snapshots.back().second}};
+  summary["final"] = {{"time", e.time},
+                      {"h", fin.h},
+                      {"phi", fin.phi},
+                      {"Z_c", fin.z_c},
+                      {"phi_NR", fin.phi_nr},
+                      {"T_g", fin.t_g},
+                      {"snapshot", snapshots.back().second}};
   std::ofstream prof(dir / "profile.csv");
   prof << "z_over_h,u_x_over_u_h,count\n";
   for (std::size_t k = 0; k < measure.profile_sum.size(); ++k)
     prof << fmt::format("{:.4f},{:.6g},{}\n", (k + 0.5) / measure.bins,
-                        measure.profile_count[k] > 0 ? measure.profile_sum[k] / measure.profile_count[k] / std::max(u_h, 1e-300) : 0.0,
+                        measure.profile_count[k] > 0
+                            ? measure.profile_sum[k] / measure.profile_count[k] /
+                                  std::max(u_h, 1e-300)
+                            : 0.0,
                         measure.profile_count[k]);
   std::ofstream net(dir / "force_network.csv");
   net << "x_a,z_a,x_b,z_b,f,strong\n";
@@ -699,23 +782,31 @@ int run(const Params& prm, Model model, const fs::path& dir, const std::string& 
     const auto& p = e.particles;
     const double xb = p.x[r.a] - r.n.x * (p.radius[r.a] + p.radius[r.b] - r.overlap);
     const double zb = p.z[r.a] - r.n.z * (p.radius[r.a] + p.radius[r.b] - r.overlap);
-    net << fmt::format("{:.6g},{:.6g},{:.6g},{:.6g},{:.6g},{}\n", double(p.x[r.a]), double(p.z[r.a]), xb, zb, f, f >= f_mean ? 1 : 0);
+    net << fmt::format("{:.6g},{:.6g},{:.6g},{:.6g},{:.6g},{}\n", double(p.x[r.a]),
+                       double(p.z[r.a]), xb, zb, f, f >= f_mean ? 1 : 0);
   }
-  summary["force_network"] = {{"mean_contact_force_N", f_mean}, {"slice_y_m", {y_mid - 1.5e-3, y_mid + 1.5e-3}}};
+  summary["force_network"] = {{"mean_contact_force_N", f_mean},
+                              {"slice_y_m", {y_mid - 1.5e-3, y_mid + 1.5e-3}}};
   std::ofstream(dir / "summary.json") << summary.dump(2) << "\n";
-  fmt::print("shear_cell: steady = {}, mu_eff = {:.4f} +- {:.4f}, phi = {:.4f} +- {:.4f}, I_c = {:.4g}; {} steps "
-             "in {:.1f} s; results in {}\n", steady, mu.mean, mu.stderr_, phi.mean, phi.stderr_,
-             summary["I_c"]["mean"].get<double>(), e.step_count, summary["wall_time_s"].get<double>(), dir.string());
+  fmt::print("shear_cell: steady = {}, mu_eff = {:.4f} +- {:.4f}, phi = {:.4f} +- {:.4f}, I_c = "
+             "{:.4g}; {} steps "
+             "in {:.1f} s; results in {}\n",
+             steady, mu.mean, mu.stderr_, phi.mean, phi.stderr_,
+             summary["I_c"]["mean"].get<double>(), e.step_count,
+             summary["wall_time_s"].get<double>(), dir.string());
   if (prm.text.at("plots") == "true") {
-    const std::string cmd = fmt::format("/usr/bin/python3 '{}/tools/plot_shear.py' '{}'", DEM_SOURCE_DIR, dir.string());
-    if (std::system(cmd.c_str()) != 0) fmt::print(stderr, "shear_cell: warning: plotting failed ({})\n", cmd);
+    const std::string cmd =
+        fmt::format("/usr/bin/python3 '{}/tools/plot_shear.py' '{}'", DEM_SOURCE_DIR, dir.string());
+    if (std::system(cmd.c_str()) != 0)
+      fmt::print(stderr, "shear_cell: warning: plotting failed ({})\n", cmd);
   }
   return 0;
 }
 
 template <class T>
 int dispatch(const Params& prm, const fs::path& dir, io::CheckpointReader* restart) {
-  const Material mat{"grain", prm["youngs_modulus"], prm["poisson_ratio"], prm["density"], prm["restitution"], prm["friction"]};
+  const Material mat{"grain",        prm["youngs_modulus"], prm["poisson_ratio"],
+                     prm["density"], prm["restitution"],    prm["friction"]};
   HertzMindlin<T> contact({mat}, {});
   const double d_mean = (prm["diameter_min"] + prm["diameter_max"]) / 2;
   if (prm.text.at("model") == "dry") return run<T>(prm, Dry<T>(contact), dir, "dry", restart);
@@ -732,7 +823,8 @@ int dispatch(const Params& prm, const fs::path& dir, io::CheckpointReader* resta
 } // namespace
 
 int main(int argc, char** argv) {
-  CLI::App app{"shear_cell: plane shear of a granular layer between rough walls under constant normal stress"};
+  CLI::App app{"shear_cell: plane shear of a granular layer between rough walls under constant "
+               "normal stress"};
   std::string case_file, out;
   std::vector<std::string> sets;
   bool list_keys = false;
@@ -746,19 +838,24 @@ int main(int argc, char** argv) {
   if (list_keys) {
     for (const auto& k : numeric_keys)
       fmt::print("{:<22} {:<8} default {:<10g} {}\n", k.name, k.unit, k.fallback, k.doc);
-    for (const auto& [k, v] : text_keys) fmt::print("{:<22} {:<8} default {:<10} one of {}\n", k, "", text_defaults.at(k), fmt::join(v, ", "));
+    for (const auto& [k, v] : text_keys)
+      fmt::print("{:<22} {:<8} default {:<10} one of {}\n", k, "", text_defaults.at(k),
+                 fmt::join(v, ", "));
     return 0;
   }
   try {
     std::optional<io::CheckpointReader> checkpoint;
     Params prm;
     if (!restart_dir.empty()) {
-      if (!case_file.empty() || !sets.empty()) throw InputError("--restart takes no case file and no --set");
+      if (!case_file.empty() || !sets.empty())
+        throw InputError("--restart takes no case file and no --set");
       out = restart_dir;
       checkpoint.emplace(fs::path(out) / "checkpoint.bin");
       const auto& saved = checkpoint->header()["parameters"];
       for (const auto& [k, v] : saved.items())
-        set_value(prm, k, v.is_string() ? v.get<std::string>() : fmt::format("{:.17g}", v.get<double>()), "checkpoint");
+        set_value(prm, k,
+                  v.is_string() ? v.get<std::string>() : fmt::format("{:.17g}", v.get<double>()),
+                  "checkpoint");
     } else {
       if (out.empty()) throw InputError("--out DIR is required");
       prm = read_params(case_file, sets);

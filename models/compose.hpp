@@ -1,8 +1,8 @@
 #pragma once
 // Composition of force-model policies into one model type: each part writes its own channels, in
-// order; the pair-list range is the largest gap any part acts at, so a dry scene keeps a short list.
-// At most one part keeps per-pair history (it owns the 3-vector). The shipped variants are named
-// here; the drivers choose among them once, at start-up.
+// order; the pair-list range is the largest gap any part acts at, so a dry scene keeps a short
+// list. At most one part keeps per-pair history (it owns the 3-vector). The shipped variants are
+// named here; the drivers choose among them once, at start-up.
 #include "models/hertz_mindlin.hpp"
 #include "models/pitois_lubrication.hpp"
 #include <algorithm>
@@ -31,9 +31,13 @@ struct Compose {
   Compose() = default;
   explicit Compose(Ms... ms) : parts(std::move(ms)...) {}
   template <class M>
-  M& get() { return std::get<M>(parts); }
+  M& get() {
+    return std::get<M>(parts);
+  }
   template <class M>
-  const M& get() const { return std::get<M>(parts); }
+  const M& get() const {
+    return std::get<M>(parts);
+  }
 
   real max_gap() const {
     return std::apply([](const auto&... m) { return std::max({m.max_gap()...}); }, parts);
@@ -44,10 +48,13 @@ struct Compose {
 
   template <class B>
   void evaluate(const PairKinematics<B>& k, Vec3<B>& history, ChannelForce<B>* out) const {
-    std::apply([&](const auto&... m) {
-      int offset = 0;
-      ((m.evaluate(k, history, out + offset), offset += std::decay_t<decltype(m)>::channels), ...);
-    }, parts);
+    std::apply(
+        [&](const auto&... m) {
+          int offset = 0;
+          ((m.evaluate(k, history, out + offset), offset += std::decay_t<decltype(m)>::channels),
+           ...);
+        },
+        parts);
   }
 };
 

@@ -42,7 +42,8 @@ struct HertzMindlin {
     const auto touching = overlap > B(0);
     const B d = simd::max(overlap, B(0));
     const B E = simd::gather<B>(e_star.data(), k.type), G = simd::gather<B>(g_star.data(), k.type);
-    const B a = simd::gather<B>(alpha.data(), k.type), mu = simd::gather<B>(friction.data(), k.type);
+    const B a = simd::gather<B>(alpha.data(), k.type),
+            mu = simd::gather<B>(friction.data(), k.type);
     const B sqrt_rd = simd::sqrt(k.r_eff * d);
     const B kn = B(T(4) / T(3)) * E * sqrt_rd;
     const B kt = B(8) * G * sqrt_rd;

@@ -14,9 +14,9 @@ struct Material {
   std::string name = "default";
   double youngs_modulus = 1e7; // Pa; inf = rigid (a plane)
   double poisson_ratio = 0.3;
-  double density = 2650;       // kg/m^3
-  double restitution = 0.8;    // normal coefficient of restitution, (0, 1]
-  double friction = 0.5;       // Coulomb coefficient mu_p >= 0
+  double density = 2650;    // kg/m^3
+  double restitution = 0.8; // normal coefficient of restitution, (0, 1]
+  double friction = 0.5;    // Coulomb coefficient mu_p >= 0
 };
 
 struct PairOverride {
@@ -26,25 +26,31 @@ struct PairOverride {
 
 inline void validate(const Material& m) {
   const std::string k = "material '" + m.name + "' ";
-  if (!(m.youngs_modulus > 0)) reject(k + "youngs_modulus", m.youngs_modulus, "> 0 Pa (inf = rigid)");
+  if (!(m.youngs_modulus > 0))
+    reject(k + "youngs_modulus", m.youngs_modulus, "> 0 Pa (inf = rigid)");
   if (!(m.poisson_ratio > -1 && m.poisson_ratio < 0.5))
     reject(k + "poisson_ratio", m.poisson_ratio, "-1 < nu < 0.5");
-  if (!(m.density > 0) || !std::isfinite(m.density)) reject(k + "density", m.density, "finite > 0 kg/m^3");
-  if (!(m.restitution > 0 && m.restitution <= 1)) reject(k + "restitution", m.restitution, "0 < e <= 1");
-  if (!(m.friction >= 0) || !std::isfinite(m.friction)) reject(k + "friction", m.friction, "finite >= 0");
+  if (!(m.density > 0) || !std::isfinite(m.density))
+    reject(k + "density", m.density, "finite > 0 kg/m^3");
+  if (!(m.restitution > 0 && m.restitution <= 1))
+    reject(k + "restitution", m.restitution, "0 < e <= 1");
+  if (!(m.friction >= 0) || !std::isfinite(m.friction))
+    reject(k + "friction", m.friction, "finite >= 0");
 }
 
 // Coefficients of one material pair (PHYSICS.md, Hertz-Mindlin).
 struct ContactCoefficients {
-  double e_star;   // 1/E* = (1-nu_i^2)/E_i + (1-nu_j^2)/E_j  (Pa)
-  double g_star;   // 1/G* = 2(2-nu_i)(1+nu_i)/E_i + 2(2-nu_j)(1+nu_j)/E_j  (Pa)
+  double e_star; // 1/E* = (1-nu_i^2)/E_i + (1-nu_j^2)/E_j  (Pa)
+  double g_star; // 1/G* = 2(2-nu_i)(1+nu_i)/E_i + 2(2-nu_j)(1+nu_j)/E_j  (Pa)
   double restitution, friction, alpha;
 };
 
 // Mixing: moduli by the Hertz/Mindlin series rule; restitution and friction by the geometric mean
 // (equal materials keep their own values); an override replaces either.
 inline ContactCoefficients mix(const Material& i, const Material& j, const PairOverride* o) {
-  auto compliance = [](const Material& m) { return (1 - m.poisson_ratio * m.poisson_ratio) / m.youngs_modulus; };
+  auto compliance = [](const Material& m) {
+    return (1 - m.poisson_ratio * m.poisson_ratio) / m.youngs_modulus;
+  };
   auto shear_compliance = [](const Material& m) {
     return 2 * (2 - m.poisson_ratio) * (1 + m.poisson_ratio) / m.youngs_modulus;
   };
@@ -66,7 +72,8 @@ inline ContactCoefficients mix(const Material& i, const Material& j, const PairO
 inline std::vector<ContactCoefficients> mix_table(const std::vector<Material>& mats,
                                                   const std::vector<PairOverride>& overrides) {
   const std::size_t n = mats.size();
-  for (const auto& m : mats) validate(m);
+  for (const auto& m : mats)
+    validate(m);
   for (const auto& o : overrides) {
     if (o.restitution && !(*o.restitution > 0 && *o.restitution <= 1))
       reject("pair restitution", *o.restitution, "0 < e <= 1");
@@ -77,7 +84,9 @@ inline std::vector<ContactCoefficients> mix_table(const std::vector<Material>& m
     for (std::size_t b = 0; b < n; ++b) {
       const PairOverride* o = nullptr;
       for (const auto& ov : overrides)
-        if ((std::size_t(ov.a) == a && std::size_t(ov.b) == b) || (std::size_t(ov.a) == b && std::size_t(ov.b) == a)) o = &ov;
+        if ((std::size_t(ov.a) == a && std::size_t(ov.b) == b) ||
+            (std::size_t(ov.a) == b && std::size_t(ov.b) == a))
+          o = &ov;
       t[a * n + b] = b < a ? t[b * n + a] : mix(mats[a], mats[b], o);
     }
   return t;

@@ -21,18 +21,20 @@ struct PitoisLubrication {
   static constexpr bool has_history = false;
   static constexpr bool needs_rotation = true;
 
-  T viscosity = T(1e-3);      // eta (Pa s)
-  T gap_min = T(1.25e-4);     // delta_g,min (m), ~ <d>/10
-  T gap_max = T(1.25e-3);     // delta_g,max (m), ~ <d>
+  T viscosity = T(1e-3);                                 // eta (Pa s)
+  T gap_min = T(1.25e-4);                                // delta_g,min (m), ~ <d>/10
+  T gap_max = T(1.25e-3);                                // delta_g,max (m), ~ <d>
   T coating_volume = std::numeric_limits<T>::infinity(); // V (m^3) per pair; inf: G_f = 1
-  T tangential = 1;           // 1: with the tangential term; 0: normal lubrication only
+  T tangential = 1; // 1: with the tangential term; 0: normal lubrication only
 
   void validate() const {
-    if (!(viscosity >= 0) || !std::isfinite(viscosity)) reject("viscosity", viscosity, "finite >= 0 Pa s");
+    if (!(viscosity >= 0) || !std::isfinite(viscosity))
+      reject("viscosity", viscosity, "finite >= 0 Pa s");
     if (!(gap_min > 0)) reject("gap_min", gap_min, "> 0 m");
     if (!(gap_max > gap_min) || !std::isfinite(gap_max))
-      throw InputError(fmt::format("gap_min = {} m must be below gap_max = {} m; allowed: 0 < gap_min < gap_max",
-                                   gap_min, gap_max));
+      throw InputError(
+          fmt::format("gap_min = {} m must be below gap_max = {} m; allowed: 0 < gap_min < gap_max",
+                      gap_min, gap_max));
     if (!(coating_volume > 0)) reject("coating_volume", coating_volume, "> 0 m^3, or inf");
   }
 

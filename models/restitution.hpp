@@ -34,7 +34,8 @@ inline double hertz_restitution(double alpha) {
 inline double tsuji_alpha(double restitution) {
   if (restitution >= 1) return 0;
   double lo = 0, hi = 1;
-  while (hertz_restitution(hi) > restitution) hi *= 2;
+  while (hertz_restitution(hi) > restitution)
+    hi *= 2;
   for (int it = 0; it < 60 && hi - lo > 1e-12 * hi; ++it) {
     const double mid = 0.5 * (lo + hi);
     (hertz_restitution(mid) > restitution ? lo : hi) = mid;

@@ -14,7 +14,8 @@ void random_spheres(Particles<T>& p, Box<T>& box, std::size_t n, double solid_fr
   std::uniform_real_distribution<double> d(1e-3, 1.5e-3), u(0, 1);
   std::vector<double> r(n);
   double volume = 0;
-  for (auto& ri : r) ri = d(rng) / 2, volume += 4.0 / 3.0 * 3.141592653589793 * ri * ri * ri;
+  for (auto& ri : r)
+    ri = d(rng) / 2, volume += 4.0 / 3.0 * 3.141592653589793 * ri * ri * ri;
   const double L = std::cbrt(volume / solid_fraction);
   box.lower = {T(0), T(0), T(0)};
   box.upper = {T(L), T(L), T(L)};

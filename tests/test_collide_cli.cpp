@@ -71,7 +71,8 @@ TEST_CASE("collide writes trajectory and contacts; the rebound gives the asked r
   std::string header, line, last0, last1;
   std::getline(traj, header);
   CHECK(header == "t,id,x,y,z,vx,vy,vz,wx,wy,wz");
-  while (std::getline(traj, line)) last0 = last1, last1 = line;
+  while (std::getline(traj, line))
+    last0 = last1, last1 = line;
   std::getline(contacts, header);
   CHECK(header == "t,i,j,overlap,fn,ft,channel");
   std::getline(contacts, line);
@@ -80,7 +81,8 @@ TEST_CASE("collide writes trajectory and contacts; the rebound gives the asked r
   auto vx = [](const std::string& row) {
     std::stringstream s(row);
     std::string f;
-    for (int k = 0; k < 6; ++k) std::getline(s, f, ',');
+    for (int k = 0; k < 6; ++k)
+      std::getline(s, f, ',');
     return std::stod(f);
   };
   // Relative rebound speed / approach speed (0.5 m/s) = e = 0.8; 0.5% as in test_hertz.
@@ -92,13 +94,19 @@ TEST_CASE("bad scenes stop before running, naming key, value and allowed range")
     std::string name, from, to, expect;
   };
   const Case cases[] = {
-      {"restitution", "restitution = 0.8", "restitution = 1.2", "restitution = 1.2 is not allowed; allowed: 0 < e <= 1"},
-      {"friction", "friction = 0.5", "friction = -0.1", "friction = -0.1 is not allowed; allowed: finite >= 0"},
-      {"modulus", "youngs_modulus = 1e7", "youngs_modulus = 0", "youngs_modulus = 0 is not allowed"},
-      {"poisson", "poisson_ratio = 0.3", "poisson_ratio = 0.5", "poisson_ratio = 0.5 is not allowed; allowed: -1 < nu < 0.5"},
-      {"misspelled", "output_interval", "output_intervall", "unknown key 'output_intervall' in [run]"},
+      {"restitution", "restitution = 0.8", "restitution = 1.2",
+       "restitution = 1.2 is not allowed; allowed: 0 < e <= 1"},
+      {"friction", "friction = 0.5", "friction = -0.1",
+       "friction = -0.1 is not allowed; allowed: finite >= 0"},
+      {"modulus", "youngs_modulus = 1e7", "youngs_modulus = 0",
+       "youngs_modulus = 0 is not allowed"},
+      {"poisson", "poisson_ratio = 0.3", "poisson_ratio = 0.5",
+       "poisson_ratio = 0.5 is not allowed; allowed: -1 < nu < 0.5"},
+      {"misspelled", "output_interval", "output_intervall",
+       "unknown key 'output_intervall' in [run]"},
       {"kind", "kind = \"dry\"", "kind = \"wet\"", "[model] kind = \"wet\" is not allowed"},
-      {"radius", "radius = 5e-4", "radius = -5e-4", "radius = -0.0005 is not allowed; allowed: > 0 m"},
+      {"radius", "radius = 5e-4", "radius = -5e-4",
+       "radius = -0.0005 is not allowed; allowed: > 0 m"},
       {"viscosity", "kind = \"dry\"", "kind = \"lubricated\"\n[lubrication]\nviscosity = -1.0",
        "viscosity = -1 is not allowed; allowed: finite >= 0 Pa s"},
       {"gaps", "kind = \"dry\"",
@@ -110,6 +118,7 @@ TEST_CASE("bad scenes stop before running, naming key, value and allowed range")
     INFO(c.name << ": " << r.output);
     CHECK(r.code == 2);
     CHECK(r.output.find(c.expect) != std::string::npos);
-    CHECK(!fs::exists(fs::temp_directory_path() / ("dem_collide_" + c.name) / "out" / "trajectory.csv"));
+    CHECK(!fs::exists(fs::temp_directory_path() / ("dem_collide_" + c.name) / "out" /
+                      "trajectory.csv"));
   }
 }

@@ -1,9 +1,9 @@
-// Scene: a free cluster of 512 frictional, lubricated spheres on a jittered cubic lattice (no walls,
-// no gravity, a closed box far larger than the cluster), converging with random spins so that
-// contacts and lubricated gaps form. Claim (Newton's third law and the
-// lever arms R_i + gap/2, R_j + gap/2 that add to |r_ij|): total momentum and total angular
-// momentum (orbital + spin) are conserved to round-off; velocity Verlet keeps both exactly, so the
-// bound is eps times the number of steps times the scale of the summed terms.
+// Scene: a free cluster of 512 frictional, lubricated spheres on a jittered cubic lattice (no
+// walls, no gravity, a closed box far larger than the cluster), converging with random spins so
+// that contacts and lubricated gaps form. Claim (Newton's third law and the lever arms R_i + gap/2,
+// R_j + gap/2 that add to |r_ij|): total momentum and total angular momentum (orbital + spin) are
+// conserved to round-off; velocity Verlet keeps both exactly, so the bound is eps times the number
+// of steps times the scale of the summed terms.
 #include "models/compose.hpp"
 #include "scenes.hpp"
 #include <doctest/doctest.h>
@@ -29,7 +29,8 @@ TEST_CASE_TEMPLATE("momentum and angular momentum are conserved by frictional lu
         p.add(T((a - 3.5) * spacing + 2e-5 * u(rng)), T((b - 3.5) * spacing + 2e-5 * u(rng)),
               T((c - 3.5) * spacing + 2e-5 * u(rng)), T(diameter(rng) / 2), T(2650));
   for (std::size_t k = 0; k < p.size(); ++k) {
-    p.vx[k] = T(-40 * p.x[k] + g(rng)), p.vy[k] = T(-40 * p.y[k] + g(rng)), p.vz[k] = T(-40 * p.z[k] + g(rng));
+    p.vx[k] = T(-40 * p.x[k] + g(rng)), p.vy[k] = T(-40 * p.y[k] + g(rng)),
+    p.vz[k] = T(-40 * p.z[k] + g(rng));
     p.wx[k] = T(50 * g(rng)), p.wy[k] = T(50 * g(rng)), p.wz[k] = T(50 * g(rng));
   }
   e.dt = T(2e-6);
@@ -40,11 +41,13 @@ TEST_CASE_TEMPLATE("momentum and angular momentum are conserved by frictional lu
       const double m_ = p.mass[k], I = 1 / double(p.inv_inertia[k]);
       const double v[3] = {p.vx[k], p.vy[k], p.vz[k]}, r[3] = {p.x[k], p.y[k], p.z[k]};
       const double w[3] = {p.wx[k], p.wy[k], p.wz[k]};
-      for (int a = 0; a < 3; ++a) s[a] += m_ * v[a], scale[a] += std::abs(m_ * v[a]);
+      for (int a = 0; a < 3; ++a)
+        s[a] += m_ * v[a], scale[a] += std::abs(m_ * v[a]);
       const double L[3] = {m_ * (r[1] * v[2] - r[2] * v[1]) + I * w[0],
                            m_ * (r[2] * v[0] - r[0] * v[2]) + I * w[1],
                            m_ * (r[0] * v[1] - r[1] * v[0]) + I * w[2]};
-      for (int a = 0; a < 3; ++a) s[3 + a] += L[a], scale[3 + a] += std::abs(L[a]);
+      for (int a = 0; a < 3; ++a)
+        s[3 + a] += L[a], scale[3 + a] += std::abs(L[a]);
     }
     return std::pair{s, scale};
   };
@@ -53,7 +56,8 @@ TEST_CASE_TEMPLATE("momentum and angular momentum are conserved by frictional lu
   e.run(steps);
   const auto [after, scale_after] = totals();
   std::size_t contacts = 0;
-  for (auto f : e.pair_forces.fx[0]) contacts += f != 0;
+  for (auto f : e.pair_forces.fx[0])
+    contacts += f != 0;
   CHECK(contacts > 100);
   const double eps = std::numeric_limits<T>::epsilon();
   for (int a = 0; a < 6; ++a) {

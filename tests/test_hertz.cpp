@@ -6,9 +6,7 @@ using namespace dem;
 
 namespace {
 
-Material glass(double e, double mu = 0.0) {
-  return Material{"glass", 1e7, 0.3, 2650, e, mu};
-}
+Material glass(double e, double mu = 0.0) { return Material{"glass", 1e7, 0.3, 2650, e, mu}; }
 
 // Head-on sphere-sphere impact: R1 = 0.6 mm, R2 = 0.5 mm, relative speed v; returns the record.
 template <class T>
@@ -25,8 +23,9 @@ test::ImpactRecord sphere_sphere(double e, double v, double steps_per_contact,
   const double es = 1e7 / (2 * (1 - 0.09));
   eng.dt = T(test::hertz_impact(es, rs, ms, v).t_contact / steps_per_contact);
   eng.setup();
-  const auto rec = test::run_impact(eng, [&] { return double(r1 + r2) - (double(p.x[1]) - p.x[0]); },
-                                    long(20 * steps_per_contact));
+  const auto rec = test::run_impact(
+      eng, [&] { return double(r1 + r2) - (double(p.x[1]) - p.x[0]); },
+      long(20 * steps_per_contact));
   if (v_rel_after) *v_rel_after = double(p.vx[1]) - p.vx[0];
   return rec;
 }
@@ -41,8 +40,10 @@ TEST_CASE_TEMPLATE("elastic head-on sphere-sphere impact: Hertz contact time and
     auto rec = sphere_sphere<T>(1.0, v, n);
     REQUIRE(rec.ended);
     // Independent prediction for the same pair.
-    const double m1 = 2650 * 4.0 / 3 * M_PI * std::pow(6e-4, 3), m2 = 2650 * 4.0 / 3 * M_PI * std::pow(5e-4, 3);
-    const auto h = test::hertz_impact(1e7 / (2 * 0.91), 6e-4 * 5e-4 / 11e-4, m1 * m2 / (m1 + m2), v);
+    const double m1 = 2650 * 4.0 / 3 * M_PI * std::pow(6e-4, 3),
+                 m2 = 2650 * 4.0 / 3 * M_PI * std::pow(5e-4, 3);
+    const auto h =
+        test::hertz_impact(1e7 / (2 * 0.91), 6e-4 * 5e-4 / 11e-4, m1 * m2 / (m1 + m2), v);
     const double dt = h.t_contact / n;
     // Duration is counted in whole steps: within one step of the exact value (plus the O(dt^2)
     // integration error, far smaller at these resolutions).
@@ -67,7 +68,8 @@ TEST_CASE("elastic sphere-plane impact: Hertz with R* = R, m* = m and the plane'
   const auto h = test::hertz_impact(es, r, eng.particles.mass[0], v);
   eng.dt = h.t_contact / 200;
   eng.setup();
-  const auto rec = test::run_impact(eng, [&] { return r - eng.particles.z[0]; }, 4000);
+  const auto rec = test::run_impact(
+      eng, [&] { return r - eng.particles.z[0]; }, 4000);
   REQUIRE(rec.ended);
   CHECK(std::abs(rec.contact_time - h.t_contact) <= eng.dt + 1e-3 * h.t_contact);
   CHECK(rec.max_overlap == doctest::Approx(h.delta_max).epsilon(2e-3));
@@ -103,9 +105,9 @@ TEST_CASE("damping factor agrees with the Marshall (2009) fit of Tsuji's data ti
   // The fit is for the unclipped model, where clipping changes e little at high e: compare where
   // the attractive part is small (e >= 0.7), within the fit's own ~2% scatter.
   for (double e : {0.7, 0.8, 0.9}) {
-    const double fit = std::sqrt(2.0) * (1.2728 - 4.2783 * e + 11.087 * e * e - 22.348 * std::pow(e, 3) +
-                                         27.467 * std::pow(e, 4) - 18.022 * std::pow(e, 5) +
-                                         4.8218 * std::pow(e, 6));
+    const double fit = std::sqrt(2.0) * (1.2728 - 4.2783 * e + 11.087 * e * e -
+                                         22.348 * std::pow(e, 3) + 27.467 * std::pow(e, 4) -
+                                         18.022 * std::pow(e, 5) + 4.8218 * std::pow(e, 6));
     CHECK(tsuji_alpha(e) == doctest::Approx(fit).epsilon(0.05));
   }
 }
@@ -123,11 +125,12 @@ TEST_CASE("oblique sphere-plane impacts follow the Mindlin-Coulomb regimes") {
     const auto h = test::hertz_impact(1e7 / (2 * 0.91), r, eng.particles.mass[0], vn);
     eng.dt = h.t_contact / 400;
     eng.setup();
-    const auto rec = test::run_impact(eng, [&] { return r - eng.particles.z[0]; }, 20000);
+    const auto rec = test::run_impact(
+        eng, [&] { return r - eng.particles.z[0]; }, 20000);
     REQUIRE(rec.ended);
-    const double dvt = eng.particles.vx[0] - vt;     // change of tangential velocity
-    const double wr = eng.particles.wy[0] * r;       // spin acquired (y-axis for motion along +x)
-    const double impulse = mu * (1 + e) * vn;        // Coulomb bound on |dvt|: mu * normal impulse / m
+    const double dvt = eng.particles.vx[0] - vt; // change of tangential velocity
+    const double wr = eng.particles.wy[0] * r;   // spin acquired (y-axis for motion along +x)
+    const double impulse = mu * (1 + e) * vn;    // Coulomb bound on |dvt|: mu * normal impulse / m
     INFO("incidence " << angle_deg << " deg: dvt " << dvt << ", R w " << wr);
     CHECK(std::abs(dvt) <= impulse * (1 + 1e-3)); // never more than Coulomb allows
     CHECK(eng.particles.vz[0] == doctest::Approx(e * vn).epsilon(5e-3));

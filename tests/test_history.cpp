@@ -42,19 +42,23 @@ TEST_CASE_TEMPLATE("history follows its pair through 100+ rebuilds and re-orderi
     // Reference: particles in id order, every contact found by brute force.
     Particles<T> ref = p;
     std::vector<index_t<T>> by_id(p.size());
-    for (std::size_t k = 0; k < p.size(); ++k) by_id[std::size_t(p.id[k])] = index_t<T>(k);
+    for (std::size_t k = 0; k < p.size(); ++k)
+      by_id[std::size_t(p.id[k])] = index_t<T>(k);
     ref.permute(by_id); // slot k now holds the particle of id k
     // Each pair is evaluated with its sides in the engine's current storage order, so that both
     // computations see identical operands (with FMA contraction a*b + c*d is not symmetric).
     Interactions<T> list;
     for (std::size_t i = 0; i < ref.size(); ++i)
       for (std::size_t j = i + 1; j < ref.size(); ++j) {
-        const T dx = box.minimum_image(ref.x[i] - ref.x[j], 0), dy = box.minimum_image(ref.y[i] - ref.y[j], 1),
+        const T dx = box.minimum_image(ref.x[i] - ref.x[j], 0),
+                dy = box.minimum_image(ref.y[i] - ref.y[j], 1),
                 dz = box.minimum_image(ref.z[i] - ref.z[j], 2);
         const T reach = ref.radius[i] + ref.radius[j] + skin; // the kernel itself decides contact
         if (dx * dx + dy * dy + dz * dz < reach * reach) {
-          if (by_id[i] < by_id[j]) list.push(index_t<T>(i), index_t<T>(j));
-          else list.push(index_t<T>(j), index_t<T>(i));
+          if (by_id[i] < by_id[j])
+            list.push(index_t<T>(i), index_t<T>(j));
+          else
+            list.push(index_t<T>(j), index_t<T>(i));
         }
       }
     list.finish(ref.size());
@@ -64,7 +68,8 @@ TEST_CASE_TEMPLATE("history follows its pair through 100+ rebuilds and re-orderi
       const auto key = pair_key(std::int64_t(list.a[q]), std::int64_t(list.b[q]));
       if (auto it = reference.find(key); it != reference.end()) {
         const T o = orientation(q);
-        list.hx[q] = o * it->second[0], list.hy[q] = o * it->second[1], list.hz[q] = o * it->second[2];
+        list.hx[q] = o * it->second[0], list.hy[q] = o * it->second[1],
+        list.hz[q] = o * it->second[2];
       }
     }
     InteractionForces<T, 1> ref_forces;
@@ -73,8 +78,8 @@ TEST_CASE_TEMPLATE("history follows its pair through 100+ rebuilds and re-orderi
     for (std::size_t q = 0; q < list.size(); ++q)
       if (list.hx[q] != 0 || list.hy[q] != 0 || list.hz[q] != 0) {
         const T o = orientation(q);
-        next[pair_key(std::int64_t(list.a[q]), std::int64_t(list.b[q]))] = {o * list.hx[q], o * list.hy[q],
-                                                                            o * list.hz[q]};
+        next[pair_key(std::int64_t(list.a[q]), std::int64_t(list.b[q]))] = {
+            o * list.hx[q], o * list.hy[q], o * list.hz[q]};
       }
     for (const auto& [key, h] : reference)
       if (!next.count(key)) ++separated;
@@ -83,12 +88,13 @@ TEST_CASE_TEMPLATE("history follows its pair through 100+ rebuilds and re-orderi
     for (std::size_t q = 0; q < nl.pairs.size(); ++q) {
       const T sgn = nl.pairs.a_is_low[q] ? T(1) : T(-1);
       const auto it = reference.find(nl.pairs.key[q]);
-      const std::array<T, 3> expect = it == reference.end() ? std::array<T, 3>{0, 0, 0} : it->second;
+      const std::array<T, 3> expect =
+          it == reference.end() ? std::array<T, 3>{0, 0, 0} : it->second;
       const bool same = sgn * nl.pairs.hx[q] == expect[0] && sgn * nl.pairs.hy[q] == expect[1] &&
                         sgn * nl.pairs.hz[q] == expect[2];
       if (!same) {
         FAIL_CHECK("history differs at step " << s << " for pair key " << nl.pairs.key[q] << ": "
-                   << sgn * nl.pairs.hx[q] << " vs " << expect[0]);
+                                              << sgn * nl.pairs.hx[q] << " vs " << expect[0]);
         break;
       }
       if (it != reference.end()) ++checked;

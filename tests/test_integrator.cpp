@@ -9,10 +9,10 @@ using namespace dem;
 namespace {
 
 struct CollisionResult {
-  double momentum_error;   // |p_after - p_before| / (m1 v1)
-  double max_energy_error; // max over the contact of |E(t) - E0| / E0, E = KE + k delta^2 / 2
+  double momentum_error;     // |p_after - p_before| / (m1 v1)
+  double max_energy_error;   // max over the contact of |E(t) - E0| / E0, E = KE + k delta^2 / 2
   double final_energy_error; // |KE_after - KE_before| / KE_before, once apart
-  double omega_dt;         // sqrt(k/m*) dt
+  double omega_dt;           // sqrt(k/m*) dt
   long steps;
 };
 
@@ -37,16 +37,19 @@ CollisionResult elastic_collision(int steps_per_contact) {
   e.setup();
   auto momentum = [&] {
     double s = 0;
-    for (std::size_t k = 0; k < 2; ++k) s += double(e.particles.mass[k]) * e.particles.vx[k];
+    for (std::size_t k = 0; k < 2; ++k)
+      s += double(e.particles.mass[k]) * e.particles.vx[k];
     return s;
   };
   auto kinetic = [&] {
     double s = 0;
-    for (std::size_t k = 0; k < 2; ++k) s += 0.5 * double(e.particles.mass[k]) * double(e.particles.vx[k]) * e.particles.vx[k];
+    for (std::size_t k = 0; k < 2; ++k)
+      s += 0.5 * double(e.particles.mass[k]) * double(e.particles.vx[k]) * e.particles.vx[k];
     return s;
   };
   auto energy = [&] {
-    const double overlap = std::max(0.0, double(r1 + r2) - (double(e.particles.x[1]) - e.particles.x[0]));
+    const double overlap =
+        std::max(0.0, double(r1 + r2) - (double(e.particles.x[1]) - e.particles.x[0]));
     return kinetic() + 0.5 * 50.0 * overlap * overlap;
   };
   const double p0 = momentum(), k0 = kinetic();
@@ -107,8 +110,7 @@ Particles<T> dense_run(int threads) {
     e.particles.vx[k] = T(g(rng)), e.particles.vy[k] = T(g(rng)), e.particles.vz[k] = T(g(rng));
     e.particles.wz[k] = T(100 * g(rng));
   }
-  e.planes = {Plane<T>{{0, 0, 0}, {0, 0, 1}, 0},
-              Plane<T>{{0, 0, e.box.upper[2]}, {0, 0, -1}, 0}};
+  e.planes = {Plane<T>{{0, 0, 0}, {0, 0, 1}, 0}, Plane<T>{{0, 0, e.box.upper[2]}, {0, 0, -1}, 0}};
   e.dt = T(2e-5);
   e.setup();
   e.run(1000);

@@ -25,10 +25,14 @@ struct Eq4 {
 };
 } // namespace
 
-TEST_CASE_TEMPLATE("lubrication force equals Eq. 4 at given gaps and velocities", T, float, double) {
+TEST_CASE_TEMPLATE("lubrication force equals Eq. 4 at given gaps and velocities", T, float,
+                   double) {
   for (double volume : {std::numeric_limits<double>::infinity(), 2e-11}) {
-    PitoisLubrication<T> lub{.viscosity = T(0.5), .gap_min = T(1.25e-4), .gap_max = T(1.25e-3),
-                             .coating_volume = T(volume), .tangential = T(1)};
+    PitoisLubrication<T> lub{.viscosity = T(0.5),
+                             .gap_min = T(1.25e-4),
+                             .gap_max = T(1.25e-3),
+                             .coating_volume = T(volume),
+                             .tangential = T(1)};
     const Eq4 ref{0.5, 1.25e-4, 1.25e-3, volume};
     std::mt19937_64 rng(1);
     std::uniform_real_distribution<double> gap(-5e-5, 1.5e-3), v(-0.1, 0.1), r(2.5e-4, 3.75e-4);
@@ -48,7 +52,9 @@ TEST_CASE_TEMPLATE("lubrication force equals Eq. 4 at given gaps and velocities"
       // float: a few ulp of the operands (gap, radius) propagate through log and 1/delta.
       const double tol = std::is_same_v<T, float> ? 1e-5 : 1e-12;
       const double fn = ref.normal(kin.r_eff, kin.gap, kin.v_n);
-      auto near = [&](double got, double want) { return std::abs(got - want) <= tol * std::abs(want); };
+      auto near = [&](double got, double want) {
+        return std::abs(got - want) <= tol * std::abs(want);
+      };
       INFO("gap " << kin.gap << " got " << out[0].normal << " want " << fn);
       CHECK(near(out[0].normal, fn));
       const double ct = ref.tangential_coefficient(kin.r_eff, kin.gap);
@@ -61,7 +67,8 @@ TEST_CASE_TEMPLATE("lubrication force equals Eq. 4 at given gaps and velocities"
 TEST_CASE("finite-volume factor: G_f -> 1 as V -> inf, G_f ~ V/(2 pi R* delta^2) as V -> 0") {
   const double r = 3e-4, d = 2e-4;
   auto force = [&](double volume) {
-    PitoisLubrication<double> lub{.viscosity = 1, .gap_min = 1e-5, .gap_max = 1e-3, .coating_volume = volume};
+    PitoisLubrication<double> lub{
+        .viscosity = 1, .gap_min = 1e-5, .gap_max = 1e-3, .coating_volume = volume};
     PairKinematics<double> kin{{0, 0, 1}, d, r, 1e-6, -1.0, {0, 0, 0}, 0, 1e-6};
     Vec3<double> h = Vec3<double>::zero();
     ChannelForce<double> out[1];
@@ -85,7 +92,8 @@ TEST_CASE("two spheres approaching under the viscous force follow the analytic v
   for (double volume : {std::numeric_limits<double>::infinity(), 5e-11}) {
     const double eta = 0.02, gmin = 1.25e-5, gmax = 1.25e-3, r1 = 6e-4, r2 = 5e-4;
     Material m{"glass", 1e7, 0.3, 2650, 0.8, 0.5};
-    PitoisLubrication<T> lub{.viscosity = eta, .gap_min = gmin, .gap_max = gmax, .coating_volume = volume};
+    PitoisLubrication<T> lub{
+        .viscosity = eta, .gap_min = gmin, .gap_max = gmax, .coating_volume = volume};
     auto eng = test::closed_box<T>(Lubricated<T>(HertzMindlin<T>({m}, {}), lub));
     const double gap0 = 1.0e-3, v0 = 0.2;
     eng.particles.add(0, 0, 0, r1, 2650);

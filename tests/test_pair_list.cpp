@@ -8,16 +8,16 @@
 using namespace dem;
 
 template <class T>
-std::set<std::pair<std::int64_t, std::int64_t>> brute_force(const Particles<T>& p, const Box<T>& box,
-                                                            T reach_extra) {
+std::set<std::pair<std::int64_t, std::int64_t>> brute_force(const Particles<T>& p,
+                                                            const Box<T>& box, T reach_extra) {
   std::set<std::pair<std::int64_t, std::int64_t>> s;
   for (std::size_t i = 0; i < p.size(); ++i)
     for (std::size_t j = i + 1; j < p.size(); ++j) {
-      const T dx = box.minimum_image(p.x[i] - p.x[j], 0), dy = box.minimum_image(p.y[i] - p.y[j], 1),
+      const T dx = box.minimum_image(p.x[i] - p.x[j], 0),
+              dy = box.minimum_image(p.y[i] - p.y[j], 1),
               dz = box.minimum_image(p.z[i] - p.z[j], 2);
       const T reach = p.radius[i] + p.radius[j] + reach_extra;
-      if (dx * dx + dy * dy + dz * dz < reach * reach)
-        s.insert(std::minmax(p.id[i], p.id[j]));
+      if (dx * dx + dy * dy + dz * dz < reach * reach) s.insert(std::minmax(p.id[i], p.id[j]));
     }
   return s;
 }
@@ -39,7 +39,8 @@ TEST_CASE_TEMPLATE("pair list equals brute-force enumeration with periodic image
         const auto i = std::size_t(nl.pairs.a[q]), j = std::size_t(nl.pairs.b[q]);
         CHECK(i < j);
         CHECK(listed.insert(std::minmax(p.id[i], p.id[j])).second); // no duplicates
-        if (std::abs(p.x[i] - p.x[j]) > box.length(0) / 2 || std::abs(p.y[i] - p.y[j]) > box.length(1) / 2)
+        if (std::abs(p.x[i] - p.x[j]) > box.length(0) / 2 ||
+            std::abs(p.y[i] - p.y[j]) > box.length(1) / 2)
           ++across_boundary;
       }
       CHECK(listed == brute_force(p, box, gap + skin));
@@ -62,7 +63,10 @@ TEST_CASE_TEMPLATE("two cells per periodic axis: -1 and +1 neighbours coincide, 
   CHECK(nl.cells().dims()[0] == 2);
   std::set<std::pair<std::int64_t, std::int64_t>> listed;
   for (std::size_t q = 0; q < nl.pairs.size(); ++q)
-    CHECK(listed.insert(std::minmax(p.id[std::size_t(nl.pairs.a[q])], p.id[std::size_t(nl.pairs.b[q])])).second);
+    CHECK(
+        listed
+            .insert(std::minmax(p.id[std::size_t(nl.pairs.a[q])], p.id[std::size_t(nl.pairs.b[q])]))
+            .second);
   CHECK(listed == brute_force(p, box, skin));
 }
 

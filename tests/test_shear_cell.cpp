@@ -12,13 +12,15 @@ namespace fs = std::filesystem;
 using json = nlohmann::json;
 
 namespace {
-const std::string small = " --set particles=500 --set length_x=0.008 --set length_y=0.008 --set plots=false";
+const std::string small =
+    " --set particles=500 --set length_x=0.008 --set length_y=0.008 --set plots=false";
 
-json run_cell(const std::string& name, const std::string& sets, int expect_code = 0, std::string* log = nullptr) {
+json run_cell(const std::string& name, const std::string& sets, int expect_code = 0,
+              std::string* log = nullptr) {
   const fs::path dir = fs::temp_directory_path() / ("dem_shear_" + name);
   fs::remove_all(dir);
-  const std::string cmd = std::string(std::getenv("DEM_BUILD")) + "/drivers/shear_cell --out " + dir.string() +
-                          sets + " > " + dir.string() + ".log 2>&1";
+  const std::string cmd = std::string(std::getenv("DEM_BUILD")) + "/drivers/shear_cell --out " +
+                          dir.string() + sets + " > " + dir.string() + ".log 2>&1";
   const int status = std::system(cmd.c_str());
   std::stringstream s;
   s << std::ifstream(dir.string() + ".log").rdbuf();
@@ -39,16 +41,20 @@ std::vector<double> vtu_array(const fs::path& file, const std::string& name) {
   const std::string tag = name == "Points" ? "<Points>" : "Name=\"" + name + "\"";
   auto at = text.find(tag);
   REQUIRE(at != std::string::npos);
-  at = text.find('>', text.find("<DataArray", name == "Points" ? at : text.rfind("<DataArray", at))) + 1;
+  at = text.find('>',
+                 text.find("<DataArray", name == "Points" ? at : text.rfind("<DataArray", at))) +
+       1;
   std::stringstream s(text.substr(at, text.find("</DataArray>", at) - at));
   std::vector<double> v;
-  for (double x; s >> x;) v.push_back(x);
+  for (double x; s >> x;)
+    v.push_back(x);
   return v;
 }
 } // namespace
 
 TEST_CASE("at rest (u_h = 0) the packing carries sigma on both walls") {
-  const auto s = run_cell("static", small + " --set wall_speed=0 --set shear_strain=0.3 --set transient_strain=0");
+  const auto s = run_cell(
+      "static", small + " --set wall_speed=0 --set shear_strain=0.3 --set transient_strain=0");
   // Static force balance of the free particles: top and bottom normal stresses both equal sigma =
   // 200 Pa. The residual kinetic energy after compression is small; 5% covers its inertial share.
   const auto& p = s["parameters"];
@@ -61,7 +67,8 @@ TEST_CASE("at rest (u_h = 0) the packing carries sigma on both walls") {
   while (std::getline(ts, line)) {
     std::stringstream row(line);
     std::vector<double> v;
-    for (std::string f; std::getline(row, f, ',');) v.push_back(std::stod(f));
+    for (std::string f; std::getline(row, f, ',');)
+      v.push_back(std::stod(f));
     top += v[4], bottom += v[5], ++n;
   }
   REQUIRE(n > 10);
@@ -70,7 +77,8 @@ TEST_CASE("at rest (u_h = 0) the packing carries sigma on both walls") {
   CHECK(std::abs(mean(s, "mu_eff")) < 0.1); // no shear: only frozen-in tangential forces
 }
 
-TEST_CASE("dry shear: momentum balance, literature mu_eff and phi at small I_c, mu_eff rising with I_c") {
+TEST_CASE(
+    "dry shear: momentum balance, literature mu_eff and phi at small I_c, mu_eff rising with I_c") {
   // I_c = gamma_dot <d> / sqrt(sigma/rho): u_h = 0.15 m/s over h ~ 15 mm gives I_c ~ 0.045,
   // u_h = 0.6 m/s gives I_c ~ 0.17.
   const auto slow = run_cell("dry_slow", small + " --set wall_speed=0.15 --set shear_strain=3");
@@ -95,26 +103,32 @@ TEST_CASE("dry shear: momentum balance, literature mu_eff and phi at small I_c, 
   CHECK(mean(slow, "phi") > 0.55);
   CHECK(mean(slow, "phi") < 0.62);
   CHECK(mean(fast, "I_c") > 3 * mean(slow, "I_c"));
-  CHECK(mean(fast, "mu_eff") - mean(slow, "mu_eff") > 2 * std::hypot(err(fast, "mu_eff"), err(slow, "mu_eff")));
+  CHECK(mean(fast, "mu_eff") - mean(slow, "mu_eff") >
+        2 * std::hypot(err(fast, "mu_eff"), err(slow, "mu_eff")));
   CHECK(mean(fast, "phi") < mean(slow, "phi")); // dilation with I_c
 }
 
 TEST_CASE("lubricated shear at fixed u_h: mu_eff grows with viscosity") {
-  const std::string base = small + " --set model=lubricated --set wall_speed=0.3 --set shear_strain=2";
+  const std::string base =
+      small + " --set model=lubricated --set wall_speed=0.3 --set shear_strain=2";
   const auto thin = run_cell("lub_thin", base + " --set viscosity=0.001");
   const auto thick = run_cell("lub_thick", base + " --set viscosity=0.3");
   INFO("I_v thin " << mean(thin, "I_v") << ", thick " << mean(thick, "I_v"));
   CHECK(mean(thick, "I_v") > 100 * mean(thin, "I_v"));
-  CHECK(mean(thick, "mu_eff") - mean(thin, "mu_eff") > 2 * std::hypot(err(thick, "mu_eff"), err(thin, "mu_eff")));
+  CHECK(mean(thick, "mu_eff") - mean(thin, "mu_eff") >
+        2 * std::hypot(err(thick, "mu_eff"), err(thin, "mu_eff")));
   CHECK(std::abs(mean(thick, "tau_v")) > std::abs(mean(thin, "tau_v")));
 }
 
 TEST_CASE("Z_c, phi_NR and T_g recomputed from the final snapshot agree with the driver") {
-  const auto s = run_cell("snapshot", small + " --set wall_speed=0.3 --set shear_strain=1 --set transient_strain=0.3");
-  const fs::path vtu = fs::temp_directory_path() / "dem_shear_snapshot" / s["final"]["snapshot"].get<std::string>();
-  const auto xyz = vtu_array(vtu, "Points"), r = vtu_array(vtu, "radius"), v = vtu_array(vtu, "velocity"),
-             body = vtu_array(vtu, "body");
-  const double lx = s["parameters"]["length_x"].get<double>(), ly = s["parameters"]["length_y"].get<double>();
+  const auto s = run_cell(
+      "snapshot", small + " --set wall_speed=0.3 --set shear_strain=1 --set transient_strain=0.3");
+  const fs::path vtu =
+      fs::temp_directory_path() / "dem_shear_snapshot" / s["final"]["snapshot"].get<std::string>();
+  const auto xyz = vtu_array(vtu, "Points"), r = vtu_array(vtu, "radius"),
+             v = vtu_array(vtu, "velocity"), body = vtu_array(vtu, "body");
+  const double lx = s["parameters"]["length_x"].get<double>(),
+               ly = s["parameters"]["length_y"].get<double>();
   const std::size_t n = r.size();
   REQUIRE(xyz.size() == 3 * n);
   // Contacts: overlapping pairs (minimum image in x and y), brute force.
@@ -129,8 +143,10 @@ TEST_CASE("Z_c, phi_NR and T_g recomputed from the final snapshot agree with the
     }
   double zs[2] = {0, 0}, zn[2] = {0, 0}, free_n = 0, z_sum = 0;
   for (std::size_t k = 0; k < n; ++k)
-    if (body[k] >= 0) zs[int(body[k])] += xyz[3 * k + 2], zn[int(body[k])] += 1;
-    else free_n += 1, z_sum += contacts[k];
+    if (body[k] >= 0)
+      zs[int(body[k])] += xyz[3 * k + 2], zn[int(body[k])] += 1;
+    else
+      free_n += 1, z_sum += contacts[k];
   const double zb = zs[0] / zn[0], zt = zs[1] / zn[1], h = zt - zb;
   const double d_mean = 1.25e-3, a = zb + 3 * d_mean, b = zt - 3 * d_mean;
   // Solid fraction of non-rattlers in the bulk slab: sphere-slab volumes by numerical quadrature
@@ -163,7 +179,8 @@ TEST_CASE("Z_c, phi_NR and T_g recomputed from the final snapshot agree with the
   for (std::size_t k = 0; k < n; ++k)
     if (body[k] < 0) {
       const auto q = bin(xyz[3 * k + 2]);
-      for (int c = 0; c < 3; ++c) bu[3 * q + std::size_t(c)] += v[3 * k + std::size_t(c)];
+      for (int c = 0; c < 3; ++c)
+        bu[3 * q + std::size_t(c)] += v[3 * k + std::size_t(c)];
       bn[q] += 1;
     }
   double fl = 0, cnt = 0;
@@ -185,14 +202,16 @@ TEST_CASE("Z_c, phi_NR and T_g recomputed from the final snapshot agree with the
 
 TEST_CASE("a TOML case file sets the keys; --set overrides it; a misspelled key is refused") {
   const fs::path file = fs::temp_directory_path() / "dem_shear_case.toml";
-  std::ofstream(file) << "model = \"dry\"\nparticles = 40\nnormal_stress = 150.0\nlength_x = 0.008\n"
-                         "length_y = 0.008\nplots = false\n";
+  std::ofstream(file)
+      << "model = \"dry\"\nparticles = 40\nnormal_stress = 150.0\nlength_x = 0.008\n"
+         "length_y = 0.008\nplots = false\n";
   std::string log;
   // particles = 40 from the file is too few: the file was read (the message names its value).
   run_cell("case_file", " " + file.string(), 2, &log);
   CHECK(log.find("particles = 40 is too few") != std::string::npos);
-  const auto s = run_cell("case_file_set", " " + file.string() + " --set particles=500 --set wall_speed=0.3 "
-                                                                 "--set shear_strain=0.3 --set transient_strain=0");
+  const auto s = run_cell("case_file_set", " " + file.string() +
+                                               " --set particles=500 --set wall_speed=0.3 "
+                                               "--set shear_strain=0.3 --set transient_strain=0");
   CHECK(s["parameters"]["normal_stress"].get<double>() == 150.0);
   CHECK(s["parameters"]["particles"].get<double>() == 500);
   std::ofstream(file) << "normal_stres = 150.0\n";
@@ -217,13 +236,15 @@ TEST_CASE("bad input stops before anything runs") {
 }
 
 TEST_CASE("SIGTERM writes a checkpoint; --restart continues to a bit-identical result") {
-  const std::string sets = small + " --set wall_speed=0.3 --set shear_strain=0.6 --set checkpoint_strain=0.25 --set transient_strain=0.2";
+  const std::string sets = small + " --set wall_speed=0.3 --set shear_strain=0.6 --set "
+                                   "checkpoint_strain=0.25 --set transient_strain=0.2";
   const auto full = run_cell("restart_full", sets);
   const fs::path dir = fs::temp_directory_path() / "dem_shear_restart_part";
   fs::remove_all(dir);
   const std::string bin = std::string(std::getenv("DEM_BUILD")) + "/drivers/shear_cell";
   // Interrupted after 4 s (in compression or in shear: both must continue exactly).
-  const int first = std::system(("timeout -s TERM 4 " + bin + " --out " + dir.string() + sets + " > /dev/null 2>&1").c_str());
+  const int first = std::system(
+      ("timeout -s TERM 4 " + bin + " --out " + dir.string() + sets + " > /dev/null 2>&1").c_str());
   REQUIRE(WEXITSTATUS(first) == 124); // killed by the signal, not finished
   REQUIRE(fs::exists(dir / "checkpoint.bin"));
   // A corrupt copy is refused with a clear error.
@@ -232,13 +253,15 @@ TEST_CASE("SIGTERM writes a checkpoint; --restart continues to a bit-identical r
   fs::create_directories(bad);
   fs::copy_file(dir / "checkpoint.bin", bad / "checkpoint.bin");
   fs::resize_file(bad / "checkpoint.bin", fs::file_size(bad / "checkpoint.bin") - 100);
-  const int refused = std::system((bin + " --restart " + bad.string() + " > " + bad.string() + "/log 2>&1").c_str());
+  const int refused = std::system(
+      (bin + " --restart " + bad.string() + " > " + bad.string() + "/log 2>&1").c_str());
   CHECK(WEXITSTATUS(refused) == 2);
   std::stringstream log;
   log << std::ifstream(bad / "log").rdbuf();
   CHECK(log.str().find("truncated or corrupt") != std::string::npos);
 
-  const int second = std::system((bin + " --restart " + dir.string() + " > /dev/null 2>&1").c_str());
+  const int second =
+      std::system((bin + " --restart " + dir.string() + " > /dev/null 2>&1").c_str());
   REQUIRE(WEXITSTATUS(second) == 0);
   auto part = json::parse(std::ifstream(dir / "summary.json"));
   auto whole = full;
@@ -260,8 +283,9 @@ TEST_CASE("stability: eta = 1e4 cP runs at the lubrication-limited default dt; b
   // At eta = 10 Pa s the lubrication limit 2 m*/(12 c) (~1.2e-6 s for the smallest pair) binds
   // below the contact limit; the default dt is half of it, and the run must stay finite and within
   // the watchdog's bounds (no overlap > 0.1 R, no runaway kinetic energy).
-  const auto s = run_cell("eta_max", small + " --set model=lubricated --set viscosity=10 --set wall_speed=0.3 "
-                                             "--set shear_strain=0.2 --set transient_strain=0",
+  const auto s = run_cell("eta_max",
+                          small + " --set model=lubricated --set viscosity=10 --set wall_speed=0.3 "
+                                  "--set shear_strain=0.2 --set transient_strain=0",
                           0, &log);
   CHECK(log.find("lubrication binds") != std::string::npos);
   CHECK(std::isfinite(mean(s, "mu_eff")));
@@ -273,7 +297,8 @@ TEST_CASE("stability: eta = 1e4 cP runs at the lubrication-limited default dt; b
 TEST_CASE("the watchdog stops a run with step, particles, quantity and a suggested dt") {
   std::string log;
   // An overlap limit far below the ~1e-3 R of sigma = 200 Pa must trip at the first sample.
-  run_cell("watchdog", small + " --set wall_speed=0.3 --set shear_strain=0.2 --set max_overlap=1e-6", 3, &log);
+  run_cell("watchdog",
+           small + " --set wall_speed=0.3 --set shear_strain=0.2 --set max_overlap=1e-6", 3, &log);
   CHECK(log.find("overlap by") != std::string::npos);
   CHECK(log.find("try dt =") != std::string::npos);
   CHECK(fs::exists(fs::temp_directory_path() / "dem_shear_watchdog" / "checkpoint.bin"));

@@ -10,7 +10,9 @@ using namespace dem;
 TEST_CASE_TEMPLATE("SIMD pair and plane kernels equal the scalar reference to a few ulp", T, float,
                    double) {
   Material m{"glass", 1e7, 0.3, 2650, 0.7, 0.5};
-  PitoisLubrication<T> lub{.viscosity = T(0.1), .gap_min = T(1.25e-4), .gap_max = T(1.25e-3),
+  PitoisLubrication<T> lub{.viscosity = T(0.1),
+                           .gap_min = T(1.25e-4),
+                           .gap_max = T(1.25e-3),
                            .coating_volume = T(3e-11)};
   Engine<T, Lubricated<T>> e(Lubricated<T>(HertzMindlin<T>({m}, {}), lub));
   test::random_spheres(e.particles, e.box, 2000, 0.55, 9);
@@ -25,7 +27,8 @@ TEST_CASE_TEMPLATE("SIMD pair and plane kernels equal the scalar reference to a 
   e.setup();
   // Give every pair a tangential history so the spring path is exercised too.
   auto& pl = e.neighbors.pairs;
-  for (std::size_t q = 0; q < pl.size(); ++q) pl.hx[q] = T(1e-6), pl.hy[q] = T(-2e-6), pl.hz[q] = T(5e-7);
+  for (std::size_t q = 0; q < pl.size(); ++q)
+    pl.hx[q] = T(1e-6), pl.hy[q] = T(-2e-6), pl.hz[q] = T(5e-7);
   auto hist = pl;
   auto plane_hist = e.neighbors.planes;
   InteractionForces<T, 2> simd_f, scalar_f, simd_w, scalar_w;

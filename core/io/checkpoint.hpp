@@ -19,7 +19,8 @@ inline constexpr std::uint32_t checkpoint_version = 1;
 
 inline std::uint64_t fnv1a(const std::string& bytes) {
   std::uint64_t h = 1469598103934665603ull;
-  for (unsigned char c : bytes) h = (h ^ c) * 1099511628211ull;
+  for (unsigned char c : bytes)
+    h = (h ^ c) * 1099511628211ull;
   return h;
 }
 
@@ -72,12 +73,13 @@ public:
     std::uint32_t version;
     std::memcpy(&version, data_.data() + 8, 4);
     if (version != checkpoint_version)
-      throw InputError(fmt::format("{}: checkpoint version {}; this build reads version {}", name_, version,
-                                   checkpoint_version));
+      throw InputError(fmt::format("{}: checkpoint version {}; this build reads version {}", name_,
+                                   version, checkpoint_version));
     std::uint64_t sum;
     std::memcpy(&sum, data_.data() + data_.size() - 8, 8);
     if (fnv1a(data_.substr(0, data_.size() - 8)) != sum)
-      throw InputError(name_ + " is truncated or corrupt (checksum mismatch); refusing to restart from it");
+      throw InputError(name_ +
+                       " is truncated or corrupt (checksum mismatch); refusing to restart from it");
     pos_ = 12;
     const auto hn = scalar<std::uint64_t>();
     need(hn);
@@ -111,7 +113,8 @@ public:
 
 private:
   void need(std::uint64_t n) const {
-    if (pos_ + n + 8 > data_.size()) throw InputError(name_ + " is truncated (record past the end)");
+    if (pos_ + n + 8 > data_.size())
+      throw InputError(name_ + " is truncated (record past the end)");
   }
   std::string name_, data_;
   std::size_t pos_ = 0;
@@ -124,7 +127,8 @@ template <class E>
 void save_engine(CheckpointWriter& w, E& e) {
   e.particles.for_each_field([&](auto& v) { w.array(v); });
   w.scalar<std::uint64_t>(e.bodies.size());
-  for (const auto& b : e.bodies) w.scalar(b);
+  for (const auto& b : e.bodies)
+    w.scalar(b);
   w.scalar(e.time), w.scalar(e.step_count), w.scalar(e.dt), w.scalar(e.skin);
   e.neighbors.for_each_array([&](auto& v) { w.array(v); });
 }
@@ -133,7 +137,8 @@ template <class E>
 void load_engine(CheckpointReader& r, E& e) {
   e.particles.for_each_field([&](auto& v) { r.array(v); });
   e.bodies.resize(r.scalar<std::uint64_t>());
-  for (auto& b : e.bodies) b = r.scalar<std::decay_t<decltype(b)>>();
+  for (auto& b : e.bodies)
+    b = r.scalar<std::decay_t<decltype(b)>>();
   e.time = r.scalar<double>(), e.step_count = r.scalar<std::int64_t>();
   e.dt = r.scalar<typename E::real>(), e.skin = r.scalar<typename E::real>();
   e.neighbors.for_each_array([&](auto& v) { r.array(v); });

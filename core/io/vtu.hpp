@@ -22,23 +22,33 @@ inline void write_vtu(const std::filesystem::path& file, const std::vector<doubl
   const auto tmp = file.string() + ".tmp";
   std::FILE* f = std::fopen(tmp.c_str(), "w");
   if (!f) throw std::runtime_error("cannot write " + file.string());
-  fmt::print(f, "<?xml version=\"1.0\"?>\n<VTKFile type=\"UnstructuredGrid\" version=\"0.1\" "
-                "byte_order=\"LittleEndian\">\n<UnstructuredGrid>\n<Piece NumberOfPoints=\"{}\" "
-                "NumberOfCells=\"{}\">\n<PointData>\n", n, n);
+  fmt::print(f,
+             "<?xml version=\"1.0\"?>\n<VTKFile type=\"UnstructuredGrid\" version=\"0.1\" "
+             "byte_order=\"LittleEndian\">\n<UnstructuredGrid>\n<Piece NumberOfPoints=\"{}\" "
+             "NumberOfCells=\"{}\">\n<PointData>\n",
+             n, n);
   for (const auto& fd : fields) {
-    fmt::print(f, "<DataArray type=\"Float64\" Name=\"{}\" NumberOfComponents=\"{}\" format=\"ascii\">\n",
-               fd.name, fd.components);
-    for (double v : fd.values) fmt::print(f, "{:.8g} ", v);
+    fmt::print(
+        f, "<DataArray type=\"Float64\" Name=\"{}\" NumberOfComponents=\"{}\" format=\"ascii\">\n",
+        fd.name, fd.components);
+    for (double v : fd.values)
+      fmt::print(f, "{:.8g} ", v);
     fmt::print(f, "\n</DataArray>\n");
   }
-  fmt::print(f, "</PointData>\n<Points>\n<DataArray type=\"Float64\" NumberOfComponents=\"3\" format=\"ascii\">\n");
-  for (double v : xyz) fmt::print(f, "{:.9g} ", v);
-  fmt::print(f, "\n</DataArray>\n</Points>\n<Cells>\n<DataArray type=\"Int64\" Name=\"connectivity\" format=\"ascii\">\n");
-  for (std::size_t k = 0; k < n; ++k) fmt::print(f, "{} ", k);
+  fmt::print(f, "</PointData>\n<Points>\n<DataArray type=\"Float64\" NumberOfComponents=\"3\" "
+                "format=\"ascii\">\n");
+  for (double v : xyz)
+    fmt::print(f, "{:.9g} ", v);
+  fmt::print(f, "\n</DataArray>\n</Points>\n<Cells>\n<DataArray type=\"Int64\" "
+                "Name=\"connectivity\" format=\"ascii\">\n");
+  for (std::size_t k = 0; k < n; ++k)
+    fmt::print(f, "{} ", k);
   fmt::print(f, "\n</DataArray>\n<DataArray type=\"Int64\" Name=\"offsets\" format=\"ascii\">\n");
-  for (std::size_t k = 0; k < n; ++k) fmt::print(f, "{} ", k + 1);
+  for (std::size_t k = 0; k < n; ++k)
+    fmt::print(f, "{} ", k + 1);
   fmt::print(f, "\n</DataArray>\n<DataArray type=\"UInt8\" Name=\"types\" format=\"ascii\">\n");
-  for (std::size_t k = 0; k < n; ++k) fmt::print(f, "1 ");
+  for (std::size_t k = 0; k < n; ++k)
+    fmt::print(f, "1 ");
   fmt::print(f, "\n</DataArray>\n</Cells>\n</Piece>\n</UnstructuredGrid>\n</VTKFile>\n");
   std::fclose(f);
   std::filesystem::rename(tmp, file);
@@ -50,7 +60,8 @@ inline void write_pvd(const std::filesystem::path& file,
   const auto tmp = file.string() + ".tmp";
   std::FILE* f = std::fopen(tmp.c_str(), "w");
   if (!f) throw std::runtime_error("cannot write " + file.string());
-  fmt::print(f, "<?xml version=\"1.0\"?>\n<VTKFile type=\"Collection\" version=\"0.1\">\n<Collection>\n");
+  fmt::print(
+      f, "<?xml version=\"1.0\"?>\n<VTKFile type=\"Collection\" version=\"0.1\">\n<Collection>\n");
   for (const auto& [t, name] : snapshots)
     fmt::print(f, "<DataSet timestep=\"{:.9g}\" group=\"\" part=\"0\" file=\"{}\"/>\n", t, name);
   fmt::print(f, "</Collection>\n</VTKFile>\n");
