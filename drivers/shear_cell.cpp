@@ -61,7 +61,7 @@ const std::vector<Key> numeric_keys = {
      "V of the liquid bridge; inf = fully flooded (G_f = 1)"},
     {"wall_layer_thickness", "", 1.0, 0.2, 5, false, "band of glued-particle centres, in d_max"},
     {"wall_mass", "kg", 0, 0, inf, false, "mass of the loaded wall; 0 = the mass of its particles"},
-    {"compression_speed", "m/s", 0.2, 0, inf, true,
+    {"compression_speed", "m/s", 0, 0, inf, false,
      "terminal speed of the loaded wall (its damper sigma A / v, kept in shear: zero mean force in "
      "steady state)"},
     {"alpha", "", 0.03, 0, inf, false, "alpha in I_s = I_v + alpha I_c^2"},
@@ -70,6 +70,7 @@ const std::vector<Key> numeric_keys = {
     {"snapshot_strain", "", 1.0, 0, inf, true, "strain between VTU snapshots"},
     {"checkpoint_strain", "", 0.5, 0, inf, true, "strain between checkpoints (DIR/checkpoint.bin)"},
     {"skin", "m", 0, 0, inf, false, "pair-list skin; 0 = 0.2 <d>"},
+    {"gravity", "m/s^2", 0, 0, 1e3, false, "gravity along -z on the free particles (paper: none)"},
     {"max_overlap", "", 0.1, 0, 1, true,
      "watchdog: largest overlap allowed, as a fraction of the smaller radius"},
 };
@@ -166,6 +167,10 @@ Params read_params(const std::string& file, const std::vector<std::string>& sets
     if (eq == std::string::npos) throw InputError(fmt::format("--set {}: expected key=value", s));
     set_value(p, s.substr(0, eq), s.substr(eq + 1), "--set");
   }
+  // Compressing faster than the inertial speed sqrt(sigma/rho) would fling a loosely loaded
+  // packing.
+  if (p["compression_speed"] == 0)
+    p.num["compression_speed"] = std::min(0.2, std::sqrt(p["normal_stress"] / p["density"]));
   if (!(p["diameter_max"] >= p["diameter_min"]))
     throw InputError(fmt::format(
         "diameter_max = {} m is below diameter_min = {} m; allowed: diameter_max >= diameter_min",
@@ -191,12 +196,15 @@ template <class T>
 void rough_wall(Particles<T>& p, std::mt19937_64& rng, const Params& prm, const Cell& c,
                 double z_inner, double direction, int body) {
   // Glued spheres on a triangular lattice of spacing <= <d> (they may overlap: a body's own
-  // particles never interact), so the largest hole between three of them (circumradius
-  // s/sqrt(3) - r_min < 0.3 mm) is too small for a free sphere to pass; roughness comes from
+  // particles never interact), so the largest hole between three of them is too small for a
+  // free sphere to pass; roughness comes from
   // sizes drawn from the flow's distribution and centre heights spread over
   // wall_layer_thickness * d_max behind the inner face.
   std::uniform_real_distribution<double> u(0, 1), d(prm["diameter_min"], prm["diameter_max"]);
-  const double spacing = (prm["diameter_min"] + prm["diameter_max"]) / 2;
+  // Spacing below sqrt(3) d_min keeps the hole (circumradius s/sqrt(3) minus the smallest wall
+  // radius) narrower than the smallest free sphere, whatever the size spread.
+  const double spacing = std::min((prm["diameter_min"] + prm["diameter_max"]) / 2,
+                                  0.9 * std::sqrt(3.0) * prm["diameter_min"]);
   const int nx = std::max(1, int(std::ceil(c.lx / spacing)));
   int ny = std::max(2, int(std::ceil(c.ly / (spacing * std::sqrt(3.0) / 2))));
   ny += ny % 2; // an even number of rows keeps the lattice periodic in y
@@ -483,10 +491,27 @@ void build_scene(const Params& prm, Engine<T, Model>& e, const Cell& cell, RunSt
     e.particles.add(T(s[0]), T(s[1]), T(s[2]), T(size(rng) / 2), T(rho));
   rough_wall(e.particles, rng, prm, cell, z_floor, +1, 0);
   rough_wall(e.particles, rng, prm, cell, z_top_inner, -1, 1);
-  std::normal_distribution<double> jiggle(0, 0.01);
+  // A small random velocity (1% of the inertial scale sqrt(sigma/rho)) breaks the lattice's
+  // symmetry.
+  std::normal_distribution<double> jiggle(0, 0.01 * std::sqrt(prm["normal_stress"] / rho));
   for (std::size_t k = 0; k < n_free; ++k)
     e.particles.vx[k] = T(jiggle(rng)), e.particles.vy[k] = T(jiggle(rng)),
     e.particles.vz[k] = T(jiggle(rng));
+
+  // The two glued layers must be apart by more than a diameter (they are, by construction; the
+  // guard keeps it so if the construction changes).
+  double bottom_top = -inf, top_bottom = inf;
+  for (std::size_t k = n_free; k < e.particles.size(); ++k) {
+    if (e.particles.body[k] == 0)
+      bottom_top = std::max(bottom_top, double(e.particles.z[k] + e.particles.radius[k]));
+    if (e.particles.body[k] == 1)
+      top_bottom = std::min(top_bottom, double(e.particles.z[k] - e.particles.radius[k]));
+  }
+  if (!(top_bottom - bottom_top > dmax))
+    throw InputError(fmt::format(
+        "the walls overlap or nearly touch (gap {:.3g} m); allowed: a gap above d_max = {:.3g} m",
+        top_bottom - bottom_top, dmax));
+  e.gravity = {T(0), T(0), T(-prm["gravity"])};
 
   // Walls: 0 = bottom, loaded by sigma and free in z; 1 = top, driven in x (u_h after compression).
   const double sigma = prm["normal_stress"];

@@ -1,0 +1,125 @@
+// Stress tests at the edges of the paper's range (issue: numerical stability). Each runs a small
+// cell briefly and states what it expects: the run ends normally (no watchdog stop: no overlap
+// above 0.1 R, no runaway kinetic energy, no particle through a wall), with finite results in a
+// physical band.
+#include <cmath>
+#include <cstdlib>
+#include <doctest/doctest.h>
+#include <filesystem>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <sstream>
+
+namespace fs = std::filesystem;
+using json = nlohmann::json;
+
+namespace {
+int run(const std::string& binary, const std::string& args, const std::string& name,
+        std::string& log) {
+  const fs::path dir = fs::temp_directory_path() / ("dem_stress_" + name);
+  fs::remove_all(dir);
+  const std::string cmd = std::string(std::getenv("DEM_BUILD")) + "/drivers/" + binary + " " +
+                          args + " --out " + dir.string() + " > " + dir.string() + ".log 2>&1";
+  const int status = std::system(cmd.c_str());
+  std::stringstream s;
+  s << std::ifstream(dir.string() + ".log").rdbuf();
+  log = s.str();
+  return WEXITSTATUS(status);
+}
+json summary(const std::string& name) {
+  return json::parse(
+      std::ifstream(fs::temp_directory_path() / ("dem_stress_" + name) / "summary.json"));
+}
+const std::string cell =
+    " --set particles=500 --set length_x=0.008 --set length_y=0.008 --set plots=false "
+    "--set shear_strain=0.3 --set transient_strain=0 --set wall_speed=0.3";
+} // namespace
+
+TEST_CASE("normal stress 1 Pa: the cell compresses to it and shears") {
+  std::string log;
+  // u_h = 0.01 m/s keeps I_c ~ 0.04 at this stress (sqrt(sigma/rho) = 0.019 m/s).
+  REQUIRE_MESSAGE(run("shear_cell", cell + " --set normal_stress=1 --set wall_speed=0.01",
+                      "sigma_low", log) == 0,
+                  log);
+  const auto s = summary("sigma_low");
+  // The imposed stress is carried on average (15%: a short run of a 500-sphere cell).
+  CHECK(s["sigma"]["mean"].get<double>() == doctest::Approx(1.0).epsilon(0.15));
+  CHECK(s["phi"]["mean"].get<double>() > 0.5);
+  CHECK(s["phi"]["mean"].get<double>() < 0.65);
+}
+
+TEST_CASE("beyond the soft default material: sigma = 1e5 Pa and u_h = 10 m/s stop cleanly") {
+  // With E = 1e7 Pa, sigma = 1e5 Pa gives sigma/E* ~ 0.02 and overlaps of ~0.1 R; impacts at
+  // 2 u_h = 20 m/s give a Hertz delta_max ~ 0.8 R. Both are outside what the contact model means,
+  // and the watchdog must stop the run with a clear message (never silent garbage). A user raises
+  // youngs_modulus for such scenes.
+  for (const std::string extra : {" --set normal_stress=1e5", " --set wall_speed=10"}) {
+    std::string log;
+    const int code = run("shear_cell", cell + extra, "soft_limit", log);
+    INFO(extra << ": " << log);
+    CHECK(code == 3);
+    CHECK(log.find("overlap by") != std::string::npos);
+    CHECK(log.find("try dt =") != std::string::npos);
+  }
+}
+
+TEST_CASE("diameters spread from 0.5 to 2 mm") {
+  std::string log;
+  REQUIRE_MESSAGE(run("shear_cell",
+                      cell +
+                          " --set diameter_min=0.5e-3 --set diameter_max=2e-3 --set length_x=0.01 "
+                          "--set length_y=0.01",
+                      "wide_sizes", log) == 0,
+                  log);
+  const auto s = summary("wide_sizes");
+  CHECK(s["phi"]["mean"].get<double>() > 0.5); // polydisperse packings pack denser, not looser
+}
+
+TEST_CASE("a scene created with a 20% overlap relaxes without creating energy") {
+  // Two glass beads of R = 0.5 mm overlapping by 0.2 R at rest. The Hertz energy stored,
+  // U = (8/15) E* sqrt(R*) delta^(5/2), bounds the kinetic energy after they fly apart (e < 1
+  // dissipates; an unstable integration would create energy).
+  const fs::path dir = fs::temp_directory_path() / "dem_stress_overlap";
+  fs::create_directories(dir);
+  std::ofstream(dir.string() + ".toml") << R"(
+[run]
+dt = 5e-8
+duration = 2e-4
+output_interval = 2e-4
+[[material]]
+name = "glass"
+youngs_modulus = 1e7
+poisson_ratio = 0.3
+density = 2650
+restitution = 0.8
+friction = 0.5
+[[particle]]
+material = "glass"
+radius = 5e-4
+position = [0.0, 0.0, 0.0]
+[[particle]]
+material = "glass"
+radius = 5e-4
+position = [0.9e-3, 0.0, 0.0]
+)";
+  std::string log;
+  REQUIRE_MESSAGE(run("collide", dir.string() + ".toml", "overlap", log) == 0, log);
+  std::ifstream traj(dir / "trajectory.csv");
+  std::string line, last0, last1;
+  std::getline(traj, line);
+  while (std::getline(traj, line))
+    last0 = last1, last1 = line;
+  auto vx = [](const std::string& row) {
+    std::stringstream s(row);
+    std::string f;
+    for (int k = 0; k < 6; ++k)
+      std::getline(s, f, ',');
+    return std::stod(f);
+  };
+  const double m = 2650 * 4.0 / 3 * M_PI * std::pow(5e-4, 3), es = 1e7 / (2 * 0.91), rs = 2.5e-4,
+               d = 1e-4;
+  const double stored = 8.0 / 15 * es * std::sqrt(rs) * std::pow(d, 2.5);
+  const double kinetic = 0.5 * m * (vx(last0) * vx(last0) + vx(last1) * vx(last1));
+  CHECK(kinetic > 0.05 * stored); // they did push apart
+  CHECK(kinetic <= stored);
+}
