@@ -5,6 +5,7 @@
 #include <cmath>
 #include <concepts>
 #include <cstdint>
+#include <immintrin.h>
 #include <type_traits>
 #include <xsimd/xsimd.hpp>
 
@@ -108,10 +109,25 @@ inline void store(S* p, const B& v) {
 }
 template <class B, class S, class I>
 inline B gather(const S* base, const I& idx) {
-  if constexpr (std::is_arithmetic_v<B>)
+  if constexpr (std::is_arithmetic_v<B>) {
     return base[idx];
-  else
+  } else {
+#if defined(__AVX512F__)
+    // xsimd 8.1 routes these gathers to a lane-by-lane fallback (measured: the float SIMD kernel
+    // ran slower than scalar); the hardware gather returns the same values.
+    if constexpr (std::is_same_v<S, float> && B::size == 16)
+      return B(_mm512_i32gather_ps(idx, base, sizeof(float)));
+    if constexpr (std::is_same_v<S, double> && B::size == 8)
+      return B(_mm512_i64gather_pd(idx, base, sizeof(double)));
+#endif
+#if defined(__AVX2__)
+    if constexpr (std::is_same_v<S, float> && B::size == 8)
+      return B(_mm256_i32gather_ps(base, idx, sizeof(float)));
+    if constexpr (std::is_same_v<S, double> && B::size == 4)
+      return B(_mm256_i64gather_pd(base, idx, sizeof(double)));
+#endif
     return B::gather(base, idx);
+  }
 }
 } // namespace simd
 } // namespace dem
