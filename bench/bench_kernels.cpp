@@ -19,7 +19,9 @@ using namespace dem;
 constexpr std::size_t n_particles = 6400;
 
 template <class T>
-const char* real_name() { return sizeof(T) == 4 ? "float" : "double"; }
+const char* real_name() {
+  return sizeof(T) == 4 ? "float" : "double";
+}
 
 void set_rate_counters(benchmark::State& state, double items_per_iter, const char* rate,
                        const char* per) {
@@ -35,14 +37,16 @@ void pair_mix_counters(benchmark::State& state, const Engine<T, M>& e) {
   const auto& l = e.neighbors.pairs;
   std::size_t contact = 0, lubricated = 0;
   for (std::size_t q = 0; q < l.size(); ++q) {
-    const double gap = bench::pair_gap(e.particles, e.box, std::size_t(l.a[q]), std::size_t(l.b[q]));
+    const double gap =
+        bench::pair_gap(e.particles, e.box, std::size_t(l.a[q]), std::size_t(l.b[q]));
     contact += gap < 0;
     lubricated += gap < double(e.model.max_gap());
   }
   state.counters["pairs"] = double(l.size());
   state.counters["contact_frac"] = double(contact) / double(l.size());
   state.counters["contacts/particle"] = 2.0 * double(contact) / double(e.particles.size());
-  if (e.model.max_gap() > 0) state.counters["in_range_frac"] = double(lubricated) / double(l.size());
+  if (e.model.max_gap() > 0)
+    state.counters["in_range_frac"] = double(lubricated) / double(l.size());
 }
 
 template <class T, class M, Path P>
@@ -121,7 +125,8 @@ void BM_CellSort(benchmark::State& state) {
   const auto& p = e.particles;
   const T r_max = *std::max_element(p.radius.begin(), p.radius.end());
   CellList<T> cells;
-  cells.setup(e.box, NeighborList<T>::cell_range(r_max, e.neighbors.gap_range(), e.neighbors.skin()));
+  cells.setup(e.box,
+              NeighborList<T>::cell_range(r_max, e.neighbors.gap_range(), e.neighbors.skin()));
   for (auto _ : state) {
     auto order = cells.sort(p);
     benchmark::DoNotOptimize(order.data());
@@ -145,7 +150,8 @@ void BM_CarryHistory(benchmark::State& state) {
     benchmark::ClobberMemory();
   }
   std::size_t live = 0;
-  for (std::size_t q = 0; q < old.size(); ++q) live += old.hx[q] != 0 || old.hy[q] != 0 || old.hz[q] != 0;
+  for (std::size_t q = 0; q < old.size(); ++q)
+    live += old.hx[q] != 0 || old.hy[q] != 0 || old.hz[q] != 0;
   state.counters["pairs"] = double(old.size());
   state.counters["live"] = double(live);
   set_rate_counters(state, double(old.size()), "pairs/s", "ns/pair");
@@ -168,8 +174,10 @@ void BM_Permute(benchmark::State& state) {
 
 template <class Fn>
 benchmark::internal::Benchmark* reg(const std::string& name, Fn fn) {
-  return benchmark::RegisterBenchmark(name.c_str(), fn)->ArgName("threads")->UseRealTime()->Unit(
-      benchmark::kMicrosecond);
+  return benchmark::RegisterBenchmark(name.c_str(), fn)
+      ->ArgName("threads")
+      ->UseRealTime()
+      ->Unit(benchmark::kMicrosecond);
 }
 
 template <class T>
@@ -194,7 +202,8 @@ void register_real() {
 // bench/CMakeLists.txt compiles this file once per real type (DEM_BENCH_REAL), so that each kernel
 // is compiled in a translation unit like the drivers' and gets the same inlining: with xsimd 8.1,
 // whether GCC inlines the emulated gathers' mask construction depends on the size of the unit, and
-// with all eight kernels in one unit the double SIMD kernel ran ~1.5x slower than in the drivers.
+// with all the kernels in one unit the dry double SIMD kernel ran ~2x slower than in the drivers
+// (measured before core/simd.hpp called the hardware gathers; kept so the units stay driver-like).
 [[maybe_unused]] const bool registered = [] {
 #ifdef DEM_BENCH_REAL
   register_real<DEM_BENCH_REAL>();

@@ -13,13 +13,13 @@
 #include <algorithm>
 #include <cmath>
 #include <map>
-#include <utility>
 #include <memory>
 #include <numbers>
 #include <omp.h>
 #include <random>
-#include <type_traits>
 #include <stdexcept>
+#include <type_traits>
+#include <utility>
 #include <vector>
 
 namespace dem::bench {
@@ -58,7 +58,8 @@ inline Packing random_packing(std::size_t n, unsigned seed, double phi = solid_f
   std::uniform_real_distribution<double> dd(d_min, d_max), u(0, 1);
   pk.r.resize(n);
   double volume = 0;
-  for (auto& r : pk.r) r = dd(rng) / 2, volume += 4.0 / 3.0 * std::numbers::pi * r * r * r;
+  for (auto& r : pk.r)
+    r = dd(rng) / 2, volume += 4.0 / 3.0 * std::numbers::pi * r * r * r;
   pk.L = pk.H = std::cbrt(volume / phi);
   const double L = pk.L, H = pk.H;
   pk.x.resize(n), pk.y.resize(n), pk.z.resize(n);
@@ -68,24 +69,31 @@ inline Packing random_packing(std::size_t n, unsigned seed, double phi = solid_f
   }
   // Cells at least d_max wide: every overlapping pair is in adjacent cells; with >= 3 cells per
   // periodic axis the image of the neighbour cell is unique and its shift is known.
-  const int nc = static_cast<int>(std::floor(L / d_max)), nz = std::max(1, static_cast<int>(std::floor(H / d_max)));
+  const int nc = static_cast<int>(std::floor(L / d_max)),
+            nz = std::max(1, static_cast<int>(std::floor(H / d_max)));
   if (nc < 3) throw std::invalid_argument("random_packing: box too small for the grid (n >= ~200)");
   const double inv_c = nc / L, inv_z = nz / H;
   std::vector<int> cell(n), start(std::size_t(nc * nc * nz) + 1), order(n);
   std::vector<double> sx(n), sy(n), sz(n), cx_(n), cy_(n), cz_(n), cr(n), px(n), py(n), pz(n);
-  auto wrap = [L](double c) { c -= L * std::floor(c / L); return c >= L ? c - L : c; };
+  auto wrap = [L](double c) {
+    c -= L * std::floor(c / L);
+    return c >= L ? c - L : c;
+  };
   for (int sweep = 0; sweep < max_sweeps; ++sweep) {
     std::fill(start.begin(), start.end(), 0);
     for (std::size_t k = 0; k < n; ++k) {
-      const int cx = std::min(int(pk.x[k] * inv_c), nc - 1), cy = std::min(int(pk.y[k] * inv_c), nc - 1);
+      const int cx = std::min(int(pk.x[k] * inv_c), nc - 1),
+                cy = std::min(int(pk.y[k] * inv_c), nc - 1);
       const int cz = std::clamp(int(pk.z[k] * inv_z), 0, nz - 1);
       cell[k] = cx + nc * (cy + nc * cz);
       ++start[std::size_t(cell[k]) + 1];
     }
-    for (std::size_t c = 1; c < start.size(); ++c) start[c] += start[c - 1];
+    for (std::size_t c = 1; c < start.size(); ++c)
+      start[c] += start[c - 1];
     {
       std::vector<int> fill(start.begin(), start.end() - 1);
-      for (std::size_t k = 0; k < n; ++k) order[std::size_t(fill[std::size_t(cell[k])]++)] = int(k);
+      for (std::size_t k = 0; k < n; ++k)
+        order[std::size_t(fill[std::size_t(cell[k])]++)] = int(k);
     }
     // Cell-ordered copies, so the inner loop streams.
     for (std::size_t s = 0; s < n; ++s) {
@@ -95,7 +103,8 @@ inline Packing random_packing(std::size_t n, unsigned seed, double phi = solid_f
     double worst = 0;
 #pragma omp parallel for schedule(static) reduction(max : worst)
     for (std::size_t i = 0; i < n; ++i) {
-      const int c = cell[std::size_t(order[i])], cx = c % nc, cy = (c / nc) % nc, cz = c / (nc * nc);
+      const int c = cell[std::size_t(order[i])], cx = c % nc, cy = (c / nc) % nc,
+                cz = c / (nc * nc);
       double ax = 0, ay = 0, az = 0;
       for (int dz = -1; dz <= 1; ++dz) {
         const int kz = cz + dz;
@@ -171,7 +180,8 @@ std::unique_ptr<Engine<T, M>> build_engine(std::size_t n, int relax_steps, unsig
   double vmax = 0;
   for (std::size_t k = 0; k < n; ++k) {
     const double v = std::hypot(double(p.vx[k]), double(p.vy[k]), double(p.vz[k]));
-    if (!std::isfinite(v) || !std::isfinite(double(p.z[k]))) throw std::runtime_error("scene blew up");
+    if (!std::isfinite(v) || !std::isfinite(double(p.z[k])))
+      throw std::runtime_error("scene blew up");
     vmax = std::max(vmax, v);
   }
   if (vmax > 1.0) throw std::runtime_error("scene blew up: a speed above 1 m/s after relaxation");
@@ -197,7 +207,8 @@ const Engine<T, M>& relaxed(std::size_t n) {
 // Geometry of a listed pair: surface gap (m), from the current positions.
 template <std::floating_point T>
 double pair_gap(const Particles<T>& p, const Box<T>& box, std::size_t i, std::size_t j) {
-  const double dx = box.minimum_image(p.x[i] - p.x[j], 0), dy = box.minimum_image(p.y[i] - p.y[j], 1),
+  const double dx = box.minimum_image(p.x[i] - p.x[j], 0),
+               dy = box.minimum_image(p.y[i] - p.y[j], 1),
                dz = box.minimum_image(p.z[i] - p.z[j], 2);
   return std::sqrt(dx * dx + dy * dy + dz * dz) - double(p.radius[i]) - double(p.radius[j]);
 }
