@@ -860,6 +860,8 @@ int main(int argc, char** argv) {
   app.add_option("--restart", restart_dir, "continue the run in DIR from its checkpoint");
   app.add_flag("--keys", list_keys, "list every key with unit, default and allowed range");
   CLI11_PARSE(app, argc, argv);
+  // Line-buffered progress, so a log file or a pipe (tee, a job scheduler) sees each line at once.
+  std::setvbuf(stdout, nullptr, _IOLBF, 0);
   if (list_keys) {
     for (const auto& k : numeric_keys)
       fmt::print("{:<22} {:<8} default {:<10g} {}\n", k.name, k.unit, k.fallback, k.doc);

@@ -1,5 +1,7 @@
 // The collide binary as a user runs it: a good scene gives the asked restitution in its CSV
 // output; each bad scene stops with exit code 2 and a message naming the key, value and range.
+#include "binaries.hpp"
+
 #include <cstdio>
 #include <cstdlib>
 #include <doctest/doctest.h>
@@ -18,14 +20,8 @@ duration = 2e-4
 output_interval = 1e-5
 [model]
 kind = "dry"
-[[material]]
-name = "glass"
-youngs_modulus = 1e7
-poisson_ratio = 0.3
-density = 2650
-restitution = 0.8
-friction = 0.5
-[[particle]]
+)" + dem_test::glass_material +
+                         R"([[particle]]
 material = "glass"
 radius = 6e-4
 position = [0.0, 0.0, 0.0]
@@ -47,13 +43,9 @@ Result run_collide(const std::string& scene_text, const std::string& name) {
   fs::remove_all(dir);
   fs::create_directories(dir);
   std::ofstream(dir / "scene.toml") << scene_text;
-  const std::string cmd = std::string(std::getenv("DEM_BUILD")) + "/drivers/collide " +
-                          (dir / "scene.toml").string() + " --out " + (dir / "out").string() +
-                          " > " + (dir / "log").string() + " 2>&1";
-  const int status = std::system(cmd.c_str());
-  std::stringstream s;
-  s << std::ifstream(dir / "log").rdbuf();
-  return {WEXITSTATUS(status), s.str()};
+  const auto r = dem_test::run_driver(
+      "collide", (dir / "scene.toml").string() + " --out " + (dir / "out").string(), dir / "log");
+  return {r.code, r.log};
 }
 
 std::string replace(std::string s, const std::string& from, const std::string& to) {

@@ -1,4 +1,6 @@
 // The shear_cell binary on small cells (500 free spheres, 8 x 8 mm): short runs that check physics.
+#include "binaries.hpp"
+
 #include <cmath>
 #include <cstdlib>
 #include <doctest/doctest.h>
@@ -19,14 +21,11 @@ json run_cell(const std::string& name, const std::string& sets, int expect_code 
               std::string* log = nullptr) {
   const fs::path dir = fs::temp_directory_path() / ("dem_shear_" + name);
   fs::remove_all(dir);
-  const std::string cmd = std::string(std::getenv("DEM_BUILD")) + "/drivers/shear_cell --out " +
-                          dir.string() + sets + " > " + dir.string() + ".log 2>&1";
-  const int status = std::system(cmd.c_str());
-  std::stringstream s;
-  s << std::ifstream(dir.string() + ".log").rdbuf();
-  if (log) *log = s.str();
-  INFO(s.str());
-  REQUIRE(WEXITSTATUS(status) == expect_code);
+  const auto r =
+      dem_test::run_driver("shear_cell", "--out " + dir.string() + sets, dir.string() + ".log");
+  if (log) *log = r.log;
+  INFO(r.log);
+  REQUIRE(r.code == expect_code);
   if (expect_code != 0) return {};
   return json::parse(std::ifstream(dir / "summary.json"));
 }
@@ -239,43 +238,43 @@ TEST_CASE("SIGTERM writes a checkpoint; --restart continues to a bit-identical r
   const std::string sets = small + " --set wall_speed=0.3 --set shear_strain=0.6 --set "
                                    "checkpoint_strain=0.25 --set transient_strain=0.2";
   const auto full = run_cell("restart_full", sets);
-  const fs::path dir = fs::temp_directory_path() / "dem_shear_restart_part";
-  fs::remove_all(dir);
-  const std::string bin = std::string(std::getenv("DEM_BUILD")) + "/drivers/shear_cell";
-  // Interrupted after 4 s (in compression or in shear: both must continue exactly).
-  const int first = std::system(
-      ("timeout -s TERM 4 " + bin + " --out " + dir.string() + sets + " > /dev/null 2>&1").c_str());
-  REQUIRE(WEXITSTATUS(first) == 124); // killed by the signal, not finished
-  REQUIRE(fs::exists(dir / "checkpoint.bin"));
-  // A corrupt copy is refused with a clear error.
-  const fs::path bad = fs::temp_directory_path() / "dem_shear_restart_bad";
-  fs::remove_all(bad);
-  fs::create_directories(bad);
-  fs::copy_file(dir / "checkpoint.bin", bad / "checkpoint.bin");
-  fs::resize_file(bad / "checkpoint.bin", fs::file_size(bad / "checkpoint.bin") - 100);
-  const int refused = std::system(
-      (bin + " --restart " + bad.string() + " > " + bad.string() + "/log 2>&1").c_str());
-  CHECK(WEXITSTATUS(refused) == 2);
-  std::stringstream log;
-  log << std::ifstream(bad / "log").rdbuf();
-  CHECK(log.str().find("truncated or corrupt") != std::string::npos);
-
-  const int second =
-      std::system((bin + " --restart " + dir.string() + " > /dev/null 2>&1").c_str());
-  REQUIRE(WEXITSTATUS(second) == 0);
-  auto part = json::parse(std::ifstream(dir / "summary.json"));
-  auto whole = full;
-  part.erase("wall_time_s"), whole.erase("wall_time_s");
-  CHECK(part == whole);
-  auto text = [](const fs::path& f) {
-    std::stringstream s;
-    s << std::ifstream(f).rdbuf();
-    return s.str();
-  };
   const fs::path full_dir = fs::temp_directory_path() / "dem_shear_restart_full";
-  CHECK(text(dir / "timeseries.csv") == text(full_dir / "timeseries.csv"));
-  const std::string last = full["final"]["snapshot"];
-  CHECK(text(dir / last) == text(full_dir / last));
+  using dem_test::read_text;
+  // Interrupted in each phase: right after start-up (compression) and right after the cell has
+  // been compressed (shear). The marker is a log line, so the phase does not depend on how fast
+  // the machine is.
+  for (const std::string marker : {"wall particles", "compressed to sigma"}) {
+    INFO("interrupted after: " << marker);
+    const fs::path dir = fs::temp_directory_path() / "dem_shear_restart_part";
+    fs::remove_all(dir);
+    const auto first = dem_test::interrupt_driver("shear_cell", "--out " + dir.string() + sets,
+                                                  dir.string() + ".log", marker);
+    INFO(first.log);
+    REQUIRE(first.code == 128 + SIGTERM); // stopped by the signal, not finished
+    REQUIRE(first.log.find("checkpoint written") != std::string::npos);
+    REQUIRE(fs::exists(dir / "checkpoint.bin"));
+    // A corrupt copy is refused with a clear error.
+    const fs::path bad = fs::temp_directory_path() / "dem_shear_restart_bad";
+    fs::remove_all(bad);
+    fs::create_directories(bad);
+    fs::copy_file(dir / "checkpoint.bin", bad / "checkpoint.bin");
+    fs::resize_file(bad / "checkpoint.bin", fs::file_size(bad / "checkpoint.bin") - 100);
+    const auto refused =
+        dem_test::run_driver("shear_cell", "--restart " + bad.string(), bad.string() + ".log");
+    CHECK(refused.code == 2);
+    CHECK(refused.log.find("truncated or corrupt") != std::string::npos);
+
+    const auto second =
+        dem_test::run_driver("shear_cell", "--restart " + dir.string(), dir.string() + ".log2");
+    REQUIRE_MESSAGE(second.code == 0, second.log);
+    auto part = json::parse(std::ifstream(dir / "summary.json"));
+    auto whole = full;
+    part.erase("wall_time_s"), whole.erase("wall_time_s");
+    CHECK(part == whole);
+    CHECK(read_text(dir / "timeseries.csv") == read_text(full_dir / "timeseries.csv"));
+    const std::string last = full["final"]["snapshot"];
+    CHECK(read_text(dir / last) == read_text(full_dir / last));
+  }
 }
 
 TEST_CASE("stability: eta = 1e4 cP runs at the lubrication-limited default dt; bad dt is refused") {

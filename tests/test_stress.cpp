@@ -2,6 +2,8 @@
 // cell briefly and states what it expects: the run ends normally (no watchdog stop: no overlap
 // above 0.1 R, no runaway kinetic energy, no particle through a wall), with finite results in a
 // physical band.
+#include "binaries.hpp"
+
 #include <cmath>
 #include <cstdlib>
 #include <doctest/doctest.h>
@@ -18,13 +20,10 @@ int run(const std::string& binary, const std::string& args, const std::string& n
         std::string& log) {
   const fs::path dir = fs::temp_directory_path() / ("dem_stress_" + name);
   fs::remove_all(dir);
-  const std::string cmd = std::string(std::getenv("DEM_BUILD")) + "/drivers/" + binary + " " +
-                          args + " --out " + dir.string() + " > " + dir.string() + ".log 2>&1";
-  const int status = std::system(cmd.c_str());
-  std::stringstream s;
-  s << std::ifstream(dir.string() + ".log").rdbuf();
-  log = s.str();
-  return WEXITSTATUS(status);
+  const auto r =
+      dem_test::run_driver(binary, args + " --out " + dir.string(), dir.string() + ".log");
+  log = r.log;
+  return r.code;
 }
 json summary(const std::string& name) {
   return json::parse(
@@ -86,14 +85,7 @@ TEST_CASE("a scene created with a 20% overlap relaxes without creating energy") 
 dt = 5e-8
 duration = 2e-4
 output_interval = 2e-4
-[[material]]
-name = "glass"
-youngs_modulus = 1e7
-poisson_ratio = 0.3
-density = 2650
-restitution = 0.8
-friction = 0.5
-[[particle]]
+)" + dem_test::glass_material + R"([[particle]]
 material = "glass"
 radius = 5e-4
 position = [0.0, 0.0, 0.0]
