@@ -3,3 +3,15 @@ target_link_libraries(collide PRIVATE dem tomlplusplus::tomlplusplus CLI11::CLI1
 add_executable(shear_cell shear_cell.cpp)
 target_link_libraries(shear_cell PRIVATE dem tomlplusplus::tomlplusplus CLI11::CLI11)
 target_compile_definitions(shear_cell PRIVATE DEM_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
+
+# sweep: a study of shear-cell cases on the local cores; sweep_mpi: the same across MPI ranks.
+add_executable(sweep sweep.cpp)
+target_link_libraries(sweep PRIVATE dem tomlplusplus::tomlplusplus CLI11::CLI11)
+add_dependencies(sweep shear_cell)
+find_package(MPI COMPONENTS CXX)
+if(MPI_CXX_FOUND)
+  add_executable(sweep_mpi sweep.cpp)
+  target_link_libraries(sweep_mpi PRIVATE dem tomlplusplus::tomlplusplus CLI11::CLI11 MPI::MPI_CXX)
+  target_compile_definitions(sweep_mpi PRIVATE DEM_SWEEP_MPI)
+  add_dependencies(sweep_mpi shear_cell)
+endif()

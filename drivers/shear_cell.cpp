@@ -572,6 +572,10 @@ template <class T, class Model>
 int run(const Params& prm, Model model, const fs::path& dir, const std::string& model_name,
         io::CheckpointReader* restart) {
   const auto wall_start = std::chrono::steady_clock::now();
+  // From here on a signal is only noted; the run checks it at its next safe point (within 200
+  // steps), writes a checkpoint there and exits with 128 + signal.
+  std::signal(SIGINT, on_stop_signal);
+  std::signal(SIGTERM, on_stop_signal);
   Engine<T, Model> e(std::move(model));
   const Cell cell = cell_of(prm);
   const std::size_t n_free = cell.n_free;
@@ -591,8 +595,6 @@ int run(const Params& prm, Model model, const fs::path& dir, const std::string& 
              cell.lx * 1e3, cell.ly * 1e3);
   fs::create_directories(dir / "snapshots");
   Measure<Engine<T, Model>> measure{prm, cell, {}, {}, {}, 20};
-  std::signal(SIGINT, on_stop_signal);
-  std::signal(SIGTERM, on_stop_signal);
   auto stop_requested = [&] {
     if (!stop_signal) return false;
     write_checkpoint(dir, prm, e, st);
@@ -812,7 +814,10 @@ int run(const Params& prm, Model model, const fs::path& dir, const std::string& 
   }
   summary["force_network"] = {{"mean_contact_force_N", f_mean},
                               {"slice_y_m", {y_mid - 1.5e-3, y_mid + 1.5e-3}}};
-  std::ofstream(dir / "summary.json") << summary.dump(2) << "\n";
+  // Written last and atomically: a summary.json that exists is a finished run (the sweep relies
+  // on this to skip finished cases).
+  std::ofstream(dir / "summary.json.tmp") << summary.dump(2) << "\n";
+  fs::rename(dir / "summary.json.tmp", dir / "summary.json");
   fmt::print("shear_cell: steady = {}, mu_eff = {:.4f} +- {:.4f}, phi = {:.4f} +- {:.4f}, I_c = "
              "{:.4g}; {} steps "
              "in {:.1f} s; results in {}\n",
@@ -852,13 +857,14 @@ int main(int argc, char** argv) {
                "normal stress"};
   std::string case_file, out;
   std::vector<std::string> sets;
-  bool list_keys = false;
+  bool list_keys = false, check_only = false;
   app.add_option("case", case_file, "case file (TOML, flat key = value); defaults when omitted");
   app.add_option("--out", out, "output directory");
   app.add_option("--set", sets, "override one key: --set key=value (repeatable)");
   std::string restart_dir;
   app.add_option("--restart", restart_dir, "continue the run in DIR from its checkpoint");
   app.add_flag("--keys", list_keys, "list every key with unit, default and allowed range");
+  app.add_flag("--check", check_only, "validate the case and exit (0: valid, 2: not)");
   CLI11_PARSE(app, argc, argv);
   // Line-buffered progress, so a log file or a pipe (tee, a job scheduler) sees each line at once.
   std::setvbuf(stdout, nullptr, _IOLBF, 0);
@@ -884,8 +890,13 @@ int main(int argc, char** argv) {
                   v.is_string() ? v.get<std::string>() : fmt::format("{:.17g}", v.get<double>()),
                   "checkpoint");
     } else {
-      if (out.empty()) throw InputError("--out DIR is required");
       prm = read_params(case_file, sets);
+      if (check_only) {
+        cell_of(prm); // the geometry checks
+        fmt::print("shear_cell: {} is valid\n", case_file.empty() ? "the default case" : case_file);
+        return 0;
+      }
+      if (out.empty()) throw InputError("--out DIR is required");
     }
     io::CheckpointReader* restart = checkpoint ? &*checkpoint : nullptr;
     if (prm.text.at("precision") == "float") return dispatch<float>(prm, out, restart);

@@ -27,3 +27,12 @@ add_dependencies(test_shear_cell shear_cell)
 dem_test(test_stress LABELS "drivers;stress")
 target_link_libraries(test_stress PRIVATE nlohmann_json::nlohmann_json)
 add_dependencies(test_stress shear_cell collide)
+dem_test(test_sweep LABELS "drivers")
+add_dependencies(test_sweep sweep shear_cell)
+if(TARGET sweep_mpi)
+  add_dependencies(test_sweep sweep_mpi)
+  target_compile_definitions(test_sweep PRIVATE DEM_HAVE_MPI)
+  # CI runs as root; Open MPI refuses that unless told.
+  set_property(TEST test_sweep APPEND PROPERTY ENVIRONMENT
+               "OMPI_ALLOW_RUN_AS_ROOT=1;OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1;OMPI_MCA_rmaps_base_oversubscribe=1")
+endif()
