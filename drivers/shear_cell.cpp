@@ -38,6 +38,9 @@ const std::vector<Key> numeric_keys = {
     {"normal_stress", "Pa", 200, 0, inf, true, "sigma imposed on the bottom wall"},
     {"wall_speed", "m/s", 0.5, 0, inf, false, "u_h, x-velocity of the top wall"},
     {"viscosity", "Pa s", 1e-3, 0, inf, false, "eta of the interstitial fluid (lubricated model)"},
+    {"compression_viscosity", "Pa s", 0, 0, inf, false,
+     "eta while the cell is compressed (preparation only); 0 = viscosity. At eta ~ 10 Pa s the "
+     "film drainage makes compression creep; a smaller eta prepares the packing faster"},
     {"shear_strain", "", 5, 0, 1e6, true, "total strain u_h t / h to shear (the run's length)"},
     {"seed", "", 1, 0, 4e9, false, "random seed of sizes and positions"},
     {"dt", "s", 0, 0, inf, false,
@@ -376,6 +379,13 @@ struct RunState {
   std::int64_t shear_step = 0;
   std::vector<Sample> samples;
   std::vector<std::pair<double, std::string>> snapshots;
+  // Wall time of the run so far: what earlier processes spent (from the checkpoint) plus this one.
+  double wall_before_s = 0;
+  std::chrono::steady_clock::time_point wall_start = std::chrono::steady_clock::now();
+  double wall_s() const {
+    return wall_before_s +
+           std::chrono::duration<double>(std::chrono::steady_clock::now() - wall_start).count();
+  }
 };
 
 volatile std::sig_atomic_t stop_signal = 0;
@@ -411,7 +421,8 @@ void write_checkpoint(const fs::path& dir, const Params& prm, E& e, const RunSta
                 {"t0", st.t0},
                 {"h_start", st.h_start},
                 {"shear_step", st.shear_step},
-                {"snapshots", st.snapshots}};
+                {"snapshots", st.snapshots},
+                {"wall_s", st.wall_s()}};
   w.save(dir / "checkpoint.bin", h);
 }
 
@@ -437,6 +448,7 @@ void read_checkpoint(io::CheckpointReader& r, E& e, RunState& st) {
   st.t0 = s["t0"];
   st.h_start = s["h_start"], st.shear_step = s["shear_step"];
   st.snapshots = s["snapshots"].get<std::vector<std::pair<double, std::string>>>();
+  st.wall_before_s = s.value("wall_s", 0.0);
 }
 
 void write_sample(std::ostream& ts, const Sample& smp) {
@@ -571,7 +583,6 @@ void build_scene(const Params& prm, Engine<T, Model>& e, const Cell& cell, RunSt
 template <class T, class Model>
 int run(const Params& prm, Model model, const fs::path& dir, const std::string& model_name,
         io::CheckpointReader* restart) {
-  const auto wall_start = std::chrono::steady_clock::now();
   // From here on a signal is only noted; the run checks it at its next safe point (within 200
   // steps), writes a checkpoint there and exits with 128 + signal.
   std::signal(SIGINT, on_stop_signal);
@@ -624,18 +635,36 @@ int run(const Params& prm, Model model, const fs::path& dir, const std::string& 
   // Compression: until the loaded wall has nearly stopped and carries sigma within 10%.
   const double u_h = prm["wall_speed"];
   if (st.phase == "compression") {
+    // The lubricated model's eta is a run-time value: the preparation may use its own.
+    auto set_viscosity = [&](double eta) {
+      if constexpr (std::is_same_v<Model, Lubricated<T>>)
+        e.model.template get<PitoisLubrication<T>>().viscosity = T(eta);
+    };
+    if (prm["compression_viscosity"] > 0) set_viscosity(prm["compression_viscosity"]);
+    auto last_print = std::chrono::steady_clock::now();
     while (e.time < st.t_compress_max) {
       e.run(200);
       const double sb = -double(e.bodies[0].force[2]) / cell.area;
-      const bool settled =
-          std::abs(double(e.bodies[0].velocity[2])) < 0.05 * prm["compression_speed"] &&
-          std::abs(sb - sigma) < 0.1 * sigma;
+      const double v_wall = double(e.bodies[0].velocity[2]);
+      const bool settled = std::abs(v_wall) < 0.05 * prm["compression_speed"] &&
+                           std::abs(sb - sigma) < 0.1 * sigma;
       st.calm = settled ? st.calm + 1 : 0;
       if (st.calm >= 5) break;
       if (stop_requested()) return 128 + int(stop_signal);
+      const auto now = std::chrono::steady_clock::now();
+      if (std::chrono::duration<double>(now - last_print).count() > 5) {
+        const auto planes = measure.wall_planes(e);
+        fmt::print("compression: step {:>9} t {:.4f} s (at most {:.3g} s) h {:.2f} mm wall "
+                   "speed {:.3g} m/s stress {:.4g} Pa (settles below {:.3g} m/s, within 10% of "
+                   "{:g} Pa)\n",
+                   e.step_count, e.time, st.t_compress_max, (planes.second - planes.first) * 1e3,
+                   v_wall, sb, 0.05 * prm["compression_speed"], sigma);
+        last_print = now;
+      }
     }
     fmt::print("shear_cell: compressed to sigma = {:g} Pa in {:.4g} s ({} steps)\n", sigma, e.time,
                e.step_count);
+    set_viscosity(prm["viscosity"]);
     e.bodies[1].velocity[0] = T(u_h);
     st.phase = "shear";
     st.t0 = e.time;
@@ -765,8 +794,7 @@ int run(const Params& prm, Model model, const fs::path& dir, const std::string& 
   summary["samples_averaged"] = samples.size() - from;
   summary["steps"] = e.step_count;
   summary["dt"] = double(e.dt);
-  summary["wall_time_s"] =
-      std::chrono::duration<double>(std::chrono::steady_clock::now() - wall_start).count();
+  summary["wall_time_s"] = st.wall_s(); // all processes of the run, restarts included
   summary["parameters"] = prm.to_json();
   summary["parameters"]["length_x"] = cell.lx;
 

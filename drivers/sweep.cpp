@@ -110,18 +110,22 @@ std::vector<Case> expand(const toml::table& root, const std::string& file) {
       throw InputError(
           fmt::format("{}: name = '{}' is used twice; allowed: unique names", where, *name));
     names.push_back(*name);
-    // Cartesian product of the set's keys, in the table's (sorted) key order.
-    std::vector<Case> partial{{"", *name, base, {}}};
-    for (const auto& [k, node] : set) {
-      if (k == "name") continue;
+    // The set's keys over the base's, then the Cartesian product of every list and range (a
+    // list in [base] applies to every set that does not give the key), in sorted key order.
+    toml::table merged = base;
+    for (const auto& [k, node] : set)
+      if (k != "name") node.visit([&](const auto& x) { merged.insert_or_assign(k, x); });
+    std::vector<Case> partial{{"", *name, {}, {}}};
+    for (const auto& [k, node] : merged) {
       const std::string key(k.str());
       const auto values = values_of(node, where + "." + key);
+      const bool varied = set.contains(key) || values.size() > 1;
       std::vector<Case> next;
       for (const auto& c : partial)
         for (const auto& v : values) {
           Case d = c;
           v.visit([&](const auto& x) { d.keys.insert_or_assign(key, x); });
-          d.varied_keys.push_back(key);
+          if (varied) d.varied_keys.push_back(key);
           next.push_back(std::move(d));
         }
       partial = std::move(next);
@@ -321,6 +325,8 @@ int run_sweep(int argc, char** argv) {
   app.add_option("--jobs", jobs, "cases run at once per process (default: cores / threads)");
   app.add_option("--threads", threads, "OpenMP threads per case (default 1)");
   app.add_option("--binary", binary, "the shear_cell binary (default: beside this one)");
+  bool dry_run = false;
+  app.add_flag("--dry-run", dry_run, "check every case and list them; run and write nothing");
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
@@ -355,8 +361,7 @@ int run_sweep(int argc, char** argv) {
   // other keys is not touched.
   std::vector<std::size_t> todo;
   if (rank == 0) {
-    fs::create_directories(out);
-    const fs::path probe = out / "check.toml";
+    const fs::path probe = fs::temp_directory_path() / fmt::format("sweep_check_{}.toml", getpid());
     for (const auto& c : cases) {
       const fs::path dir = out / "cases" / c.id;
       const std::string text = toml_text(c.keys);
@@ -375,6 +380,20 @@ int run_sweep(int argc, char** argv) {
       const std::string message = read_text(probe.string() + ".txt");
       fs::remove(probe), fs::remove(probe.string() + ".txt");
       if (!valid) throw InputError(fmt::format("case {} (set {}): {}", c.id, c.set, message));
+    }
+    if (dry_run) {
+      for (const auto& c : cases) {
+        std::vector<std::string> given;
+        for (const auto& k : c.varied_keys)
+          given.push_back(fmt::format("{} = {}", k, c.keys.get(k)->visit([](const auto& v) {
+            std::stringstream t;
+            t << v;
+            return t.str();
+          })));
+        fmt::print("{:<24} {}\n", c.id, fmt::join(given, ", "));
+      }
+      fmt::print("sweep: {} cases, all valid\n", cases.size());
+      return 0;
     }
     for (std::size_t k = 0; k < cases.size(); ++k) {
       const fs::path dir = out / "cases" / cases[k].id;

@@ -36,3 +36,7 @@ if(TARGET sweep_mpi)
   set_property(TEST test_sweep APPEND PROPERTY ENVIRONMENT
                "OMPI_ALLOW_RUN_AS_ROOT=1;OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1;OMPI_MCA_rmaps_base_oversubscribe=1")
 endif()
+
+# The study's fitting code (tools/rheology.py) against synthetic data of known parameters.
+add_test(NAME test_rheology COMMAND /usr/bin/python3 ${CMAKE_SOURCE_DIR}/tools/test_rheology.py)
+set_tests_properties(test_rheology PROPERTIES LABELS "tools")

@@ -87,6 +87,20 @@ TEST_CASE("a sweep runs every case of its sets and tabulates them; interrupted, 
 #endif
 }
 
+TEST_CASE("the shipped sweep files are valid in every case (shear_cell --check on each)") {
+  for (const std::string name : {"tiny", "quick", "paper", "variants"}) {
+    const fs::path out = fresh_dir("dry_run_" + name);
+    const auto r = dem_test::run_driver("sweep",
+                                        std::string(std::getenv("DEM_SOURCE")) + "/cases/sweeps/" +
+                                            name + ".toml --dry-run --out " + out.string(),
+                                        out.string() + ".log");
+    INFO(r.log);
+    CHECK(r.code == 0);
+    CHECK(r.log.find("all valid") != std::string::npos);
+    CHECK(!fs::exists(out)); // a dry run writes nothing
+  }
+}
+
 TEST_CASE("bad sweep files are refused before any case runs, naming the key and value") {
   const fs::path dir = fresh_dir("bad");
   fs::create_directories(dir);
