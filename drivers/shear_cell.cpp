@@ -9,6 +9,7 @@
 #include "core/io/checkpoint.hpp"
 #include "core/io/vtu.hpp"
 #include "core/statistics.hpp"
+#include "shear_params.hpp"
 #include <CLI/CLI.hpp>
 #include <chrono>
 #include <csignal>
@@ -20,166 +21,11 @@
 #include <random>
 
 using namespace dem;
+using namespace dem::shear;
 namespace fs = std::filesystem;
 using json = nlohmann::json;
 
 namespace {
-
-// ---- parameters: one table gives name, unit, default, allowed range and meaning -------------
-struct Key {
-  std::string name, unit;
-  double fallback, lo, hi; // allowed: lo <= value <= hi (lo_open: lo < value)
-  bool lo_open;
-  std::string doc;
-};
-const double inf = std::numeric_limits<double>::infinity();
-const std::vector<Key> numeric_keys = {
-    {"particles", "", 6400, 10, 1e7, false, "number of free spheres N"},
-    {"normal_stress", "Pa", 200, 0, inf, true, "sigma imposed on the bottom wall"},
-    {"wall_speed", "m/s", 0.5, 0, inf, false, "u_h, x-velocity of the top wall"},
-    {"viscosity", "Pa s", 1e-3, 0, inf, false, "eta of the interstitial fluid (lubricated model)"},
-    {"compression_viscosity", "Pa s", 0, 0, inf, false,
-     "eta while the cell is compressed (preparation only); 0 = viscosity. At eta ~ 10 Pa s the "
-     "film drainage makes compression creep; a smaller eta prepares the packing faster"},
-    {"shear_strain", "", 5, 0, 1e6, true, "total strain u_h t / h to shear (the run's length)"},
-    {"seed", "", 1, 0, 4e9, false, "random seed of sizes and positions"},
-    {"dt", "s", 0, 0, inf, false,
-     "time step; 0 = min(dt_fraction t_c, half the lubrication limit)"},
-    {"dt_fraction", "", 0.02, 0, 0.2, true, "default dt as a fraction of the Hertz contact time"},
-    {"diameter_min", "m", 1.0e-3, 0, inf, true, "smallest diameter (uniform distribution)"},
-    {"diameter_max", "m", 1.5e-3, 0, inf, true, "largest diameter"},
-    {"density", "kg/m^3", 2650, 0, inf, true, "rho_p"},
-    {"youngs_modulus", "Pa", 1e7, 0, inf, true, "E (PHYSICS.md choice: soft, sigma/E* << 1)"},
-    {"poisson_ratio", "", 0.3, -1, 0.4999, true, "nu"},
-    {"restitution", "", 0.8, 0, 1, true, "normal coefficient of restitution e"},
-    {"friction", "", 0.5, 0, inf, false, "interparticle Coulomb friction mu_p"},
-    {"length_y", "m", 0.03, 0, inf, true, "L_y (paper: 30 mm)"},
-    {"height", "m", 0.0583, 0, inf, true, "nominal wall gap h used to size L_x (paper: 58.3 mm)"},
-    {"fill_fraction", "", 0.58, 0.05, 0.74, false,
-     "solid fraction at which N fills L_x L_y height"},
-    {"length_x", "m", 0, 0, inf, false, "L_x; 0 = sized from fill_fraction"},
-    {"gap_min", "m", 0, 0, inf, false, "delta_g,min; 0 = <d>/10"},
-    {"gap_max", "m", 0, 0, inf, false, "delta_g,max; 0 = <d>"},
-    {"coating_volume", "m^3", inf, 0, inf, true,
-     "V of the liquid bridge; inf = fully flooded (G_f = 1)"},
-    {"wall_layer_thickness", "", 1.0, 0.2, 5, false, "band of glued-particle centres, in d_max"},
-    {"wall_mass", "kg", 0, 0, inf, false, "mass of the loaded wall; 0 = the mass of its particles"},
-    {"compression_speed", "m/s", 0, 0, inf, false,
-     "terminal speed of the loaded wall (its damper sigma A / v, kept in shear: zero mean force in "
-     "steady state)"},
-    {"alpha", "", 0.03, 0, inf, false, "alpha in I_s = I_v + alpha I_c^2"},
-    {"sample_strain", "", 0.02, 0, inf, true, "strain between measurement samples"},
-    {"transient_strain", "", 1.0, 0, inf, false, "strain at the start that is never averaged"},
-    {"snapshot_strain", "", 1.0, 0, inf, true, "strain between VTU snapshots"},
-    {"checkpoint_strain", "", 0.5, 0, inf, true, "strain between checkpoints (DIR/checkpoint.bin)"},
-    {"skin", "m", 0, 0, inf, false, "pair-list skin; 0 = 0.2 <d>"},
-    {"gravity", "m/s^2", 0, 0, 1e3, false, "gravity along -z on the free particles (paper: none)"},
-    {"max_overlap", "", 0.1, 0, 1, true,
-     "watchdog: largest overlap allowed, as a fraction of the smaller radius"},
-};
-const std::map<std::string, std::vector<std::string>> text_keys = {
-    {"model", {"dry", "lubricated"}},
-    {"precision", {"double", "float"}},
-    {"lubrication_tangential", {"true", "false"}},
-    {"plots", {"true", "false"}},
-    {"force_dt", {"true", "false"}},
-};
-const std::map<std::string, std::string> text_defaults = {{"model", "dry"},
-                                                          {"precision", "double"},
-                                                          {"lubrication_tangential", "true"},
-                                                          {"plots", "true"},
-                                                          {"force_dt", "false"}};
-
-struct Params {
-  std::map<std::string, double> num;
-  std::map<std::string, std::string> text;
-  double operator[](const std::string& k) const { return num.at(k); }
-  json to_json() const {
-    json j;
-    for (const auto& [k, v] : num)
-      j[k] = std::isinf(v) ? json("inf") : json(v);
-    for (const auto& [k, v] : text)
-      j[k] = v;
-    return j;
-  }
-};
-
-void set_value(Params& p, const std::string& key, const std::string& value,
-               const std::string& where) {
-  if (text_keys.count(key)) {
-    const auto& allowed = text_keys.at(key);
-    if (std::find(allowed.begin(), allowed.end(), value) == allowed.end())
-      throw InputError(fmt::format("{}: {} = \"{}\" is not allowed; allowed: {}", where, key, value,
-                                   fmt::join(allowed, ", ")));
-    p.text[key] = value;
-    return;
-  }
-  const auto it = std::find_if(numeric_keys.begin(), numeric_keys.end(),
-                               [&](const Key& k) { return k.name == key; });
-  if (it == numeric_keys.end()) {
-    std::vector<std::string> names;
-    for (const auto& k : numeric_keys)
-      names.push_back(k.name);
-    for (const auto& [k, v] : text_keys)
-      names.push_back(k);
-    throw InputError(
-        fmt::format("{}: unknown key '{}'; allowed: {}", where, key, fmt::join(names, ", ")));
-  }
-  double v;
-  try {
-    std::size_t used = 0;
-    v = (value == "inf") ? inf : std::stod(value, &used);
-    if (value != "inf" && used != value.size()) throw std::invalid_argument(value);
-  } catch (const std::exception&) {
-    throw InputError(
-        fmt::format("{}: {} = '{}' is not a number ({})", where, key, value, it->unit));
-  }
-  const bool ok = (it->lo_open ? v > it->lo : v >= it->lo) && v <= it->hi;
-  if (!ok || std::isnan(v))
-    throw InputError(fmt::format("{}: {} = {} is not allowed; allowed: {} {} {} <= {}{}", where,
-                                 key, v, it->lo, it->lo_open ? "<" : "<=", key, it->hi,
-                                 it->unit.empty() ? "" : " " + it->unit));
-  if ((key == "particles" || key == "seed") && v != std::floor(v))
-    throw InputError(fmt::format("{}: {} = {} must be a whole number", where, key, v));
-  p.num[key] = v;
-}
-
-Params read_params(const std::string& file, const std::vector<std::string>& sets) {
-  Params p;
-  for (const auto& k : numeric_keys)
-    p.num[k.name] = k.fallback;
-  p.text = text_defaults;
-  if (!file.empty()) {
-    const auto root = input::parse_file(file);
-    for (const auto& [k, node] : root) {
-      const std::string key(k.str());
-      std::string value;
-      if (node.is_string())
-        value = *node.value<std::string>();
-      else if (node.is_boolean())
-        value = *node.value<bool>() ? "true" : "false";
-      else if (node.is_number())
-        value = fmt::format("{:.17g}", *node.value<double>());
-      else
-        throw InputError(fmt::format("{}: key '{}' must be a number or a string", file, key));
-      set_value(p, key, value, file);
-    }
-  }
-  for (const auto& s : sets) {
-    const auto eq = s.find('=');
-    if (eq == std::string::npos) throw InputError(fmt::format("--set {}: expected key=value", s));
-    set_value(p, s.substr(0, eq), s.substr(eq + 1), "--set");
-  }
-  // Compressing faster than the inertial speed sqrt(sigma/rho) would fling a loosely loaded
-  // packing.
-  if (p["compression_speed"] == 0)
-    p.num["compression_speed"] = std::min(0.2, std::sqrt(p["normal_stress"] / p["density"]));
-  if (!(p["diameter_max"] >= p["diameter_min"]))
-    throw InputError(fmt::format(
-        "diameter_max = {} m is below diameter_min = {} m; allowed: diameter_max >= diameter_min",
-        p["diameter_max"], p["diameter_min"]));
-  return p;
-}
 
 // ---- geometry -------------------------------------------------------------------------------
 struct Cell {
@@ -582,7 +428,7 @@ void build_scene(const Params& prm, Engine<T, Model>& e, const Cell& cell, RunSt
 
 template <class T, class Model>
 int run(const Params& prm, Model model, const fs::path& dir, const std::string& model_name,
-        io::CheckpointReader* restart) {
+        io::CheckpointReader* restart, bool check_only) {
   // From here on a signal is only noted; the run checks it at its next safe point (within 200
   // steps), writes a checkpoint there and exits with 128 + signal.
   std::signal(SIGINT, on_stop_signal);
@@ -598,7 +444,8 @@ int run(const Params& prm, Model model, const fs::path& dir, const std::string& 
     fmt::print("shear_cell: restarted from {} at step {} ({} phase)\n",
                (dir / "checkpoint.bin").string(), e.step_count, st.phase);
   } else {
-    build_scene(prm, e, cell, st);
+    build_scene(prm, e, cell, st); // every check of the scene (geometry, dt) happens here
+    if (check_only) return 0;
   }
   fmt::print("shear_cell: model {} ({}), N = {} free + {} wall particles, L_x = {:.4g} mm, L_y = "
              "{:.4g} mm\n",
@@ -646,8 +493,8 @@ int run(const Params& prm, Model model, const fs::path& dir, const std::string& 
       e.run(200);
       const double sb = -double(e.bodies[0].force[2]) / cell.area;
       const double v_wall = double(e.bodies[0].velocity[2]);
-      const bool settled = std::abs(v_wall) < 0.05 * prm["compression_speed"] &&
-                           std::abs(sb - sigma) < 0.1 * sigma;
+      const bool settled =
+          std::abs(v_wall) < 0.05 * prm["compression_speed"] && std::abs(sb - sigma) < 0.1 * sigma;
       st.calm = settled ? st.calm + 1 : 0;
       if (st.calm >= 5) break;
       if (stop_requested()) return 128 + int(stop_signal);
@@ -862,12 +709,14 @@ int run(const Params& prm, Model model, const fs::path& dir, const std::string& 
 }
 
 template <class T>
-int dispatch(const Params& prm, const fs::path& dir, io::CheckpointReader* restart) {
+int dispatch(const Params& prm, const fs::path& dir, io::CheckpointReader* restart,
+             bool check_only) {
   const Material mat{"grain",        prm["youngs_modulus"], prm["poisson_ratio"],
                      prm["density"], prm["restitution"],    prm["friction"]};
   HertzMindlin<T> contact({mat}, {});
   const double d_mean = (prm["diameter_min"] + prm["diameter_max"]) / 2;
-  if (prm.text.at("model") == "dry") return run<T>(prm, Dry<T>(contact), dir, "dry", restart);
+  if (prm.text.at("model") == "dry")
+    return run<T>(prm, Dry<T>(contact), dir, "dry", restart, check_only);
   PitoisLubrication<T> lub;
   lub.viscosity = T(prm["viscosity"]);
   lub.gap_min = T(prm["gap_min"] > 0 ? prm["gap_min"] : d_mean / 10);
@@ -875,7 +724,7 @@ int dispatch(const Params& prm, const fs::path& dir, io::CheckpointReader* resta
   lub.coating_volume = T(prm["coating_volume"]);
   lub.tangential = prm.text.at("lubrication_tangential") == "true" ? T(1) : T(0);
   lub.validate();
-  return run<T>(prm, Lubricated<T>(contact, lub), dir, "lubricated", restart);
+  return run<T>(prm, Lubricated<T>(contact, lub), dir, "lubricated", restart, check_only);
 }
 
 } // namespace
@@ -919,16 +768,15 @@ int main(int argc, char** argv) {
                   "checkpoint");
     } else {
       prm = read_params(case_file, sets);
-      if (check_only) {
-        cell_of(prm); // the geometry checks
-        fmt::print("shear_cell: {} is valid\n", case_file.empty() ? "the default case" : case_file);
-        return 0;
-      }
-      if (out.empty()) throw InputError("--out DIR is required");
+      if (out.empty() && !check_only) throw InputError("--out DIR is required");
     }
     io::CheckpointReader* restart = checkpoint ? &*checkpoint : nullptr;
-    if (prm.text.at("precision") == "float") return dispatch<float>(prm, out, restart);
-    return dispatch<double>(prm, out, restart);
+    const int code = prm.text.at("precision") == "float"
+                         ? dispatch<float>(prm, out, restart, check_only)
+                         : dispatch<double>(prm, out, restart, check_only);
+    if (check_only)
+      fmt::print("shear_cell: {} is valid\n", case_file.empty() ? "the default case" : case_file);
+    return code;
   } catch (const InputError& e) {
     fmt::print(stderr, "shear_cell: error: {}\n", e.what());
     return 2;

@@ -117,6 +117,9 @@ TEST_CASE("bad sweep files are refused before any case runs, naming the key and 
        "count = 0 is not allowed"},
       {"[[set]]\nname = \"a\"\n[[set]]\nname = \"a\"\n", "name = 'a' is used twice"},
       {"[bases]\n", "unknown key 'bases'"},
+      // The whole scene is checked, not only each key's range: 40 spheres cannot fill this cell.
+      {"[[set]]\nname = \"a\"\nparticles = 40\nlength_x = 0.008\nlength_y = 0.008\n",
+       "particles = 40 is too few"},
   };
   for (std::size_t k = 0; k < bad.size(); ++k) {
     const fs::path file = dir / fmt::format("bad{}.toml", k);

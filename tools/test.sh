@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Builds and runs all tests: the release suite, then the sanitizer (ASan + UBSan) subset.
+# Builds and runs all tests: the release suite, the sanitizer (ASan + UBSan) subset, then 60 s of
+# fuzzing the case-file reader (libFuzzer).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 jobs=$(nproc)
@@ -9,3 +10,6 @@ ctest --preset release -j "$jobs" -LE long
 cmake --preset sanitize >/dev/null
 cmake --build --preset sanitize -j "$jobs"
 ctest --preset sanitize -j "$jobs"
+cmake --preset fuzz >/dev/null
+cmake --build --preset fuzz -j "$jobs"
+ctest --preset fuzz
