@@ -1,12 +1,18 @@
 // collide SCENE.toml --out DIR: small validation scenes and users' own scenes of a few particles.
 // Writes DIR/trajectory.csv (t,id,x,y,z,vx,vy,vz,wx,wy,wz) and DIR/contacts.csv
 // (t,i,j,overlap,fn,ft,channel) every output_interval, plus the first and the last state.
+// collide --restart DIR continues a run from DIR/checkpoint.bin (written every
+// [run] checkpoint_interval and on SIGINT/SIGTERM); the result is bit-identical to an unbroken run.
 #include "case_input.hpp"
 #include "core/contacts.hpp"
 #include "core/engine.hpp"
+#include "core/io/checkpoint.hpp"
 #include <CLI/CLI.hpp>
+#include <csignal>
 #include <cstdio>
 #include <filesystem>
+#include <fstream>
+#include <sstream>
 #include <variant>
 
 using namespace dem;
@@ -44,8 +50,18 @@ void write_state(const E& e, Output& out) {
   });
 }
 
+volatile std::sig_atomic_t stop_signal = 0;
+extern "C" void on_stop_signal(int sig) { stop_signal = sig; }
+
+// What a restart needs beyond the engine: the scene itself (so a restart cannot pair a
+// checkpoint with another scene) and how far the CSV files had been written.
+struct RunText {
+  std::string scene;
+  io::CheckpointReader* restart = nullptr;
+};
+
 template <class T, class Model>
-int simulate(const toml::table& root, Model model, const fs::path& dir) {
+int simulate(const toml::table& root, Model model, const fs::path& dir, const RunText& run_text) {
   using namespace dem::input;
   Engine<T, Model> e(std::move(model));
   const auto mats = materials(root);
@@ -53,8 +69,11 @@ int simulate(const toml::table& root, Model model, const fs::path& dir) {
   e.dt = T(number(run, "[run]", "dt"));
   const double duration = number(run, "[run]", "duration");
   const double interval = number(run, "[run]", "output_interval");
+  const double checkpoint_interval = number(run, "[run]", "checkpoint_interval", 0.0);
   if (!(duration > 0)) reject("[run] duration", duration, "> 0 s");
   if (!(interval > 0)) reject("[run] output_interval", interval, "> 0 s");
+  if (!(checkpoint_interval >= 0))
+    reject("[run] checkpoint_interval", checkpoint_interval, ">= 0 s (0: only on a signal)");
   e.skin = T(number(run, "[run]", "skin", -1.0));
   const auto g = vec3(run, "[run]", "gravity", std::array<double, 3>{0, 0, 0});
   e.gravity = {T(g[0]), T(g[1]), T(g[2])};
@@ -122,20 +141,55 @@ int simulate(const toml::table& root, Model model, const fs::path& dir) {
     e.box.periodic = {false, false, false};
   }
 
-  e.setup();
   fs::create_directories(dir);
+  const fs::path traj_file = dir / "trajectory.csv", contacts_file = dir / "contacts.csv";
+  if (run_text.restart) {
+    // The engine as it was, and the outputs cut back to what had been written at that moment.
+    io::load_engine(*run_text.restart, e);
+    e.setup(true);
+    const auto& h = run_text.restart->header();
+    fs::resize_file(traj_file, h["trajectory_bytes"].get<std::uintmax_t>());
+    fs::resize_file(contacts_file, h["contacts_bytes"].get<std::uintmax_t>());
+  } else {
+    e.setup();
+  }
   Output out;
-  out.traj = std::fopen((dir / "trajectory.csv").c_str(), "w");
-  out.contacts = std::fopen((dir / "contacts.csv").c_str(), "w");
+  out.traj = std::fopen(traj_file.c_str(), run_text.restart ? "a" : "w");
+  out.contacts = std::fopen(contacts_file.c_str(), run_text.restart ? "a" : "w");
   if (!out.traj || !out.contacts) throw InputError("cannot write into --out " + dir.string());
-  std::fputs("t,id,x,y,z,vx,vy,vz,wx,wy,wz\n", out.traj);
-  std::fputs("t,i,j,overlap,fn,ft,channel\n", out.contacts);
-  write_state(e, out);
+  if (!run_text.restart) {
+    std::fputs("t,id,x,y,z,vx,vy,vz,wx,wy,wz\n", out.traj);
+    std::fputs("t,i,j,overlap,fn,ft,channel\n", out.contacts);
+    write_state(e, out);
+  }
+  auto checkpoint = [&] {
+    std::fflush(out.traj), std::fflush(out.contacts);
+    io::CheckpointWriter w;
+    io::save_engine(w, e);
+    w.save(dir / "checkpoint.bin", {{"scene", run_text.scene},
+                                    {"trajectory_bytes", fs::file_size(traj_file)},
+                                    {"contacts_bytes", fs::file_size(contacts_file)}});
+  };
   const auto steps = std::int64_t(std::llround(duration / double(e.dt)));
   const auto every = std::max<std::int64_t>(1, std::llround(interval / double(e.dt)));
-  for (std::int64_t s = 1; s <= steps; ++s) {
+  const auto checkpoint_every =
+      checkpoint_interval > 0
+          ? std::max<std::int64_t>(1, std::llround(checkpoint_interval / double(e.dt)))
+          : steps + 1;
+  std::signal(SIGINT, on_stop_signal);
+  std::signal(SIGTERM, on_stop_signal);
+  for (std::int64_t s = e.step_count + 1; s <= steps; ++s) {
     e.step();
     if (s % every == 0 || s == steps) write_state(e, out);
+    if (s % checkpoint_every == 0) checkpoint();
+    if (stop_signal) {
+      checkpoint();
+      fmt::print(stderr,
+                 "collide: signal {} at step {}: checkpoint written; continue with collide "
+                 "--restart {}\n",
+                 int(stop_signal), s, dir.string());
+      return 128 + int(stop_signal);
+    }
   }
   fmt::print("collide: {} particles, {} steps of {:.4g} s, output in {}\n", e.particles.size(),
              steps, double(e.dt), dir.string());
@@ -143,7 +197,7 @@ int simulate(const toml::table& root, Model model, const fs::path& dir) {
 }
 
 template <class T>
-int dispatch_model(const toml::table& root, const fs::path& dir) {
+int dispatch_model(const toml::table& root, const fs::path& dir, const RunText& run_text) {
   using namespace dem::input;
   const auto mats = materials(root);
   HertzMindlin<T> contact(mats, pair_overrides(root, mats));
@@ -152,27 +206,36 @@ int dispatch_model(const toml::table& root, const fs::path& dir) {
   if (model) check_keys(*model, "[model]", {"kind"});
   if (kind == "dry") {
     if (root.get("lubrication")) throw InputError("[lubrication] given but [model] kind = \"dry\"");
-    return simulate<T>(root, Dry<T>(contact), dir);
+    return simulate<T>(root, Dry<T>(contact), dir, run_text);
   }
   if (kind == "lubricated") {
     const auto* lub = root["lubrication"].as_table();
     if (!lub) throw InputError("[model] kind = \"lubricated\" needs a [lubrication] table");
-    return simulate<T>(root, Lubricated<T>(contact, lubrication<T>(*lub, "[lubrication]")), dir);
+    return simulate<T>(root, Lubricated<T>(contact, lubrication<T>(*lub, "[lubrication]")), dir,
+                       run_text);
   }
   reject("[model] kind", "\"" + kind + "\"", "\"dry\" or \"lubricated\"");
 }
 
-int run_scene(const std::string& scene, const fs::path& dir) {
+int run_scene(const std::string& scene, const fs::path& dir, const RunText& run_text) {
   using namespace dem::input;
-  const auto root = parse_file(scene);
+  toml::table root;
+  try {
+    root = toml::parse(run_text.scene, scene);
+  } catch (const toml::parse_error& e) {
+    throw InputError(fmt::format("{}:{}:{}: {}", scene, e.source().begin.line,
+                                 e.source().begin.column, e.description()));
+  }
   check_keys(root, "the scene",
              {"run", "model", "material", "pair", "particle", "plane", "box", "lubrication"});
   const auto* run = root["run"].as_table();
   if (!run) throw InputError("the scene needs a [run] table with dt, duration, output_interval");
-  check_keys(*run, "[run]", {"dt", "duration", "output_interval", "precision", "skin", "gravity"});
+  check_keys(
+      *run, "[run]",
+      {"dt", "duration", "output_interval", "checkpoint_interval", "precision", "skin", "gravity"});
   const std::string precision = text(*run, "[run]", "precision", "double");
-  if (precision == "double") return dispatch_model<double>(root, dir);
-  if (precision == "float") return dispatch_model<float>(root, dir);
+  if (precision == "double") return dispatch_model<double>(root, dir, run_text);
+  if (precision == "float") return dispatch_model<float>(root, dir, run_text);
   reject("[run] precision", "\"" + precision + "\"", "\"double\" or \"float\"");
 }
 
@@ -180,12 +243,29 @@ int run_scene(const std::string& scene, const fs::path& dir) {
 
 int main(int argc, char** argv) {
   CLI::App app{"collide: run a small DEM scene from a TOML file"};
-  std::string scene, out;
-  app.add_option("scene", scene, "scene file (TOML)")->required()->check(CLI::ExistingFile);
-  app.add_option("--out", out, "output directory")->required();
+  std::string scene, out, restart_dir;
+  app.add_option("scene", scene, "scene file (TOML)")->check(CLI::ExistingFile);
+  app.add_option("--out", out, "output directory");
+  app.add_option("--restart", restart_dir, "continue the run in DIR from its checkpoint");
   CLI11_PARSE(app, argc, argv);
   try {
-    return run_scene(scene, out);
+    RunText run_text;
+    std::optional<io::CheckpointReader> checkpoint;
+    if (!restart_dir.empty()) {
+      if (!scene.empty() || !out.empty())
+        throw InputError("--restart DIR takes no scene and no --out (both come from DIR)");
+      checkpoint.emplace(fs::path(restart_dir) / "checkpoint.bin");
+      run_text.scene = checkpoint->header()["scene"].get<std::string>();
+      run_text.restart = &*checkpoint;
+      scene = restart_dir + "/checkpoint.bin";
+      out = restart_dir;
+    } else {
+      if (scene.empty() || out.empty()) throw InputError("give a scene file and --out DIR");
+      std::stringstream text;
+      text << std::ifstream(scene).rdbuf();
+      run_text.scene = text.str();
+    }
+    return run_scene(scene, out, run_text);
   } catch (const InputError& e) {
     fmt::print(stderr, "collide: error: {}\n", e.what());
     return 2;

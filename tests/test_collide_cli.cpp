@@ -114,3 +114,33 @@ TEST_CASE("bad scenes stop before running, naming key, value and allowed range")
                       "trajectory.csv"));
   }
 }
+
+TEST_CASE("collide --restart continues from a mid-contact checkpoint to bit-identical outputs") {
+  // An oblique frictional impact (tangential history in use) checkpointed at t = 4e-5 s, while
+  // the spheres touch; restarting a copy of the run directory from that checkpoint must
+  // reproduce both CSV files byte for byte (the outputs are cut back to the checkpoint and the
+  // engine, pair list and history are restored exactly).
+  std::string scene =
+      replace(base, "duration = 2e-4", "duration = 1e-4\ncheckpoint_interval = 4e-5");
+  scene = replace(scene, "position = [1.11e-3, 0.0, 0.0]", "position = [1.07e-3, 3e-4, 0.0]");
+  const auto r = run_collide(scene, "restart");
+  REQUIRE_MESSAGE(r.code == 0, r.output);
+  const fs::path full = fs::temp_directory_path() / "dem_collide_restart" / "out";
+  const std::string contacts = dem_test::read_text(full / "contacts.csv");
+  REQUIRE(contacts.find("\n4e-05,0,1,") != std::string::npos); // in contact at the checkpoint
+  const fs::path copy = fs::temp_directory_path() / "dem_collide_restart_copy";
+  fs::remove_all(copy);
+  fs::copy(full, copy);
+  const auto again =
+      dem_test::run_driver("collide", "--restart " + copy.string(), copy.string() + ".log");
+  REQUIRE_MESSAGE(again.code == 0, again.log);
+  CHECK(dem_test::read_text(copy / "trajectory.csv") ==
+        dem_test::read_text(full / "trajectory.csv"));
+  CHECK(dem_test::read_text(copy / "contacts.csv") == contacts);
+  // A truncated checkpoint is refused with a clear error.
+  fs::resize_file(copy / "checkpoint.bin", fs::file_size(copy / "checkpoint.bin") - 10);
+  const auto bad =
+      dem_test::run_driver("collide", "--restart " + copy.string(), copy.string() + ".log2");
+  CHECK(bad.code == 2);
+  CHECK(bad.log.find("truncated or corrupt") != std::string::npos);
+}
