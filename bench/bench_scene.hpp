@@ -35,6 +35,13 @@ template <std::floating_point T>
 Dry<T> make_model(std::type_identity<Dry<T>>) {
   return Dry<T>(HertzMindlin<T>({glass()}, {}));
 }
+// The same glass at mu_p = 0: what a frictionless scene saves (no history, no rotation).
+template <std::floating_point T>
+DryFrictionless<T> make_model(std::type_identity<DryFrictionless<T>>) {
+  Material m = glass();
+  m.friction = 0;
+  return DryFrictionless<T>(HertzMindlin<T, false>({m}, {}));
+}
 template <std::floating_point T>
 Lubricated<T> make_model(std::type_identity<Lubricated<T>>) {
   PitoisLubrication<T> lub{.viscosity = T(0.1), .gap_min = T(1.25e-4), .gap_max = T(1.25e-3)};

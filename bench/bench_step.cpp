@@ -48,6 +48,8 @@ benchmark::internal::Benchmark* reg(const std::string& name, Fn fn) {
   for (int threads : {1, 2}) {
     reg("step/dry/float", BM_Step<float, Dry<float>>)->Args({6400, threads});
     reg("step/dry/double", BM_Step<double, Dry<double>>)->Args({6400, threads});
+    reg("step/dry_frictionless/double", BM_Step<double, DryFrictionless<double>>)
+        ->Args({6400, threads});
     reg("step/lubricated/float", BM_Step<float, Lubricated<float>>)->Args({6400, threads});
     reg("step/lubricated/double", BM_Step<double, Lubricated<double>>)->Args({6400, threads});
   }
@@ -56,6 +58,11 @@ benchmark::internal::Benchmark* reg(const std::string& name, Fn fn) {
   for (int n : {1000, 8000, 64000})
     reg("scan/dry/double", BM_Step<double, Dry<double>>)->Args({n, 1});
   reg("scan/dry/double", BM_Step<double, Dry<double>>)->Args({1000000, 1})->Iterations(5);
+  // The same million-particle scene lubricated: with the dry run, the memory per particle
+  // (peak RSS, README "Benchmarks") of each model.
+  reg("scan/lubricated/double", BM_Step<double, Lubricated<double>>)
+      ->Args({1000000, 1})
+      ->Iterations(3);
   return true;
 }();
 

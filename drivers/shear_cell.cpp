@@ -548,7 +548,11 @@ int run(const Params& prm, Model model, const fs::path& dir, const std::string& 
   auto last_print = std::chrono::steady_clock::now();
   const auto shear_wall_start = last_print;
   const std::int64_t first_step = st.shear_step + 1;
+  // The top wall reaches u_h linearly over wall_speed_ramp strain units (0: at once), so a fast
+  // wall does not hit the packing at full speed on its first step.
+  const double t_ramp = prm["wall_speed_ramp"] * h_start / u_ref;
   for (std::int64_t s = first_step; s <= steps_total; ++s) {
+    if (t_ramp > 0) e.bodies[1].velocity[0] = T(u_h * std::min(1.0, (e.time - t0) / t_ramp));
     e.step();
     st.shear_step = s;
     if (s % sample_every == 0) {
@@ -715,8 +719,14 @@ int dispatch(const Params& prm, const fs::path& dir, io::CheckpointReader* resta
                      prm["density"], prm["restitution"],    prm["friction"]};
   HertzMindlin<T> contact({mat}, {});
   const double d_mean = (prm["diameter_min"] + prm["diameter_max"]) / 2;
-  if (prm.text.at("model") == "dry")
-    return run<T>(prm, Dry<T>(contact), dir, "dry", restart, check_only);
+  // What a scene does not need is compiled out: eta = 0 is the dry model (a contact-range pair
+  // list, no lubrication kernel); mu_p = 0 dry takes the model without history or rotation.
+  const bool dry = prm.text.at("model") == "dry" || prm["viscosity"] == 0;
+  const std::string name = prm.text.at("model") == "dry" ? "dry" : "lubricated at eta = 0: dry";
+  if (dry && prm["friction"] == 0)
+    return run<T>(prm, DryFrictionless<T>(HertzMindlin<T, false>({mat}, {})), dir,
+                  name + ", frictionless", restart, check_only);
+  if (dry) return run<T>(prm, Dry<T>(contact), dir, name, restart, check_only);
   PitoisLubrication<T> lub;
   lub.viscosity = T(prm["viscosity"]);
   lub.gap_min = T(prm["gap_min"] > 0 ? prm["gap_min"] : d_mean / 10);

@@ -25,6 +25,8 @@ inline const std::vector<Key> numeric_keys = {
     {"particles", "", 6400, 10, 1e7, false, "number of free spheres N"},
     {"normal_stress", "Pa", 200, 0, inf, true, "sigma imposed on the bottom wall"},
     {"wall_speed", "m/s", 0.5, 0, inf, false, "u_h, x-velocity of the top wall"},
+    {"wall_speed_ramp", "", 0, 0, 1e3, false,
+     "strain over which the top wall ramps linearly up to u_h (0 = at once)"},
     {"viscosity", "Pa s", 1e-3, 0, inf, false, "eta of the interstitial fluid (lubricated model)"},
     {"compression_viscosity", "Pa s", 0, 0, inf, false,
      "eta while the cell is compressed (preparation only); 0 = viscosity. At eta ~ 10 Pa s the "

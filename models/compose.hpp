@@ -62,5 +62,8 @@ template <std::floating_point T>
 using Dry = Compose<HertzMindlin<T>>;
 template <std::floating_point T>
 using Lubricated = Compose<HertzMindlin<T>, PitoisLubrication<T>>;
+// mu_p = 0: no tangential contact force, hence no history and (dry) no rotation to integrate.
+template <std::floating_point T>
+using DryFrictionless = Compose<HertzMindlin<T, false>>;
 
 } // namespace dem

@@ -34,7 +34,7 @@ if(TARGET sweep_mpi)
   target_compile_definitions(test_sweep PRIVATE DEM_HAVE_MPI)
   # CI runs as root; Open MPI refuses that unless told.
   set_property(TEST test_sweep APPEND PROPERTY ENVIRONMENT
-               "OMPI_ALLOW_RUN_AS_ROOT=1;OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1;OMPI_MCA_rmaps_base_oversubscribe=1")
+               "OMPI_ALLOW_RUN_AS_ROOT=1;OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1;OMPI_MCA_rmaps_base_oversubscribe=1;OMPI_MCA_btl_vader_single_copy_mechanism=none")
 endif()
 
 # The study's fitting code (tools/rheology.py) against synthetic data of known parameters.

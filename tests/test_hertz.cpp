@@ -1,6 +1,7 @@
 // Hertz-Mindlin with Tsuji damping against the analytic results of PHYSICS.md.
 #include "collisions.hpp"
 #include <doctest/doctest.h>
+#include <random>
 
 using namespace dem;
 
@@ -147,4 +148,65 @@ TEST_CASE("oblique sphere-plane impacts follow the Mindlin-Coulomb regimes") {
       CHECK(std::abs(dvt) < impulse);
     }
   }
+}
+
+TEST_CASE_TEMPLATE("the frictionless model (no history, no rotation) = HertzMindlin at mu_p = 0", T,
+                   float, double) {
+  // Scene: 343 spheres converging from a jittered lattice (contacts form and break, the list is
+  // rebuilt). At mu_p = 0 the frictional model's tangential force is capped to zero, so its
+  // torques vanish and the spins stay 0: both models must give the same trajectory (bound
+  // below).
+  const Material m{"glass", 1e7, 0.3, 2650, 0.8, 0.0};
+  auto fill = [](auto& e) {
+    e.box.lower = {T(-0.05), T(-0.05), T(-0.05)};
+    e.box.upper = {T(0.05), T(0.05), T(0.05)};
+    e.box.periodic = {false, false, false};
+    std::mt19937_64 rng(3);
+    std::uniform_real_distribution<double> u(-1, 1), diameter(1e-3, 1.5e-3);
+    for (int a = 0; a < 7; ++a)
+      for (int b = 0; b < 7; ++b)
+        for (int c = 0; c < 7; ++c) {
+          const auto k = e.particles.add(
+              T((a - 3) * 1.55e-3 + 2e-5 * u(rng)), T((b - 3) * 1.55e-3 + 2e-5 * u(rng)),
+              T((c - 3) * 1.55e-3 + 2e-5 * u(rng)), T(diameter(rng) / 2), T(2650));
+          e.particles.vx[k] = T(-40 * e.particles.x[k] + 0.01 * u(rng));
+          e.particles.vy[k] = T(-40 * e.particles.y[k] + 0.01 * u(rng));
+          e.particles.vz[k] = T(-40 * e.particles.z[k] + 0.01 * u(rng));
+        }
+    e.dt = T(2e-6);
+    e.setup();
+    e.run(3000);
+  };
+  Engine<T, Dry<T>> frictional(Dry<T>(HertzMindlin<T>({m}, {})));
+  Engine<T, DryFrictionless<T>> frictionless(DryFrictionless<T>(HertzMindlin<T, false>({m}, {})));
+  fill(frictional), fill(frictionless);
+  std::size_t touching = 0;
+  for (auto f : frictional.pair_forces.fx[0])
+    touching += f != 0;
+  CHECK(touching > 50); // the scene is dense enough to test something
+  CHECK(frictional.neighbors.rebuild_count() > 1);
+  const auto &p = frictional.particles, &q = frictionless.particles;
+  REQUIRE(p.size() == q.size());
+  // Same particles in the same order, no spin in either, and the same trajectory up to
+  // round-off: the two instantiations may contract multiply-adds differently (FMA), one rounding
+  // of eps |v| per step, accumulated over N steps: |dv| <= N eps v_max and |dx| <= N^2 dt eps
+  // v_max, with a factor 10 for the several roundings a step has (v_max = 0.15 m/s here).
+  const double eps = std::numeric_limits<T>::epsilon(), n_steps = 3000, v_max = 0.15;
+  const double dv_bound = 10 * n_steps * eps * v_max,
+               dx_bound = 10 * n_steps * n_steps * 2e-6 * eps * v_max;
+  double dx = 0, dv = 0;
+  std::size_t differ = 0;
+  for (std::size_t k = 0; k < p.size(); ++k) {
+    differ += p.id[k] != q.id[k] || p.wx[k] != 0 || p.wy[k] != 0 || p.wz[k] != 0;
+    dx = std::max({dx, std::abs(double(p.x[k]) - q.x[k]), std::abs(double(p.y[k]) - q.y[k]),
+                   std::abs(double(p.z[k]) - q.z[k])});
+    dv = std::max({dv, std::abs(double(p.vx[k]) - q.vx[k]), std::abs(double(p.vy[k]) - q.vy[k]),
+                   std::abs(double(p.vz[k]) - q.vz[k])});
+  }
+  CHECK(differ == 0);
+  CHECK(dx <= dx_bound);
+  CHECK(dv <= dv_bound);
+  // The frictional model refuses nothing; the frictionless one refuses a friction it would ignore.
+  using Frictionless = HertzMindlin<T, false>;
+  CHECK_THROWS_AS(Frictionless({Material{"g", 1e7, 0.3, 2650, 0.8, 0.5}}, {}), InputError);
 }

@@ -302,3 +302,19 @@ TEST_CASE("the watchdog stops a run with step, particles, quantity and a suggest
   CHECK(log.find("try dt =") != std::string::npos);
   CHECK(fs::exists(fs::temp_directory_path() / "dem_shear_watchdog" / "checkpoint.bin"));
 }
+
+TEST_CASE("what a scene does not need is compiled out: eta = 0 runs the dry kernel") {
+  // A lubricated case at eta = 0 has no viscous force at all, so it is the dry case: the driver
+  // runs the dry model (contact-range pair list, no lubrication kernel) and every measured
+  // number must equal the dry run's exactly. mu_p = 0 selects the model without tangential
+  // history and rotation (its equivalence to HertzMindlin at mu_p = 0 is tested in test_hertz).
+  const std::string sets = small + " --set shear_strain=0.2 --set transient_strain=0";
+  std::string log;
+  auto dry = run_cell("skip_dry", sets);
+  auto wet = run_cell("skip_eta0", sets + " --set model=lubricated --set viscosity=0", 0, &log);
+  CHECK(log.find("model lubricated at eta = 0: dry") != std::string::npos);
+  for (const char* k : {"mu_eff", "phi", "Z_c", "tau_c", "h"})
+    CHECK(dry[k]["mean"].get<double>() == wet[k]["mean"].get<double>());
+  run_cell("skip_mu0", sets + " --set friction=0", 0, &log);
+  CHECK(log.find("model dry, frictionless") != std::string::npos);
+}

@@ -244,7 +244,7 @@ def figures(folder, d, out, i_s):
             ax.plot(xs, FORMS[name](*args, *out[name]["value"]), "k-", lw=1.2, label="our fit")
 
     fig, axs = plt.subplots(3, 2, figsize=(10, 12))
-    xs = np.logspace(-3.5, 0.3, 200)
+    xs = np.logspace(-3.5, 0.3, 200)  # a fallback range when a row has no positive x
     for row, (x, label, mu_name, phi_name) in enumerate(
         [
             (i_c, "$I_c$", "dry_mu", "dry_phi"),
@@ -255,10 +255,14 @@ def figures(folder, d, out, i_s):
         xplot = np.where(x > 0, x, np.nan)
         scatter_by_iv(axs[row, 0], xplot, mu, i_v, mu_err)
         scatter_by_iv(axs[row, 1], xplot, phi, i_v, phi_err)
-        grid = np.logspace(-7.5, 0.3, 300) if row == 1 else xs
+        pos = x[x > 0]
+        grid = np.logspace(np.log10(pos.min()) - 0.5, np.log10(pos.max()) + 0.3, 300) \
+            if len(pos) else xs
         phi_line = suspension_phi(grid, *PAPER["suspension_phi"]) if row == 1 else None
         lines(axs[row, 0], mu_name, grid, phi_line)
         lines(axs[row, 1], phi_name, grid)
+        axs[row, 1].set_ylim(max(0.3, np.nanmin(phi) - 0.05), 0.65)
+        axs[row, 0].set_ylim(0, 1.2 * np.nanmax(mu))
         for c, ylabel in ((0, r"$\mu_{\rm eff}$"), (1, r"$\phi$")):
             axs[row, c].set_xscale("log")
             axs[row, c].set_xlabel(label)
