@@ -58,19 +58,33 @@ struct Interactions {
   }
 
   // Copies history from an earlier list to the same keys here; keys absent here are dropped.
-  // A pair whose two sides swapped roles (a re-ordering) gets its history reversed.
+  // A pair whose two sides swapped roles (a re-ordering) gets its history reversed. The old
+  // entries with a live history are bucketed by the low id of their key (a counting sort), so
+  // each new entry scans only the few entries of its own low id: linear in the list sizes.
   void carry_history_from(const Interactions& old) {
-    std::vector<std::size_t> live;
+    std::size_t buckets = 0;
     for (std::size_t k = 0; k < old.size(); ++k)
-      if (old.hx[k] != 0 || old.hy[k] != 0 || old.hz[k] != 0) live.push_back(k);
-    std::sort(live.begin(), live.end(), [&](auto l, auto r) { return old.key[l] < old.key[r]; });
+      if (old.hx[k] != 0 || old.hy[k] != 0 || old.hz[k] != 0)
+        buckets = std::max<std::size_t>(buckets, (old.key[k] >> 32) + 2);
+    std::vector<std::size_t> start(buckets + 1, 0), live;
+    for (std::size_t k = 0; k < old.size(); ++k)
+      if (old.hx[k] != 0 || old.hy[k] != 0 || old.hz[k] != 0) ++start[(old.key[k] >> 32) + 1];
+    for (std::size_t b = 0; b < buckets; ++b)
+      start[b + 1] += start[b];
+    live.resize(start[buckets]);
+    std::vector<std::size_t> fill(start.begin(), start.end() - 1);
+    for (std::size_t k = 0; k < old.size(); ++k)
+      if (old.hx[k] != 0 || old.hy[k] != 0 || old.hz[k] != 0) live[fill[old.key[k] >> 32]++] = k;
 #pragma omp parallel for schedule(static)
     for (std::size_t k = 0; k < size(); ++k) {
-      auto it = std::lower_bound(live.begin(), live.end(), key[k],
-                                 [&](std::size_t l, std::uint64_t v) { return old.key[l] < v; });
-      if (it != live.end() && old.key[*it] == key[k]) {
-        const T s = old.a_is_low[*it] == a_is_low[k] ? T(1) : T(-1);
-        hx[k] = s * old.hx[*it], hy[k] = s * old.hy[*it], hz[k] = s * old.hz[*it];
+      const std::size_t lo = key[k] >> 32;
+      if (lo + 1 >= buckets) continue;
+      for (std::size_t e = start[lo]; e < start[lo + 1]; ++e) {
+        const std::size_t o = live[e];
+        if (old.key[o] != key[k]) continue;
+        const T s = old.a_is_low[o] == a_is_low[k] ? T(1) : T(-1);
+        hx[k] = s * old.hx[o], hy[k] = s * old.hy[o], hz[k] = s * old.hz[o];
+        break;
       }
     }
   }

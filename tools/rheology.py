@@ -99,14 +99,26 @@ def fit(name, x, y, p0=None):
     bounds = (np.zeros(len(p0)), np.full(len(p0), np.inf))  # every parameter is positive
     p, cov = curve_fit(FORMS[name], x, y, p0=p0, bounds=bounds, maxfev=20000)
     resid = y - FORMS[name](x, *p)
-    return {
+    x_max = float(np.max(x[0] if name == "suspension_mu" else x))
+    out = {
         "names": NAMES[name],
         "value": [float(v) for v in p],
         "stderr": [float(v) for v in np.sqrt(np.diag(cov))],
         "paper": PAPER[name],
         "points": int(n),
         "rms_residual": float(np.sqrt(np.mean(resid**2))),
+        "x_max": x_max,
     }
+    # A mu form whose saturation scale I_0 lies far beyond the data has not saturated there:
+    # only the initial slope is determined, (mu_2 - mu_1)/I_0 (dry, suspension) or
+    # (mu_2 - mu_1)/sqrt(I_0) (slurry), and the fit says so.
+    if name.endswith("_mu") and p[2] > 30 * x_max:
+        root = name == "slurry_mu"
+        out["unsaturated"] = {
+            "form": "(mu_2 - mu_1)/sqrt(I_0)" if root else "(mu_2 - mu_1)/I_0",
+            "value": float((p[1] - p[0]) / (math.sqrt(p[2]) if root else p[2])),
+        }
+    return out
 
 
 def fit_power_law(name, phi, f):
@@ -150,9 +162,10 @@ def best_alpha(i_c, i_v, mu, phi, alphas=None):
 # ---- the table ------------------------------------------------------------------------------
 
 
-def load(folder):
+def load(folder, steady_only=False):
     with open(os.path.join(folder, "results.csv")) as f:
-        rows = [r for r in csv.DictReader(f) if r["status"] == "done"]
+        rows = [r for r in csv.DictReader(f) if r["status"] == "done"
+                and (not steady_only or r.get("steady") == "true")]
     if not rows:
         sys.exit(f"rheology: no finished case in {folder}/results.csv")
     cols = {}
@@ -220,12 +233,20 @@ IV_BINS = [  # the paper's Fig. 1 symbol classes of I_v
 ]
 
 
+STEADY = None  # per case: True where the run reached a steady state (set by figures())
+
+
 def scatter_by_iv(ax, x, y, i_v, yerr=None):
+    """Symbols coloured by the paper's I_v classes; open symbols: runs not found steady."""
+    steady = np.ones(len(x), bool) if STEADY is None or len(STEADY) != len(x) else STEADY
     for lo, hi, label, color in IV_BINS:
         m = (i_v >= lo) & (i_v < hi) if lo > 0 else i_v < hi
-        if m.any():
-            ax.errorbar(x[m], y[m], yerr=None if yerr is None else yerr[m], fmt="o", ms=4,
-                        color=color, label=f"$I_v$ {label}", capsize=2, lw=0.8)
+        for st, face in ((True, color), (False, "none")):
+            mm = m & (steady == st)
+            if mm.any():
+                ax.errorbar(x[mm], y[mm], yerr=None if yerr is None else yerr[mm], fmt="o",
+                            ms=4, color=color, mfc=face, capsize=2, lw=0.8,
+                            label=f"$I_v$ {label}" + ("" if st else " (not steady)"))
 
 
 def figures(folder, d, out, i_s):
@@ -234,8 +255,10 @@ def figures(folder, d, out, i_s):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    global STEADY
     i_c, i_v, mu, phi = d["I_c"], d["I_v"], d["mu_eff"], d["phi"]
     mu_err, phi_err = np.nan_to_num(d["mu_eff_err"]), np.nan_to_num(d["phi_err"])
+    STEADY = np.asarray(d["steady"]) == "true" if "steady" in d else None
 
     def lines(ax, name, xs, extra=None):
         args = (xs,) if extra is None else (np.vstack([xs, extra]),)
@@ -361,6 +384,10 @@ def markdown(out):
             continue
         for n, v, e, p in zip(f["names"], f["value"], f["stderr"], f["paper"]):
             lines.append(f"| {name} ({f['points']} pts) | {n} | {v:.4g} | {e:.2g} | {p:.4g} |")
+        if "unsaturated" in f:
+            u = f["unsaturated"]
+            lines.append(f"| {name} | no saturation within the data (I_0 >> {f['x_max']:.2g}): "
+                         f"only {u['form']} is determined | {u['value']:.4g} | | |")
     lines.append(f"| collapse | alpha | {out['alpha_best_collapse']:.3g} | | 0.03 |")
     if "eq5" in out:
         lines.append(f"| Eq. 5 | rms relative error | {out['eq5']['rms_relative_error']:.3g} | | |")
@@ -371,8 +398,10 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("folder", help="a sweep's output folder (with results.csv)")
     ap.add_argument("--alpha", type=float, help="alpha of I_s for the slurry fits (default: best)")
+    ap.add_argument("--steady-only", action="store_true",
+                    help="use only the cases whose run was found steady")
     args = ap.parse_args()
-    d = load(args.folder)
+    d = load(args.folder, args.steady_only)
     out, i_s = analyse(d, args.alpha)
     with open(os.path.join(args.folder, "fits.json"), "w") as f:
         json.dump(out, f, indent=2)
