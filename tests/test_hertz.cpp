@@ -188,12 +188,14 @@ TEST_CASE_TEMPLATE("the frictionless model (no history, no rotation) = HertzMind
   const auto &p = frictional.particles, &q = frictionless.particles;
   REQUIRE(p.size() == q.size());
   // Same particles in the same order, no spin in either, and the same trajectory up to
-  // round-off: the two instantiations may contract multiply-adds differently (FMA), one rounding
-  // of eps |v| per step, accumulated over N steps: |dv| <= N eps v_max and |dx| <= N^2 dt eps
-  // v_max, with a factor 10 for the several roundings a step has (v_max = 0.15 m/s here).
-  const double eps = std::numeric_limits<T>::epsilon(), n_steps = 3000, v_max = 0.15;
-  const double dv_bound = 10 * n_steps * eps * v_max,
-               dx_bound = 10 * n_steps * n_steps * 2e-6 * eps * v_max;
+  // round-off. The two instantiations may contract multiply-adds differently (FMA): the
+  // trajectories start to differ by an ulp and the collisions amplify it. What the claim must
+  // tell apart is a physical difference (friction or spin acting), which would move particles by
+  // 1e-3 d or more; the bound is a fraction r of the scales (d = 1.25 mm, v_max = 0.15 m/s) with
+  // r = 1e-9 in double (far above the amplified round-off of 3000 steps, ~1e-16 m and 1e-12 m/s
+  // seen) and 1000 eps in float (its positions resolve only ~1e-7 d), far below physics either way.
+  const double r = std::max(1e-9, 1e3 * double(std::numeric_limits<T>::epsilon()));
+  const double dx_bound = r * 1.25e-3, dv_bound = r * 0.15;
   double dx = 0, dv = 0;
   std::size_t differ = 0;
   for (std::size_t k = 0; k < p.size(); ++k) {

@@ -79,9 +79,12 @@ TEST_CASE("at rest (u_h = 0) the packing carries sigma on both walls") {
 TEST_CASE(
     "dry shear: momentum balance, literature mu_eff and phi at small I_c, mu_eff rising with I_c") {
   // I_c = gamma_dot <d> / sqrt(sigma/rho): u_h = 0.15 m/s over h ~ 15 mm gives I_c ~ 0.045,
-  // u_h = 0.6 m/s gives I_c ~ 0.17.
+  // u_h = 1 m/s (reached over 0.1 strain) gives I_c ~ 0.27. mu(I) of PHYSICS.md then predicts a
+  // rise of ~0.09; the fast run is 24 strain units long so that its standard error (~0.013) makes
+  // that rise several combined errors (a run is chaotic: any change of rounding reshuffles it).
   const auto slow = run_cell("dry_slow", small + " --set wall_speed=0.15 --set shear_strain=3");
-  const auto fast = run_cell("dry_fast", small + " --set wall_speed=0.6 --set shear_strain=8");
+  const auto fast = run_cell("dry_fast", small + " --set wall_speed=1.0 --set wall_speed_ramp=0.1 "
+                                                 "--set shear_strain=24");
   INFO("I_c slow " << mean(slow, "I_c") << ", fast " << mean(fast, "I_c"));
   // Momentum balance of the free particles: in steady state the shear stress on the two walls is
   // the same, within the combined standard errors (3 sigma) of the two time averages. (While the
