@@ -3,7 +3,8 @@
 
     /usr/bin/python3 tools/time_vs_error.py [--out out/time_vs_error]
 
-A. Binary collisions with collide (two glass beads, R = 0.6 and 0.5 mm, head-on at 0.5 m/s):
+A. Binary collisions with collide (cases/head_on.toml: two glass beads, R = 0.6 and 0.5 mm,
+   head-on at 0.5 m/s):
    the error in the restitution of a collision asked at e = 0.8, and the energy error of an
    elastic one (e = 1), against steps per simulated second (1/dt).
 B. Short shear-cell runs (500 dry spheres, 8 x 8 mm, sigma = 200 Pa, u_h = 0.3 m/s, 1.5 strain
@@ -16,6 +17,7 @@ import csv
 import json
 import math
 import os
+import re
 import subprocess
 import sys
 
@@ -23,29 +25,18 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
 FRACTIONS = [0.1, 0.05, 0.02, 0.01, 0.005]  # dt / t_c
 
-SCENE = """[run]
-dt = {dt!r}
-duration = {duration!r}
-output_interval = {duration!r}
-precision = "{precision}"
-[[material]]
-name = "glass"
-youngs_modulus = 1e7
-poisson_ratio = 0.3
-density = 2650
-restitution = {e}
-friction = 0.5
-[[particle]]
-material = "glass"
-radius = 6e-4
-position = [0.0, 0.0, 0.0]
-velocity = [0.25, 0.0, 0.0]
-[[particle]]
-material = "glass"
-radius = 5e-4
-position = [1.1005e-3, 0.0, 0.0]
-velocity = [-0.25, 0.0, 0.0]
-"""
+HEAD_ON = os.path.join(ROOT, "cases", "head_on.toml")  # the two beads, 0.5 m/s head-on
+
+
+def scene_text(dt, duration, precision, e):
+    """cases/head_on.toml with this run's dt, duration, precision and restitution."""
+    text = open(HEAD_ON).read()
+    for key, value in (("dt", repr(dt)), ("duration", repr(duration)),
+                       ("output_interval", repr(duration)), ("restitution", repr(e))):
+        text, n = re.subn(rf"^{key} = .*$", f"{key} = {value}", text, count=1, flags=re.M)
+        if n != 1:
+            sys.exit(f"time_vs_error: {HEAD_ON} has no '{key} =' line")
+    return text.replace("[run]\n", f'[run]\nprecision = "{precision}"\n', 1)
 
 
 def hertz_contact_time(v):
@@ -62,7 +53,7 @@ def collision(build, out, frac, precision, e):
     case = os.path.join(out, f"collide_{precision}_{frac}_{e}")
     os.makedirs(case, exist_ok=True)
     with open(os.path.join(case, "scene.toml"), "w") as f:
-        f.write(SCENE.format(dt=dt, duration=3 * t_c, precision=precision, e=e))
+        f.write(scene_text(dt, 4 * t_c, precision, e))
     subprocess.run([os.path.join(build, "drivers", "collide"), os.path.join(case, "scene.toml"),
                     "--out", os.path.join(case, "out")], check=True, capture_output=True)
     with open(os.path.join(case, "out", "trajectory.csv")) as f:
