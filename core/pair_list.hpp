@@ -62,19 +62,21 @@ struct Interactions {
   // entries with a live history are bucketed by the low id of their key (a counting sort), so
   // each new entry scans only the few entries of its own low id: linear in the list sizes.
   void carry_history_from(const Interactions& old) {
+    const auto live_at = [&](std::size_t k) {
+      return old.hx[k] != 0 || old.hy[k] != 0 || old.hz[k] != 0;
+    };
     std::size_t buckets = 0;
     for (std::size_t k = 0; k < old.size(); ++k)
-      if (old.hx[k] != 0 || old.hy[k] != 0 || old.hz[k] != 0)
-        buckets = std::max<std::size_t>(buckets, (old.key[k] >> 32) + 2);
+      if (live_at(k)) buckets = std::max<std::size_t>(buckets, (old.key[k] >> 32) + 2);
     std::vector<std::size_t> start(buckets + 1, 0), live;
     for (std::size_t k = 0; k < old.size(); ++k)
-      if (old.hx[k] != 0 || old.hy[k] != 0 || old.hz[k] != 0) ++start[(old.key[k] >> 32) + 1];
+      if (live_at(k)) ++start[(old.key[k] >> 32) + 1];
     for (std::size_t b = 0; b < buckets; ++b)
       start[b + 1] += start[b];
     live.resize(start[buckets]);
     std::vector<std::size_t> fill(start.begin(), start.end() - 1);
     for (std::size_t k = 0; k < old.size(); ++k)
-      if (old.hx[k] != 0 || old.hy[k] != 0 || old.hz[k] != 0) live[fill[old.key[k] >> 32]++] = k;
+      if (live_at(k)) live[fill[old.key[k] >> 32]++] = k;
 #pragma omp parallel for schedule(static)
     for (std::size_t k = 0; k < size(); ++k) {
       const std::size_t lo = key[k] >> 32;

@@ -138,6 +138,15 @@ std::vector<Case> expand(const toml::table& root, const std::string& file) {
   return cases;
 }
 
+// A scalar case value as TOML writes it (the table's cell for a case without a summary yet).
+std::string value_text(const toml::node& node) {
+  return node.visit([](const auto& v) {
+    std::stringstream t;
+    t << v;
+    return t.str();
+  });
+}
+
 std::string toml_text(const toml::table& t) {
   std::stringstream s;
   s << t << "\n";
@@ -235,12 +244,7 @@ void write_table(const fs::path& out, const std::vector<Case>& cases) {
     for (const auto& p : params) {
       if (s.is_null()) {
         const auto* node = c.keys.get(p);
-        row.push_back(node ? node->visit([](const auto& v) {
-          std::stringstream t;
-          t << v;
-          return t.str();
-        })
-                           : "");
+        row.push_back(node ? value_text(*node) : "");
         continue;
       }
       const auto& v = s["parameters"][p];
@@ -385,11 +389,7 @@ int run_sweep(int argc, char** argv) {
       for (const auto& c : cases) {
         std::vector<std::string> given;
         for (const auto& k : c.varied_keys)
-          given.push_back(fmt::format("{} = {}", k, c.keys.get(k)->visit([](const auto& v) {
-            std::stringstream t;
-            t << v;
-            return t.str();
-          })));
+          given.push_back(fmt::format("{} = {}", k, value_text(*c.keys.get(k))));
         fmt::print("{:<24} {}\n", c.id, fmt::join(given, ", "));
       }
       fmt::print("sweep: {} cases, all valid\n", cases.size());

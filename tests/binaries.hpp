@@ -38,6 +38,15 @@ inline std::string read_text(const fs::path& file) {
   return s.str();
 }
 
+// Field K (0-based) of one CSV row, as a number.
+inline double csv_field(const std::string& row, int k) {
+  std::stringstream s(row);
+  std::string f;
+  for (int i = 0; i <= k; ++i)
+    std::getline(s, f, ',');
+  return std::stod(f);
+}
+
 // The shell command that runs drivers/BINARY with ARGS, stdout and stderr into LOG.
 inline std::string driver_command(const std::string& binary, const std::string& args,
                                   const fs::path& log) {

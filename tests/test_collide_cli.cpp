@@ -70,13 +70,7 @@ TEST_CASE("collide writes trajectory and contacts; the rebound gives the asked r
   std::getline(contacts, line);
   CHECK(line.find(",0,1,") != std::string::npos);
   CHECK(line.find(",contact") != std::string::npos);
-  auto vx = [](const std::string& row) {
-    std::stringstream s(row);
-    std::string f;
-    for (int k = 0; k < 6; ++k)
-      std::getline(s, f, ',');
-    return std::stod(f);
-  };
+  auto vx = [](const std::string& row) { return dem_test::csv_field(row, 5); }; // t,id,x,y,z,vx
   // Relative rebound speed / approach speed (0.5 m/s) = e = 0.8; 0.5% as in test_hertz.
   CHECK((vx(last1) - vx(last0)) / 0.5 == doctest::Approx(0.8).epsilon(5e-3));
 }

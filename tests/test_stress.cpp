@@ -101,13 +101,7 @@ position = [0.9e-3, 0.0, 0.0]
   std::getline(traj, line);
   while (std::getline(traj, line))
     last0 = last1, last1 = line;
-  auto vx = [](const std::string& row) {
-    std::stringstream s(row);
-    std::string f;
-    for (int k = 0; k < 6; ++k)
-      std::getline(s, f, ',');
-    return std::stod(f);
-  };
+  auto vx = [](const std::string& row) { return dem_test::csv_field(row, 5); }; // t,id,x,y,z,vx
   const double m = 2650 * 4.0 / 3 * M_PI * std::pow(5e-4, 3), es = 1e7 / (2 * 0.91), rs = 2.5e-4,
                d = 1e-4;
   const double stored = 8.0 / 15 * es * std::sqrt(rs) * std::pow(d, 2.5);

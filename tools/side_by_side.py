@@ -175,12 +175,11 @@ def main():
              and abs(ours_scene["Z"] / lmp_scene["Z"] - 1) < 0.10
              and abs(ours_scene["h"] / lmp_scene["h"] - 1) < 0.02
              and abs(ours_scene["phi"] / lmp_scene["phi"] - 1) < 0.02)
-    n_all = n
     result = {
-        "steps": steps, "dt": args.dt, "threads": args.threads, "particles_total": n_all,
+        "steps": steps, "dt": args.dt, "threads": args.threads, "particles_total": n,
         "ours_steps_per_s": ours, "lammps_steps_per_s": theirs,
-        "ours_particle_steps_per_s": statistics.median(ours) * n_all,
-        "lammps_particle_steps_per_s": statistics.median(theirs) * n_all,
+        "ours_particle_steps_per_s": statistics.median(ours) * n,
+        "lammps_particle_steps_per_s": statistics.median(theirs) * n,
         "scene": {"ours": ours_scene, "lammps": lmp_scene}, "scenes_agree": agree,
     }
     result["ratio"] = statistics.median(ours) / statistics.median(theirs)
