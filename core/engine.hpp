@@ -1,8 +1,10 @@
 #pragma once
 // The step loop, written once for any force model: velocity-Verlet translation and rotation of
 // free particles, rigid translation of wall bodies, the pair and plane stages, and the per-particle
-// reduction in a fixed order (no atomics; bit-identical for any thread count).
+// reduction in a fixed order (no atomics; bit-identical for any thread count). A model's linear
+// damping part (lubrication) is integrated within the kicks, explicitly or by backward Euler.
 #include "core/bodies.hpp"
+#include "core/implicit_damping.hpp"
 #include "core/pair_stage.hpp"
 #include "core/reduce.hpp"
 #include "core/validate.hpp"
@@ -27,6 +29,8 @@ public:
   double time = 0;                   // s
   std::int64_t step_count = 0;
   Path path = Path::simd; // scalar: the reference path, for checks
+  DampingScheme damping_scheme = DampingScheme::explicit_verlet;
+  ImplicitDamping<T, Model::needs_rotation> implicit; // its tolerance; the last solve's counts
 
   NeighborList<T> neighbors;
   InteractionForces<T, channels> pair_forces, plane_forces;
@@ -50,6 +54,12 @@ public:
         mean_r += r;
       skin = particles.size() ? T(0.4) * mean_r / T(particles.size()) : T(0);
     }
+    if (damping_scheme == DampingScheme::backward_euler && !LinearDamping<Model>)
+      throw InputError("damping_scheme = backward_euler: this model has no linear damping part; "
+                       "allowed: explicit_verlet");
+    implicit.path = path;
+    pair_forces.keep_damping = plane_forces.keep_damping =
+        damping_scheme == DampingScheme::backward_euler;
     neighbors.configure(model.max_gap(), skin, model.material_count());
     plane_arrays_ = PlaneArrays<T>(planes);
     if (restored) return;
@@ -77,6 +87,7 @@ public:
     if (neighbors.needs_rebuild(p)) neighbors.rebuild(p, box, planes);
     compute_forces();
     kick(h);
+    if (implicit_damping()) store_damping_of_kick();
     sync_body_particles();
     time += dt;
     ++step_count;
@@ -92,47 +103,26 @@ public:
     auto& p = particles;
     evaluate_pairs_on(path, neighbors.pairs, pair_forces, true);
     evaluate_pairs_on(path, neighbors.planes, plane_forces, false);
-    const auto& pl = neighbors.pairs;
-    const auto& pw = neighbors.planes;
-    const auto& F = pair_forces;
-    const auto& W = plane_forces;
+    implicit.terms_changed();
 #pragma omp parallel for schedule(static)
     for (std::size_t k = 0; k < p.size(); ++k) {
-      T f[3] = {0, 0, 0}, t[3] = {0, 0, 0};
-      for (auto q = std::size_t(pl.a_begin[k]); q < std::size_t(pl.a_begin[k + 1]); ++q) {
-        for (int c = 0; c < channels; ++c)
-          f[0] += F.fx[c][q], f[1] += F.fy[c][q], f[2] += F.fz[c][q];
-        if constexpr (Model::needs_rotation) t[0] += F.tax[q], t[1] += F.tay[q], t[2] += F.taz[q];
-      }
-      for (auto m = std::size_t(neighbors.b_begin[k]); m < std::size_t(neighbors.b_begin[k + 1]);
-           ++m) {
-        const auto q = std::size_t(neighbors.b_pairs[m]);
-        for (int c = 0; c < channels; ++c)
-          f[0] -= F.fx[c][q], f[1] -= F.fy[c][q], f[2] -= F.fz[c][q];
-        if constexpr (Model::needs_rotation) t[0] += F.tbx[q], t[1] += F.tby[q], t[2] += F.tbz[q];
-      }
-      for (auto q = std::size_t(pw.a_begin[k]); q < std::size_t(pw.a_begin[k + 1]); ++q) {
-        for (int c = 0; c < channels; ++c)
-          f[0] += W.fx[c][q], f[1] += W.fy[c][q], f[2] += W.fz[c][q];
-        if constexpr (Model::needs_rotation) t[0] += W.tax[q], t[1] += W.tay[q], t[2] += W.taz[q];
-      }
+      T f[3], t[3];
+      sum_on_particle<Model::needs_rotation>(k, neighbors, pair_forces, plane_forces, f, t);
       if (p.body[k] == free_body)
         for (int a = 0; a < 3; ++a)
           f[a] += p.mass[k] * gravity[a];
       p.fx[k] = f[0], p.fy[k] = f[1], p.fz[k] = f[2];
       p.tx[k] = t[0], p.ty[k] = t[1], p.tz[k] = t[2];
     }
-    if (!bodies.empty()) {
-      const std::size_t nb = bodies.size();
-      const auto sum = blocked_sum(p.size(), 3 * nb, [&](std::size_t k, double* acc) {
-        if (p.body[k] == free_body) return;
-        double* b = acc + 3 * std::size_t(p.body[k]);
-        b[0] += p.fx[k], b[1] += p.fy[k], b[2] += p.fz[k];
-      });
-      for (std::size_t b = 0; b < nb; ++b)
-        for (int a = 0; a < 3; ++a)
-          bodies[b].force[a] = T(sum[3 * b + std::size_t(a)]);
-    }
+    sum_body_forces();
+  }
+
+  // Every array a checkpoint needs beyond particles and bodies: the lists with their history and,
+  // under backward Euler, the damping terms the next half-kick solves with.
+  template <class F>
+  void for_each_state_array(F&& f) {
+    neighbors.for_each_array(f);
+    pair_forces.damping.for_each_array(f), plane_forces.damping.for_each_array(f);
   }
 
 private:
@@ -151,17 +141,46 @@ private:
     }
   }
 
-  // Half-kick of free particles (translation and rotation) and of the free axes of bodies.
+  bool implicit_damping() const {
+    return LinearDamping<Model> && damping_scheme == DampingScheme::backward_euler;
+  }
+
+  void sum_body_forces() {
+    if (bodies.empty()) return;
+    auto& p = particles;
+    const std::size_t nb = bodies.size();
+    const auto sum = blocked_sum(p.size(), 3 * nb, [&](std::size_t k, double* acc) {
+      if (p.body[k] == free_body) return;
+      double* b = acc + 3 * std::size_t(p.body[k]);
+      b[0] += p.fx[k], b[1] += p.fy[k], b[2] += p.fz[k];
+    });
+    for (std::size_t b = 0; b < nb; ++b)
+      for (int a = 0; a < 3; ++a)
+        bodies[b].force[a] = T(sum[3 * b + std::size_t(a)]);
+  }
+
+  // Half-kick of free particles (translation and rotation) and of the free axes of bodies. Under
+  // backward Euler the particles' velocity change solves (M + h C) dv = h F instead.
   void kick(T h) {
     auto& p = particles;
+    if (implicit_damping()) {
+      implicit.solve(p, neighbors, pair_forces, plane_forces, h);
+      const auto& d = implicit.dv.c;
 #pragma omp parallel for schedule(static)
-    for (std::size_t k = 0; k < p.size(); ++k) {
-      if (p.body[k] != free_body) continue;
-      const T a = h * p.inv_mass[k];
-      p.vx[k] += a * p.fx[k], p.vy[k] += a * p.fy[k], p.vz[k] += a * p.fz[k];
-      if constexpr (Model::needs_rotation) {
-        const T b = h * p.inv_inertia[k];
-        p.wx[k] += b * p.tx[k], p.wy[k] += b * p.ty[k], p.wz[k] += b * p.tz[k];
+      for (std::size_t k = 0; k < p.size(); ++k) {
+        p.vx[k] += d[0][k], p.vy[k] += d[1][k], p.vz[k] += d[2][k];
+        if constexpr (Model::needs_rotation) p.wx[k] += d[3][k], p.wy[k] += d[4][k], p.wz[k] += d[5][k];
+      }
+    } else {
+#pragma omp parallel for schedule(static)
+      for (std::size_t k = 0; k < p.size(); ++k) {
+        if (p.body[k] != free_body) continue;
+        const T a = h * p.inv_mass[k];
+        p.vx[k] += a * p.fx[k], p.vy[k] += a * p.fy[k], p.vz[k] += a * p.fz[k];
+        if constexpr (Model::needs_rotation) {
+          const T b = h * p.inv_inertia[k];
+          p.wx[k] += b * p.tx[k], p.wy[k] += b * p.ty[k], p.wz[k] += b * p.tz[k];
+        }
       }
     }
     for (auto& b : bodies)
@@ -169,6 +188,38 @@ private:
         if (b.free_axis[a])
           b.velocity[a] +=
               h * (b.force[a] + b.external_force[a] - b.damping * b.velocity[a]) / b.mass;
+  }
+
+  // After the second half-kick the stored damping forces are those of the velocity it started
+  // from; adding -C dv makes them those of the new velocity (core/implicit_damping.hpp), for the
+  // next half-kick and for every measurement of the step.
+  void store_damping_of_kick() {
+    if constexpr (LinearDamping<Model>) {
+      auto& p = particles;
+      implicit.forces_of(p, neighbors, pair_forces.damping, plane_forces.damping, implicit.dv,
+                         correction_);
+      constexpr int c = Model::damping_channel;
+      auto add = [](InteractionForces<T, channels>& to, const InteractionForces<T, 1>& from) {
+        const std::size_t m = from.fx[0].size();
+#pragma omp parallel for schedule(static)
+        for (std::size_t q = 0; q < m; ++q) {
+          to.fx[c][q] += from.fx[0][q], to.fy[c][q] += from.fy[0][q], to.fz[c][q] += from.fz[0][q];
+          if constexpr (Model::needs_rotation) {
+            to.tax[q] += from.tax[q], to.tay[q] += from.tay[q], to.taz[q] += from.taz[q];
+            to.tbx[q] += from.tbx[q], to.tby[q] += from.tby[q], to.tbz[q] += from.tbz[q];
+          }
+        }
+      };
+      add(pair_forces, implicit.pair_forces());
+      add(plane_forces, implicit.plane_forces());
+      const auto& d = correction_.c;
+#pragma omp parallel for schedule(static)
+      for (std::size_t k = 0; k < p.size(); ++k) {
+        p.fx[k] += d[0][k], p.fy[k] += d[1][k], p.fz[k] += d[2][k];
+        if constexpr (Model::needs_rotation) p.tx[k] += d[3][k], p.ty[k] += d[4][k], p.tz[k] += d[5][k];
+      }
+      sum_body_forces();
+    }
   }
 
   // Glued particles move with their body and do not spin.
@@ -183,6 +234,7 @@ private:
   }
 
   PlaneArrays<T> plane_arrays_;
+  Twist<T> correction_; // damping forces of the last kick's dv, per particle
 };
 
 } // namespace dem

@@ -26,6 +26,14 @@ struct ChannelForce {
   Vec3<B> tangential = Vec3<B>::zero(); // on i; the torque follows from the contact lever arms
 };
 
+// The part of a model's force that is linear in the relative velocity u of the contact point:
+// F_a = -normal u_n n - tangential u_t, coefficients in N s/m (lubrication, paper Eq. 4). A model
+// that declares it can have that part integrated implicitly (core/implicit_damping.hpp).
+template <class B>
+struct Damping {
+  B normal = B(0), tangential = B(0);
+};
+
 template <class M>
 concept PairModel = requires(const M& m, const PairKinematics<typename M::real>& k,
                              Vec3<typename M::real>& history, ChannelForce<typename M::real>* out) {
@@ -38,5 +46,13 @@ concept PairModel = requires(const M& m, const PairKinematics<typename M::real>&
   { m.material_count() } -> std::convertible_to<int>;
   m.evaluate(k, history, out);
 };
+
+// A model with a linear damping part: which output channel carries it, and its coefficients.
+template <class M>
+concept LinearDamping =
+    PairModel<M> && requires(const M& m, const PairKinematics<typename M::real>& k) {
+      { M::damping_channel } -> std::convertible_to<int>;
+      { m.damping(k) } -> std::same_as<Damping<typename M::real>>;
+    };
 
 } // namespace dem

@@ -11,16 +11,32 @@
 
 namespace dem {
 
+// Per interaction, what an implicit solve of the linear damping part needs (core/model.hpp,
+// Damping): its coefficients, the unit normal and the lever arms to the contact point.
+template <std::floating_point T>
+struct DampingTerms {
+  std::vector<T> cn, ct;     // N s/m
+  std::vector<T> nx, ny, nz; // unit normal from b to a
+  std::vector<T> la, lb;     // lever arms of side a and side b (m)
+  template <class F>
+  void for_each_array(F&& f) {
+    f(cn), f(ct), f(nx), f(ny), f(nz), f(la), f(lb);
+  }
+};
+
 template <std::floating_point T, int C>
 struct InteractionForces {
   std::array<std::vector<T>, C> fx, fy, fz; // force on side a, per channel (N)
   std::vector<T> tax, tay, taz;             // torque on side a (N m)
   std::vector<T> tbx, tby, tbz;             // torque on side b
+  bool keep_damping = false;                // fill `damping` (models with LinearDamping)
+  DampingTerms<T> damping;
   void resize(std::size_t n) {
     for (int c = 0; c < C; ++c)
       fx[c].resize(n), fy[c].resize(n), fz[c].resize(n);
     for (auto* v : {&tax, &tay, &taz, &tbx, &tby, &tbz})
       v->resize(n);
+    if (keep_damping) damping.for_each_array([n](auto& v) { v.resize(n); });
   }
 };
 
@@ -54,6 +70,15 @@ inline void evaluate_and_store(const Model& model, PairKinematics<B>& kin, const
   if constexpr (Model::has_history)
     hist = {simd::load<B>(list.hx.data() + q), simd::load<B>(list.hy.data() + q),
             simd::load<B>(list.hz.data() + q)};
+  if constexpr (LinearDamping<Model>)
+    if (out.keep_damping) {
+      auto& d = out.damping;
+      const Damping<B> c = model.damping(kin);
+      simd::store(d.cn.data() + q, c.normal), simd::store(d.ct.data() + q, c.tangential);
+      simd::store(d.nx.data() + q, kin.n.x), simd::store(d.ny.data() + q, kin.n.y),
+          simd::store(d.nz.data() + q, kin.n.z);
+      simd::store(d.la.data() + q, lever_a), simd::store(d.lb.data() + q, lever_b);
+    }
   ChannelForce<B> ch[C];
   model.evaluate(kin, hist, ch);
   Vec3<B> ft_total = Vec3<B>::zero();
@@ -145,8 +170,8 @@ enum class Path { simd, scalar };
 
 // Evaluates every interaction of `list`. Blocks of W are split among threads; the last partial
 // block takes the scalar path, so results do not depend on the thread count.
-template <Path path, PairModel Model, class T, int C, class Block>
-void evaluate_all(Interactions<T>& list, InteractionForces<T, C>& out, Block&& block) {
+template <Path path, class T, int C, class Block>
+void evaluate_all(const Interactions<T>& list, InteractionForces<T, C>& out, Block&& block) {
   using Batch = xsimd::batch<T>;
   const std::size_t n = list.size();
   out.resize(n);
@@ -166,7 +191,7 @@ void evaluate_all(Interactions<T>& list, InteractionForces<T, C>& out, Block&& b
 template <Path path = Path::simd, PairModel Model, class T, int C>
 void evaluate_pairs(const Model& model, const Particles<T>& p, const Box<T>& box,
                     Interactions<T>& list, InteractionForces<T, C>& out, T dt) {
-  evaluate_all<path, Model>(list, out, [&]<class B>(B, std::size_t q) {
+  evaluate_all<path>(list, out, [&]<class B>(B, std::size_t q) {
     detail::pair_block<B>(model, p, box, list, out, dt, q);
   });
 }
@@ -174,9 +199,36 @@ void evaluate_pairs(const Model& model, const Particles<T>& p, const Box<T>& box
 template <Path path = Path::simd, PairModel Model, class T, int C>
 void evaluate_planes(const Model& model, const Particles<T>& p, const PlaneArrays<T>& w,
                      Interactions<T>& list, InteractionForces<T, C>& out, T dt) {
-  evaluate_all<path, Model>(list, out, [&]<class B>(B, std::size_t q) {
+  evaluate_all<path>(list, out, [&]<class B>(B, std::size_t q) {
     detail::plane_block<B>(model, p, w, list, out, dt, q);
   });
+}
+
+// The force and torque on particle k from every interaction it is in, in list order (a fixed order:
+// the sums are the same for any thread count). `rotation`: sum the torques too.
+template <bool rotation, class T, int C>
+inline void sum_on_particle(std::size_t k, const NeighborList<T>& nl,
+                            const InteractionForces<T, C>& F, const InteractionForces<T, C>& W,
+                            T (&f)[3], T (&t)[3]) {
+  f[0] = f[1] = f[2] = t[0] = t[1] = t[2] = 0;
+  const auto& pl = nl.pairs;
+  const auto& pw = nl.planes;
+  for (auto q = std::size_t(pl.a_begin[k]); q < std::size_t(pl.a_begin[k + 1]); ++q) {
+    for (int c = 0; c < C; ++c)
+      f[0] += F.fx[c][q], f[1] += F.fy[c][q], f[2] += F.fz[c][q];
+    if constexpr (rotation) t[0] += F.tax[q], t[1] += F.tay[q], t[2] += F.taz[q];
+  }
+  for (auto m = std::size_t(nl.b_begin[k]); m < std::size_t(nl.b_begin[k + 1]); ++m) {
+    const auto q = std::size_t(nl.b_pairs[m]);
+    for (int c = 0; c < C; ++c)
+      f[0] -= F.fx[c][q], f[1] -= F.fy[c][q], f[2] -= F.fz[c][q];
+    if constexpr (rotation) t[0] += F.tbx[q], t[1] += F.tby[q], t[2] += F.tbz[q];
+  }
+  for (auto q = std::size_t(pw.a_begin[k]); q < std::size_t(pw.a_begin[k + 1]); ++q) {
+    for (int c = 0; c < C; ++c)
+      f[0] += W.fx[c][q], f[1] += W.fy[c][q], f[2] += W.fz[c][q];
+    if constexpr (rotation) t[0] += W.tax[q], t[1] += W.tay[q], t[2] += W.taz[q];
+  }
 }
 
 } // namespace dem

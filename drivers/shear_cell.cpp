@@ -302,6 +302,47 @@ void write_sample(std::ostream& ts, const Sample& smp) {
   ts << fmt::format("{}\n", fmt::join(v, v + sizeof(Sample) / sizeof(double), ","));
 }
 
+// The time step: the case's dt, or the default, checked against the stable step it prints.
+double choose_dt(const Params& prm, double d_mean, bool lubricated) {
+  const double dmin = prm["diameter_min"], rho = prm["density"];
+  // Stable time step (PHYSICS.md, time-step limits). Contact: the Hertz contact time t_c of the
+  // smallest pair at the fastest expected impact (twice the faster of u_h and the compression
+  // speed); velocity Verlet is refused above 0.2 t_c. Lubrication: explicit viscous damping is
+  // stable for dt < 2 m*/c with c = 6 pi eta R*^2 G_f^2 / gap_min (G_f <= 1) summed over the 12
+  // neighbours a sphere can have at gap_min; the default takes half of it. The implicit
+  // integrator (core/implicit_damping.hpp) has no such limit.
+  const double e_star =
+      prm["youngs_modulus"] / (2 * (1 - prm["poisson_ratio"] * prm["poisson_ratio"]));
+  const double m_min = rho * M_PI / 6 * dmin * dmin * dmin, r_star = dmin / 4;
+  const double v_impact = 2 * std::max(prm["wall_speed"], prm["compression_speed"]);
+  const double delta_max =
+      std::pow(15 * (m_min / 2) * v_impact * v_impact / (16 * e_star * std::sqrt(r_star)), 0.4);
+  const double t_contact = 2.9433 * delta_max / v_impact;
+  double dt_lubrication = inf;
+  // Backward Euler (lubrication_integrator = implicit) is stable at any dt: no lubrication limit.
+  if (lubricated && prm.text.at("lubrication_integrator") == "explicit") {
+    const double eta = prm["viscosity"],
+                 gap_min = prm["gap_min"] > 0 ? prm["gap_min"] : d_mean / 10;
+    const double c = 12 * 6 * M_PI * eta * r_star * r_star / gap_min;
+    dt_lubrication = c > 0 ? 2 * (m_min / 2) / c : inf;
+  }
+  const double dt_limit = std::min(0.2 * t_contact, dt_lubrication);
+  const double dt_default = std::min(prm["dt_fraction"] * t_contact, 0.5 * dt_lubrication);
+  const double dt = prm["dt"] > 0 ? prm["dt"] : dt_default;
+  fmt::print("shear_cell: stable step: contact 0.2 t_c = {:.3g} s (t_c = {:.3g} s at {:.3g} m/s), "
+             "lubrication "
+             "2 m*/sum(c) = {:.3g} s; {} binds\n",
+             0.2 * t_contact, t_contact, v_impact, dt_lubrication,
+             dt_lubrication < 0.2 * t_contact ? "lubrication" : "contact");
+  if (dt > dt_limit && prm.text.at("force_dt") != "true")
+    throw InputError(
+        fmt::format("dt = {:.3g} s is above the stable step {:.3g} s; allowed: dt <= {:.3g} s "
+                    "(or force_dt = true to run anyway)",
+                    dt, dt_limit, dt_limit));
+  fmt::print("shear_cell: dt = {:.3g} s = {:.3g} t_c\n", dt, dt / t_contact);
+  return dt;
+}
+
 template <class T, class Model>
 void build_scene(const Params& prm, Engine<T, Model>& e, const Cell& cell, RunState& st) {
   std::mt19937_64 rng{static_cast<std::uint64_t>(prm["seed"])};
@@ -382,38 +423,7 @@ void build_scene(const Params& prm, Engine<T, Model>& e, const Cell& cell, RunSt
   e.bodies[0].external_force = {T(0), T(0), T(sigma * cell.area)};
   e.bodies[0].damping = T(sigma * cell.area / prm["compression_speed"]);
 
-  // Stable time step (PHYSICS.md, time-step limits). Contact: the Hertz contact time t_c of the
-  // smallest pair at the fastest expected impact (twice the faster of u_h and the compression
-  // speed); velocity Verlet is refused above 0.2 t_c. Lubrication: explicit viscous damping is
-  // stable for dt < 2 m*/c with c = 6 pi eta R*^2 G_f^2 / gap_min (G_f <= 1) summed over the 12
-  // neighbours a sphere can have at gap_min; the default takes half of it.
-  const double e_star =
-      prm["youngs_modulus"] / (2 * (1 - prm["poisson_ratio"] * prm["poisson_ratio"]));
-  const double m_min = rho * M_PI / 6 * dmin * dmin * dmin, r_star = dmin / 4;
-  const double v_impact = 2 * std::max(prm["wall_speed"], prm["compression_speed"]);
-  const double delta_max =
-      std::pow(15 * (m_min / 2) * v_impact * v_impact / (16 * e_star * std::sqrt(r_star)), 0.4);
-  const double t_contact = 2.9433 * delta_max / v_impact;
-  double dt_lubrication = inf;
-  if (e.model.max_gap() > 0) {
-    const double eta = prm["viscosity"],
-                 gap_min = prm["gap_min"] > 0 ? prm["gap_min"] : d_mean / 10;
-    const double c = 12 * 6 * M_PI * eta * r_star * r_star / gap_min;
-    dt_lubrication = c > 0 ? 2 * (m_min / 2) / c : inf;
-  }
-  const double dt_limit = std::min(0.2 * t_contact, dt_lubrication);
-  const double dt_default = std::min(prm["dt_fraction"] * t_contact, 0.5 * dt_lubrication);
-  e.dt = T(prm["dt"] > 0 ? prm["dt"] : dt_default);
-  fmt::print("shear_cell: stable step: contact 0.2 t_c = {:.3g} s (t_c = {:.3g} s at {:.3g} m/s), "
-             "lubrication "
-             "2 m*/sum(c) = {:.3g} s; {} binds\n",
-             0.2 * t_contact, t_contact, v_impact, dt_lubrication,
-             dt_lubrication < 0.2 * t_contact ? "lubrication" : "contact");
-  if (double(e.dt) > dt_limit && prm.text.at("force_dt") != "true")
-    throw InputError(
-        fmt::format("dt = {:.3g} s is above the stable step {:.3g} s; allowed: dt <= {:.3g} s "
-                    "(or force_dt = true to run anyway)",
-                    double(e.dt), dt_limit, dt_limit));
+  e.dt = T(choose_dt(prm, d_mean, e.model.max_gap() > 0));
   e.skin = T(prm["skin"] > 0 ? prm["skin"] : 0.2 * d_mean);
   const double reach = NeighborList<T>::cell_range(T(dmax / 2), e.model.max_gap(), e.skin);
   if (cell.lx < 2 * reach || cell.ly < 2 * reach)
@@ -423,29 +433,54 @@ void build_scene(const Params& prm, Engine<T, Model>& e, const Cell& cell, RunSt
                     cell.lx, cell.ly, reach, 2 * reach));
   e.setup();
   st.t_compress_max = 20 * (z_top_inner - z_floor) / prm["compression_speed"];
-  fmt::print("shear_cell: dt = {:.3g} s = {:.3g} t_c\n", double(e.dt), double(e.dt) / t_contact);
 }
+
+// How a run starts: a new scene (checkpoint null), a continuation of a checkpoint (--restart), or
+// a new shear run from a checkpoint's state with some keys changed (--from).
+struct Launch {
+  io::CheckpointReader* checkpoint = nullptr;
+  bool from_state = false;
+  bool check_only = false;
+};
 
 template <class T, class Model>
 int run(const Params& prm, Model model, const fs::path& dir, const std::string& model_name,
-        io::CheckpointReader* restart, bool check_only) {
+        const Launch& how) {
   // From here on a signal is only noted; the run checks it at its next safe point (within 200
   // steps), writes a checkpoint there and exits with 128 + signal.
   std::signal(SIGINT, on_stop_signal);
   std::signal(SIGTERM, on_stop_signal);
   Engine<T, Model> e(std::move(model));
+  if constexpr (LinearDamping<Model>)
+    if (prm.text.at("lubrication_integrator") == "implicit") {
+      e.damping_scheme = DampingScheme::backward_euler;
+      e.implicit.tolerance = T(prm["implicit_tolerance"]);
+    }
   const Cell cell = cell_of(prm);
   const std::size_t n_free = cell.n_free;
   const double sigma = prm["normal_stress"], rho = prm["density"], d_mean = cell.d_mean;
   RunState st;
-  if (restart) {
-    read_checkpoint(*restart, e, st);
+  if (how.checkpoint && !how.from_state) {
+    read_checkpoint(*how.checkpoint, e, st);
     e.setup(true);
     fmt::print("shear_cell: restarted from {} at step {} ({} phase)\n",
                (dir / "checkpoint.bin").string(), e.step_count, st.phase);
+  } else if (how.checkpoint) {
+    read_checkpoint(*how.checkpoint, e, st);
+    if (st.phase != "shear")
+      throw InputError("--from: the checkpoint is still in compression; allowed: a checkpoint "
+                       "written in the shear phase");
+    // A new run: the state's clock and wall motion go on, its measurements do not. The lists
+    // and forces are rebuilt for the new dt and integrator (one extra history update: close to,
+    // not bit-identical with, a continuation).
+    e.dt = T(choose_dt(prm, cell.d_mean, e.model.max_gap() > 0));
+    e.setup();
+    st = RunState{.phase = "new shear"};
+    fmt::print("shear_cell: new run from the state at step {}, t = {:.6g} s, dt = {:.3g} s\n",
+               e.step_count, e.time, double(e.dt));
   } else {
     build_scene(prm, e, cell, st); // every check of the scene (geometry, dt) happens here
-    if (check_only) return 0;
+    if (how.check_only) return 0;
   }
   fmt::print("shear_cell: model {} ({}), N = {} free + {} wall particles, L_x = {:.4g} mm, L_y = "
              "{:.4g} mm\n",
@@ -513,6 +548,9 @@ int run(const Params& prm, Model model, const fs::path& dir, const std::string& 
                e.step_count);
     set_viscosity(prm["viscosity"]);
     e.bodies[1].velocity[0] = T(u_h);
+    st.phase = "new shear";
+  }
+  if (st.phase == "new shear") {
     st.phase = "shear";
     st.t0 = e.time;
     const auto h0 = measure.wall_planes(e);
@@ -570,10 +608,14 @@ int run(const Params& prm, Model model, const fs::path& dir, const std::string& 
           std::max(1e-9, std::chrono::duration<double>(now - shear_wall_start).count());
       const double rate = double(s - first_step + 1) / el;
       const auto& l = samples.empty() ? Sample{} : samples.back();
+      const std::string solve =
+          e.damping_scheme == DampingScheme::backward_euler
+              ? fmt::format(" (implicit lubrication: {} iterations)", e.implicit.iterations)
+              : "";
       fmt::print("step {:>9} t {:.4f} s strain {:.3f} h {:.2f} mm mu_eff {:.3f} {:.0f} steps/s ETA "
-                 "{:.0f} s\n",
+                 "{:.0f} s{}\n",
                  e.step_count, e.time, u_ref * (e.time - t0) / h_start, l.h * 1e3, l.mu_eff, rate,
-                 double(steps_total - s) / rate);
+                 double(steps_total - s) / rate, solve);
       std::fflush(stdout);
       last_print = now;
     }
@@ -713,8 +755,7 @@ int run(const Params& prm, Model model, const fs::path& dir, const std::string& 
 }
 
 template <class T>
-int dispatch(const Params& prm, const fs::path& dir, io::CheckpointReader* restart,
-             bool check_only) {
+int dispatch(const Params& prm, const fs::path& dir, const Launch& how) {
   const Material mat{"grain",        prm["youngs_modulus"], prm["poisson_ratio"],
                      prm["density"], prm["restitution"],    prm["friction"]};
   HertzMindlin<T> contact({mat}, {});
@@ -725,8 +766,8 @@ int dispatch(const Params& prm, const fs::path& dir, io::CheckpointReader* resta
   const std::string name = prm.text.at("model") == "dry" ? "dry" : "lubricated at eta = 0: dry";
   if (dry && prm["friction"] == 0)
     return run<T>(prm, DryFrictionless<T>(HertzMindlin<T, false>({mat}, {})), dir,
-                  name + ", frictionless", restart, check_only);
-  if (dry) return run<T>(prm, Dry<T>(contact), dir, name, restart, check_only);
+                  name + ", frictionless", how);
+  if (dry) return run<T>(prm, Dry<T>(contact), dir, name, how);
   PitoisLubrication<T> lub;
   lub.viscosity = T(prm["viscosity"]);
   lub.gap_min = T(prm["gap_min"] > 0 ? prm["gap_min"] : d_mean / 10);
@@ -734,7 +775,7 @@ int dispatch(const Params& prm, const fs::path& dir, io::CheckpointReader* resta
   lub.coating_volume = T(prm["coating_volume"]);
   lub.tangential = prm.text.at("lubrication_tangential") == "true" ? T(1) : T(0);
   lub.validate();
-  return run<T>(prm, Lubricated<T>(contact, lub), dir, "lubricated", restart, check_only);
+  return run<T>(prm, Lubricated<T>(contact, lub), dir, "lubricated", how);
 }
 
 } // namespace
@@ -748,8 +789,11 @@ int main(int argc, char** argv) {
   app.add_option("case", case_file, "case file (TOML, flat key = value); defaults when omitted");
   app.add_option("--out", out, "output directory");
   app.add_option("--set", sets, "override one key: --set key=value (repeatable)");
-  std::string restart_dir;
+  std::string restart_dir, from_dir;
   app.add_option("--restart", restart_dir, "continue the run in DIR from its checkpoint");
+  app.add_option("--from", from_dir,
+                 "new shear run in --out from the sheared state of DIR's checkpoint; --set may "
+                 "change the run keys (dt, lubrication_integrator, strains, ...)");
   app.add_flag("--keys", list_keys, "list every key with unit, default and allowed range");
   app.add_flag("--check", check_only, "validate the case and exit (0: valid, 2: not)");
   CLI11_PARSE(app, argc, argv);
@@ -766,24 +810,50 @@ int main(int argc, char** argv) {
   try {
     std::optional<io::CheckpointReader> checkpoint;
     Params prm;
-    if (!restart_dir.empty()) {
-      if (!case_file.empty() || !sets.empty())
-        throw InputError("--restart takes no case file and no --set");
-      out = restart_dir;
-      checkpoint.emplace(fs::path(out) / "checkpoint.bin");
+    auto load_checkpoint_of = [&](const std::string& dir) {
+      checkpoint.emplace(fs::path(dir) / "checkpoint.bin");
+      prm = default_params(); // a key newer than the checkpoint keeps its default
       const auto& saved = checkpoint->header()["parameters"];
       for (const auto& [k, v] : saved.items())
         set_value(prm, k,
                   v.is_string() ? v.get<std::string>() : fmt::format("{:.17g}", v.get<double>()),
                   "checkpoint");
+    };
+    if (!restart_dir.empty() && !from_dir.empty())
+      throw InputError("--restart and --from exclude each other");
+    if (!restart_dir.empty()) {
+      if (!case_file.empty() || !sets.empty())
+        throw InputError("--restart takes no case file and no --set");
+      out = restart_dir;
+      load_checkpoint_of(restart_dir);
+    } else if (!from_dir.empty()) {
+      if (!case_file.empty()) throw InputError("--from takes no case file (only --set)");
+      if (out.empty()) throw InputError("--out DIR is required");
+      if (fs::weakly_canonical(out) == fs::weakly_canonical(from_dir))
+        throw InputError(fmt::format("--from {}: --out must be another directory", from_dir));
+      load_checkpoint_of(from_dir);
+      // The scene stays what it is; what may change is how it is run and measured.
+      static const std::vector<std::string> run_keys = {
+          "dt",           "dt_fraction",       "force_dt",          "lubrication_integrator",
+          "shear_strain", "transient_strain",  "sample_strain",     "snapshot_strain",
+          "checkpoint_strain", "plots", "implicit_tolerance", "max_overlap"};
+      for (const auto& s : sets) {
+        const auto eq = s.find('=');
+        const std::string key = s.substr(0, eq);
+        if (eq == std::string::npos || std::find(run_keys.begin(), run_keys.end(), key) ==
+                                           run_keys.end())
+          throw InputError(fmt::format("--from: --set {}: allowed: one of {} = value", s,
+                                       fmt::join(run_keys, ", ")));
+        set_value(prm, key, s.substr(eq + 1), "--set");
+      }
+      set_value(prm, "wall_speed_ramp", "0", "--from"); // the wall is already at speed
     } else {
       prm = read_params(case_file, sets);
       if (out.empty() && !check_only) throw InputError("--out DIR is required");
     }
-    io::CheckpointReader* restart = checkpoint ? &*checkpoint : nullptr;
-    const int code = prm.text.at("precision") == "float"
-                         ? dispatch<float>(prm, out, restart, check_only)
-                         : dispatch<double>(prm, out, restart, check_only);
+    const Launch how{checkpoint ? &*checkpoint : nullptr, !from_dir.empty(), check_only};
+    const int code = prm.text.at("precision") == "float" ? dispatch<float>(prm, out, how)
+                                                         : dispatch<double>(prm, out, how);
     if (check_only)
       fmt::print("shear_cell: {} is valid\n", case_file.empty() ? "the default case" : case_file);
     return code;

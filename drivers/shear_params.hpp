@@ -64,6 +64,8 @@ inline const std::vector<Key> numeric_keys = {
     {"checkpoint_strain", "", 0.5, 0, inf, true, "strain between checkpoints (DIR/checkpoint.bin)"},
     {"skin", "m", 0, 0, inf, false, "pair-list skin; 0 = 0.2 <d>"},
     {"gravity", "m/s^2", 0, 0, 1e3, false, "gravity along -z on the free particles (paper: none)"},
+    {"implicit_tolerance", "", 1e-6, 0, 0.1, true,
+     "lubrication_integrator = implicit: relative residual at which each solve stops"},
     {"max_overlap", "", 0.1, 0, 1, true,
      "watchdog: largest overlap allowed, as a fraction of the smaller radius"},
 };
@@ -71,12 +73,14 @@ inline const std::map<std::string, std::vector<std::string>> text_keys = {
     {"model", {"dry", "lubricated"}},
     {"precision", {"double", "float"}},
     {"lubrication_tangential", {"true", "false"}},
+    {"lubrication_integrator", {"explicit", "implicit"}},
     {"plots", {"true", "false"}},
     {"force_dt", {"true", "false"}},
 };
 inline const std::map<std::string, std::string> text_defaults = {{"model", "dry"},
                                                                  {"precision", "double"},
                                                                  {"lubrication_tangential", "true"},
+                                                                 {"lubrication_integrator", "explicit"},
                                                                  {"plots", "true"},
                                                                  {"force_dt", "false"}};
 

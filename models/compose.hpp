@@ -26,6 +26,21 @@ struct Compose {
     return n;
   }();
 
+  // The part with a linear damping part (lubrication), if any, and the channel it writes.
+  static_assert((int(LinearDamping<Ms>) + ...) <= 1, "at most one composed model may damp");
+  static constexpr int damping_part = [] {
+    int k = 0, found = -1;
+    ((LinearDamping<Ms> ? found = k : 0, ++k), ...);
+    return found;
+  }();
+  static constexpr int damping_channel = [] {
+    constexpr int n[] = {Ms::channels...};
+    int offset = 0;
+    for (int k = 0; k < damping_part; ++k)
+      offset += n[k];
+    return damping_part < 0 ? -1 : offset;
+  }();
+
   std::tuple<Ms...> parts;
 
   Compose() = default;
@@ -44,6 +59,13 @@ struct Compose {
   }
   int material_count() const {
     return std::apply([](const auto&... m) { return std::max({m.material_count()...}); }, parts);
+  }
+
+  template <class B>
+  Damping<B> damping(const PairKinematics<B>& k) const
+    requires(damping_part >= 0)
+  {
+    return std::get<std::size_t(damping_part)>(parts).damping(k);
   }
 
   template <class B>

@@ -41,8 +41,10 @@ struct PitoisLubrication {
   T max_gap() const { return gap_max; }
   int material_count() const { return 1; }
 
+  // The force is linear in the velocity: this is all of it (channel 0, "viscous").
+  static constexpr int damping_channel = 0;
   template <class B>
-  void evaluate(const PairKinematics<B>& k, Vec3<B>&, ChannelForce<B>* out) const {
+  Damping<B> damping(const PairKinematics<B>& k) const {
     constexpr T six_pi = 6 * std::numbers::pi_v<T>;
     const auto active = k.gap < B(gap_max);
     const B delta = simd::max(k.gap, B(gap_min));
@@ -53,8 +55,14 @@ struct PitoisLubrication {
     const B cn = B(six_pi * viscosity) * k.r_eff * k.r_eff * g * g / delta;
     const B bracket = simd::max(B(T(8) / T(15)) * simd::log(k.r_eff / delta) + B(T(0.9588)), B(0));
     const B ct = B(six_pi * viscosity * tangential) * k.r_eff * bracket;
-    out[0].normal = simd::select(active, -cn * k.v_n, B(0));
-    out[0].tangential = select(active, -ct * k.v_t, Vec3<B>::zero());
+    return {simd::select(active, cn, B(0)), simd::select(active, ct, B(0))};
+  }
+
+  template <class B>
+  void evaluate(const PairKinematics<B>& k, Vec3<B>&, ChannelForce<B>* out) const {
+    const Damping<B> c = damping(k);
+    out[0].normal = -c.normal * k.v_n;
+    out[0].tangential = -c.tangential * k.v_t;
   }
 };
 

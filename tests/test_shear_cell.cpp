@@ -5,6 +5,7 @@
 #include <cstdlib>
 #include <doctest/doctest.h>
 #include <filesystem>
+#include <fmt/format.h>
 #include <fstream>
 #include <map>
 #include <nlohmann/json.hpp>
@@ -237,18 +238,17 @@ TEST_CASE("bad input stops before anything runs") {
   CHECK(log.find("particles = 40 is too few") != std::string::npos);
 }
 
-TEST_CASE("SIGTERM writes a checkpoint; --restart continues to a bit-identical result") {
-  const std::string sets = small + " --set wall_speed=0.3 --set shear_strain=0.6 --set "
-                                   "checkpoint_strain=0.25 --set transient_strain=0.2";
-  const auto full = run_cell("restart_full", sets);
-  const fs::path full_dir = fs::temp_directory_path() / "dem_shear_restart_full";
+namespace {
+// Runs `sets` whole, then interrupted (SIGTERM) after each log marker and restarted: the restarted
+// run's summary, time series and final snapshot must equal the unbroken run's byte for byte.
+void check_restart(const std::string& name, const std::string& sets,
+                   const std::vector<std::string>& markers) {
+  const auto full = run_cell(name + "_full", sets);
+  const fs::path full_dir = fs::temp_directory_path() / ("dem_shear_" + name + "_full");
   using dem_test::read_text;
-  // Interrupted in each phase: right after start-up (compression) and right after the cell has
-  // been compressed (shear). The marker is a log line, so the phase does not depend on how fast
-  // the machine is.
-  for (const std::string marker : {"wall particles", "compressed to sigma"}) {
+  for (const std::string& marker : markers) {
     INFO("interrupted after: " << marker);
-    const fs::path dir = fs::temp_directory_path() / "dem_shear_restart_part";
+    const fs::path dir = fs::temp_directory_path() / ("dem_shear_" + name + "_part");
     fs::remove_all(dir);
     const auto first = dem_test::interrupt_driver("shear_cell", "--out " + dir.string() + sets,
                                                   dir.string() + ".log", marker);
@@ -257,7 +257,7 @@ TEST_CASE("SIGTERM writes a checkpoint; --restart continues to a bit-identical r
     REQUIRE(first.log.find("checkpoint written") != std::string::npos);
     REQUIRE(fs::exists(dir / "checkpoint.bin"));
     // A corrupt copy is refused with a clear error.
-    const fs::path bad = fs::temp_directory_path() / "dem_shear_restart_bad";
+    const fs::path bad = fs::temp_directory_path() / ("dem_shear_" + name + "_bad");
     fs::remove_all(bad);
     fs::create_directories(bad);
     fs::copy_file(dir / "checkpoint.bin", bad / "checkpoint.bin");
@@ -279,6 +279,59 @@ TEST_CASE("SIGTERM writes a checkpoint; --restart continues to a bit-identical r
     CHECK(read_text(dir / last) == read_text(full_dir / last));
   }
 }
+} // namespace
+
+TEST_CASE("SIGTERM writes a checkpoint; --restart continues to a bit-identical result") {
+  // Interrupted in each phase: right after start-up (compression) and right after the cell has
+  // been compressed (shear). The marker is a log line, so the phase does not depend on how fast
+  // the machine is.
+  check_restart("restart",
+                small + " --set wall_speed=0.3 --set shear_strain=0.6 --set "
+                        "checkpoint_strain=0.25 --set transient_strain=0.2",
+                {"wall particles", "compressed to sigma"});
+}
+
+TEST_CASE("implicit lubrication restarts bit-identically (its damping terms are checkpointed)") {
+  check_restart("restart_implicit",
+                small + " --set model=lubricated --set viscosity=0.5 --set "
+                        "lubrication_integrator=implicit --set wall_speed=0.3 --set "
+                        "shear_strain=0.3 --set checkpoint_strain=0.1 --set transient_strain=0.1",
+                {"compressed to sigma"});
+}
+
+TEST_CASE("--from starts a new run from a sheared state with another dt and integrator") {
+  // Source: a short lubricated run; its last checkpoint is written at its end (in shear).
+  const std::string base = small + " --set model=lubricated --set viscosity=0.05 --set "
+                                   "wall_speed=0.3 --set shear_strain=0.2 --set transient_strain=0";
+  const auto src = run_cell("from_source", base);
+  const fs::path src_dir = fs::temp_directory_path() / "dem_shear_from_source";
+  const fs::path dir = fs::temp_directory_path() / "dem_shear_from_new";
+  fs::remove_all(dir);
+  const double dt = src["dt"].get<double>() / 2;
+  const auto r = dem_test::run_driver(
+      "shear_cell",
+      fmt::format("--from {} --out {} --set dt={} --set lubrication_integrator=implicit --set "
+                  "shear_strain=0.1 --set transient_strain=0",
+                  src_dir.string(), dir.string(), dt),
+      dir.string() + ".log");
+  REQUIRE_MESSAGE(r.code == 0, r.log);
+  const auto s = json::parse(std::ifstream(dir / "summary.json"));
+  CHECK(s["dt"].get<double>() == doctest::Approx(dt).epsilon(1e-12));
+  CHECK(s["parameters"]["lubrication_integrator"] == "implicit");
+  // The new run starts where the source ended: its clock, and (0.1 strain later) nearly its h:
+  // the wall gap moves by dilatancy fluctuations of a few tenths of a percent at this size.
+  CHECK(s["final"]["time"].get<double>() > src["final"]["time"].get<double>());
+  CHECK(s["final"]["h"].get<double>() ==
+        doctest::Approx(src["final"]["h"].get<double>()).epsilon(0.02));
+  // The scene cannot be changed, only how it is run.
+  const auto bad =
+      dem_test::run_driver("shear_cell",
+                           fmt::format("--from {} --out {} --set particles=900", src_dir.string(),
+                                       dir.string()),
+                           dir.string() + ".bad.log");
+  CHECK(bad.code == 2);
+  CHECK(bad.log.find("--set particles=900: allowed: one of dt") != std::string::npos);
+}
 
 TEST_CASE("stability: eta = 1e4 cP runs at the lubrication-limited default dt; bad dt is refused") {
   std::string log;
@@ -292,6 +345,17 @@ TEST_CASE("stability: eta = 1e4 cP runs at the lubrication-limited default dt; b
   CHECK(log.find("lubrication binds") != std::string::npos);
   CHECK(std::isfinite(mean(s, "mu_eff")));
   CHECK(s["dt"].get<double>() < 1e-6);
+  // The implicit integrator has no lubrication limit: the same viscosity at the contact-limited
+  // default dt (dt_fraction t_c = 0.02 t_c, ~2.5e-6 s here: 4x the explicit default), within the
+  // same watchdog bounds.
+  const auto i = run_cell("eta_max_implicit",
+                          small + " --set model=lubricated --set viscosity=10 --set wall_speed=0.3 "
+                                  "--set shear_strain=0.2 --set transient_strain=0 --set "
+                                  "lubrication_integrator=implicit --set compression_viscosity=0.01",
+                          0, &log);
+  CHECK(log.find("contact binds") != std::string::npos);
+  CHECK(std::isfinite(mean(i, "mu_eff")));
+  CHECK(i["dt"].get<double>() > 2 * s["dt"].get<double>());
   run_cell("dt_too_big", small + " --set dt=1e-4", 2, &log);
   CHECK(log.find("dt = 0.0001 s is above the stable step") != std::string::npos);
 }

@@ -1,7 +1,8 @@
 #!/usr/bin/python3
-"""Whole-run throughput of our engine and of LAMMPS on the same dense sheared scene.
+"""Whole-run throughput of our engine, LAMMPS and LIGGGHTS on the same dense sheared scene.
 
-    /usr/bin/python3 tools/side_by_side.py [--steps 4000] [--reps 3] [--threads 1] [--install]
+    /usr/bin/python3 tools/side_by_side.py [--steps 4000] [--reps 3] [--threads 1]
+                                           [--peers lammps,liggghts] [--install]
 
 1. shear_cell builds and compresses the scene of issue #5 (6400 free spheres of 1.0-1.5 mm plus
    glued rough walls, Hertz E = 1e7 Pa, nu 0.3, e 0.8, mu_p 0.5, Tsuji damping, Mindlin
@@ -9,13 +10,16 @@
    steps; the state at the start of shear (snapshots/state_000000.vtu) is the scene for both.
 2. Our engine: `shear_cell --restart` re-runs the shear phase from its checkpoint --reps times;
    the rate is the shear phase's steps/s (its progress line).
-3. LAMMPS (`lmp`, Debian's lammps; --install runs apt-get install lammps): the same particles as
-   a data file, `pair_style granular` hertz/material + tsuji + mindlin, the bottom wall a rigid
-   body free in z under the constant force sigma A, the top wall moving at u_h, the same dt, skin
-   and steps, --reps times; the rate from its "Loop time".
+3. Each peer (--install runs apt-get install for the missing ones) gets the same particles as a
+   data file, the bottom wall a rigid body free in z under the constant force sigma A, the top
+   wall moving at u_h, the same dt, skin and steps, --reps times; the rate from its "Loop time".
+   LAMMPS (`lmp`, Debian's lammps): `pair_style granular` hertz/material + tsuji + mindlin.
+   LIGGGHTS (`liggghts`, Debian's liggghts 3.8): `pair_style gran model hertz tangential
+   history`, its own restitution-based Hertz damping and history tangential spring (the closest
+   it has to the same contact law; the agreement check below says whether that is close enough).
 4. Agreement check before any ratio: the same N, contacts per free particle within 10%, and
-   h and phi (same definition for both, from the final positions) within 2%.
-Prints particle-steps/s of each (median of the reps) and the ratio, and writes
+   h and phi (same definition for all, from the final positions) within 2%.
+Prints particle-steps/s of each (median of the reps) and our ratio to each peer, and writes
 side_by_side.json in --out.
 """
 import argparse
@@ -91,6 +95,44 @@ run {steps}
 """
 
 
+LIGGGHTS_INPUT = """# written by tools/side_by_side.py: the shear_cell scene at the start of shear
+atom_style granular
+atom_modify map array
+boundary p p f
+newton off
+communicate single vel yes
+units si
+read_data scene.data
+neighbor {skin} bin
+neigh_modify delay 0 every 1 check yes exclude type 2 2 exclude type 3 3
+fix m1 all property/global youngsModulus peratomtype {E} {E} {E}
+fix m2 all property/global poissonsRatio peratomtype {nu} {nu} {nu}
+fix m3 all property/global coefficientRestitution peratomtypepair 3 {e9}
+fix m4 all property/global coefficientFriction peratomtypepair 3 {mu9}
+pair_style gran model hertz tangential history
+pair_coeff * *
+group free type 1
+group bottom type 2
+group top type 3
+fix integrate free nve/sphere
+fix top_wall top move linear {u_h} 0 0
+fix load bottom addforce 0 0 {f_atom}
+fix bottom_wall bottom rigid single force * off off on torque * off off off
+compute contacts free contact/atom
+timestep {dt}
+thermo 1000
+dump final all custom {steps} final.dump id type radius x y z c_contacts
+dump_modify final sort id
+run {steps}
+"""
+
+# name: (executable, Debian package, input template, the data file's Atoms header)
+PEERS = {
+    "lammps": ("lmp", "lammps", LAMMPS_INPUT, "Atoms # sphere"),
+    "liggghts": ("liggghts", "liggghts", LIGGGHTS_INPUT, "Atoms"),
+}
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=4000)
@@ -99,12 +141,19 @@ def main():
     ap.add_argument("--dt", type=float, default=3.6e-6)
     ap.add_argument("--out", default=os.path.join(ROOT, "out", "side_by_side"))
     ap.add_argument("--build", default=os.path.join(ROOT, "build", "release"))
-    ap.add_argument("--install", action="store_true", help="apt-get install lammps if missing")
+    ap.add_argument("--peers", default="lammps,liggghts",
+                    help="comma-separated peers to compare with: " + ", ".join(PEERS))
+    ap.add_argument("--install", action="store_true", help="apt-get install missing peers")
     args = ap.parse_args()
-    if shutil.which("lmp") is None:
-        if not args.install:
-            sys.exit("side_by_side: LAMMPS (lmp) not found; rerun with --install (apt, as root)")
-        run(["apt-get", "install", "-y", "-q", "--no-install-recommends", "lammps"])
+    peers = [q for q in args.peers.split(",") if q]
+    for q in peers:
+        if q not in PEERS:
+            sys.exit(f"side_by_side: --peers {q}: unknown; allowed: {', '.join(PEERS)}")
+        exe, package = PEERS[q][:2]
+        if shutil.which(exe) is None:
+            if not args.install:
+                sys.exit(f"side_by_side: {q} ({exe}) not found; rerun with --install (apt, as root)")
+            run(["apt-get", "install", "-y", "-q", "--no-install-recommends", package])
     os.makedirs(args.out, exist_ok=True)
     env = dict(os.environ, OMP_NUM_THREADS=str(args.threads))
     ours_dir = os.path.join(args.out, "ours")
@@ -136,63 +185,69 @@ def main():
     for _ in range(args.reps):
         ours.append(our_rate(run(cmd[:1] + ["--restart", ours_dir], env)))
     final = read_vtu(os.path.join(ours_dir, summary["final"]["snapshot"]))
-    ours_scene = scene_measures(final["Points"], final["radius"], final["body"],
-                                final["contacts"], lx * ly)
+    scenes = {"ours": scene_measures(final["Points"], final["radius"], final["body"],
+                                     final["contacts"], lx * ly)}
+    rates = {"ours": ours}
 
     start = read_vtu(os.path.join(ours_dir, "snapshots", "state_000000.vtu"))
     xyz, radius, body, vel = start["Points"], start["radius"], start["body"], start["velocity"]
-    lmp_dir = os.path.join(args.out, "lammps")
-    os.makedirs(lmp_dir, exist_ok=True)
     n = len(radius)
     types = np.where(body < 0, 1, np.where(body == 0, 2, 3))
     zlo, zhi = xyz[:, 2].min() - 0.01, xyz[:, 2].max() + 0.01
-    with open(os.path.join(lmp_dir, "scene.data"), "w") as f:
-        f.write(f"shear_cell scene\n\n{n} atoms\n3 atom types\n\n0 {lx!r} xlo xhi\n"
-                f"0 {ly!r} ylo yhi\n{zlo!r} {zhi!r} zlo zhi\n\nAtoms # sphere\n\n")
-        for k in range(n):
-            x = xyz[k, 0] % lx, xyz[k, 1] % ly, xyz[k, 2]
-            f.write(f"{k + 1} {types[k]} {2 * radius[k]!r} {p['density']} {x[0]!r} {x[1]!r} "
-                    f"{x[2]!r}\n")
-        f.write("\nVelocities\n\n")
-        for k in range(n):
-            f.write(f"{k + 1} {vel[k, 0]!r} {vel[k, 1]!r} {vel[k, 2]!r} 0 0 0\n")
     f_atom = p["normal_stress"] * lx * ly / int((body == 0).sum())
-    with open(os.path.join(lmp_dir, "in.shear"), "w") as f:
-        f.write(LAMMPS_INPUT.format(E=p["youngs_modulus"], e=p["restitution"],
+    for q in peers:
+        exe, _, template, atoms_header = PEERS[q]
+        peer_dir = os.path.join(args.out, q)
+        os.makedirs(peer_dir, exist_ok=True)
+        with open(os.path.join(peer_dir, "scene.data"), "w") as f:
+            f.write(f"shear_cell scene\n\n{n} atoms\n3 atom types\n\n0 {lx!r} xlo xhi\n"
+                    f"0 {ly!r} ylo yhi\n{zlo!r} {zhi!r} zlo zhi\n\n{atoms_header}\n\n")
+            for k in range(n):
+                x = xyz[k, 0] % lx, xyz[k, 1] % ly, xyz[k, 2]
+                f.write(f"{k + 1} {types[k]} {2 * radius[k]!r} {p['density']} {x[0]!r} {x[1]!r} "
+                        f"{x[2]!r}\n")
+            f.write("\nVelocities\n\n")
+            for k in range(n):
+                f.write(f"{k + 1} {vel[k, 0]!r} {vel[k, 1]!r} {vel[k, 2]!r} 0 0 0\n")
+        with open(os.path.join(peer_dir, "in.shear"), "w") as f:
+            f.write(template.format(E=p["youngs_modulus"], e=p["restitution"],
                                     nu=p["poisson_ratio"], mu=p["friction"], skin=skin,
+                                    e9=" ".join([str(p["restitution"])] * 9),
+                                    mu9=" ".join([str(p["friction"])] * 9),
                                     u_h=p["wall_speed"], f_atom=f_atom, dt=args.dt, steps=steps))
-    theirs = []
-    for _ in range(args.reps):
-        out = run(["lmp", "-in", "in.shear", "-log", "log.lammps"], env, cwd=lmp_dir)
-        m = re.search(r"Loop time of ([\d.eE+-]+) on (\d+) procs.* for (\d+) steps", out)
-        theirs.append(int(m.group(3)) / float(m.group(1)))
-    last_frame = open(os.path.join(lmp_dir, "final.dump")).read().split("ITEM: ATOMS")[-1]
-    dump = np.loadtxt(last_frame.splitlines()[1:])
-    lmp_body = np.where(dump[:, 1] == 1, -1, np.where(dump[:, 1] == 2, 0, 1))
-    lmp_scene = scene_measures(dump[:, 3:6], dump[:, 2], lmp_body, dump[:, 6], lx * ly)
+        rates[q] = []
+        for _ in range(args.reps):
+            out = run([exe, "-in", "in.shear", "-log", "log." + q], env, cwd=peer_dir)
+            m = re.search(r"Loop time of ([\d.eE+-]+) on (\d+) procs.* for (\d+) steps", out)
+            rates[q].append(int(m.group(3)) / float(m.group(1)))
+        last_frame = open(os.path.join(peer_dir, "final.dump")).read().split("ITEM: ATOMS")[-1]
+        dump = np.loadtxt(last_frame.splitlines()[1:])
+        peer_body = np.where(dump[:, 1] == 1, -1, np.where(dump[:, 1] == 2, 0, 1))
+        scenes[q] = scene_measures(dump[:, 3:6], dump[:, 2], peer_body, dump[:, 6], lx * ly)
 
-    agree = (ours_scene["N_free"] == lmp_scene["N_free"]
-             and abs(ours_scene["Z"] / lmp_scene["Z"] - 1) < 0.10
-             and abs(ours_scene["h"] / lmp_scene["h"] - 1) < 0.02
-             and abs(ours_scene["phi"] / lmp_scene["phi"] - 1) < 0.02)
+    o = scenes["ours"]
+    agree = {q: (o["N_free"] == scenes[q]["N_free"] and abs(o["Z"] / scenes[q]["Z"] - 1) < 0.10
+                 and abs(o["h"] / scenes[q]["h"] - 1) < 0.02
+                 and abs(o["phi"] / scenes[q]["phi"] - 1) < 0.02) for q in peers}
+    median = {k: statistics.median(v) for k, v in rates.items()}
     result = {
         "steps": steps, "dt": args.dt, "threads": args.threads, "particles_total": n,
-        "ours_steps_per_s": ours, "lammps_steps_per_s": theirs,
-        "ours_particle_steps_per_s": statistics.median(ours) * n,
-        "lammps_particle_steps_per_s": statistics.median(theirs) * n,
-        "scene": {"ours": ours_scene, "lammps": lmp_scene}, "scenes_agree": agree,
+        "steps_per_s": rates, "particle_steps_per_s": {k: v * n for k, v in median.items()},
+        "scene": scenes, "scenes_agree": agree,
+        "ratio": {q: median["ours"] / median[q] for q in peers if agree[q]},
     }
-    result["ratio"] = statistics.median(ours) / statistics.median(theirs)
     with open(os.path.join(args.out, "side_by_side.json"), "w") as f:
         json.dump(result, f, indent=2)
-    print(f"scene after {steps} steps: ours {ours_scene}, LAMMPS {lmp_scene}")
-    if not agree:
-        sys.exit("side_by_side: the scenes do not agree; no ratio reported")
-    print(f"ours   {statistics.median(ours):8.0f} steps/s = {result['ours_particle_steps_per_s']:.3g}"
-          f" particle-steps/s (median of {args.reps})")
-    print(f"LAMMPS {statistics.median(theirs):8.0f} steps/s = "
-          f"{result['lammps_particle_steps_per_s']:.3g} particle-steps/s (median of {args.reps})")
-    print(f"ratio  {result['ratio']:.2f} on {args.threads} thread(s)")
+    for k in rates:
+        print(f"{k:9s} {median[k]:8.0f} steps/s = {median[k] * n:.3g} particle-steps/s "
+              f"(median of {args.reps}); scene after {steps} steps: {scenes[k]}")
+    for q in peers:
+        if agree[q]:
+            print(f"ratio ours/{q}: {result['ratio'][q]:.2f} on {args.threads} thread(s)")
+        else:
+            print(f"side_by_side: the scenes of ours and {q} do not agree; no ratio reported")
+    if not all(agree.values()):
+        sys.exit(1)
 
 
 if __name__ == "__main__":

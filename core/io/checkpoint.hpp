@@ -15,7 +15,7 @@
 namespace dem::io {
 
 inline constexpr char checkpoint_magic[8] = {'D', 'E', 'M', 'C', 'K', 'P', 'T', '\n'};
-inline constexpr std::uint32_t checkpoint_version = 1;
+inline constexpr std::uint32_t checkpoint_version = 2;
 
 inline std::uint64_t fnv1a(const std::string& bytes) {
   std::uint64_t h = 1469598103934665603ull;
@@ -122,7 +122,7 @@ private:
 };
 
 // The engine's state: particles (every field, forces included), bodies, clock, and the pair and
-// plane lists with their history, exactly as they are (no rebuild on restart: bit-identical).
+// plane lists with their history (and the damping terms of an implicit scheme), exactly as they are (no rebuild on restart: bit-identical).
 template <class E>
 void save_engine(CheckpointWriter& w, E& e) {
   e.particles.for_each_field([&](auto& v) { w.array(v); });
@@ -130,7 +130,7 @@ void save_engine(CheckpointWriter& w, E& e) {
   for (const auto& b : e.bodies)
     w.scalar(b);
   w.scalar(e.time), w.scalar(e.step_count), w.scalar(e.dt), w.scalar(e.skin);
-  e.neighbors.for_each_array([&](auto& v) { w.array(v); });
+  e.for_each_state_array([&](auto& v) { w.array(v); });
 }
 
 template <class E>
@@ -141,7 +141,7 @@ void load_engine(CheckpointReader& r, E& e) {
     b = r.scalar<std::decay_t<decltype(b)>>();
   e.time = r.scalar<double>(), e.step_count = r.scalar<std::int64_t>();
   e.dt = r.scalar<typename E::real>(), e.skin = r.scalar<typename E::real>();
-  e.neighbors.for_each_array([&](auto& v) { r.array(v); });
+  e.for_each_state_array([&](auto& v) { r.array(v); });
 }
 
 } // namespace dem::io

@@ -1,0 +1,223 @@
+// Backward-Euler integration of the lubrication force (core/implicit_damping.hpp) against the
+// exact discrete solutions of damped two-body problems, and its stability where the explicit
+// scheme's limit dt < 2 m*/c is exceeded tenfold.
+#include "collisions.hpp"
+#include "scenes.hpp"
+#include <doctest/doctest.h>
+#include <omp.h>
+#include <random>
+
+using namespace dem;
+
+namespace {
+// Lubrication alone (no contact force), so overlapping spheres feel only the viscous force, held
+// at delta = gap_min: a constant damping coefficient while the gap stays below gap_min.
+PitoisLubrication<double> viscous(double eta) {
+  return {.viscosity = eta, .gap_min = 1e-4, .gap_max = 1e-3};
+}
+
+struct HeadOn {
+  Engine<double, PitoisLubrication<double>> e;
+  double m_eff, c;    // kg, N s/m
+  double momentum0;   // kg m/s
+  explicit HeadOn(DampingScheme scheme, double a) : e(test::closed_box<double>(viscous(0.5))) {
+    const double r = 5e-4;
+    e.particles.add(0, 0, 0, r, 2650);
+    e.particles.add(2 * r, 0, 0, r, 2650); // touching: delta = gap_min
+    e.particles.vx = {1e-4, -1e-4};        // moves the gap by < 1e-6 m in all: c stays constant
+    const double m = e.particles.mass[0];
+    m_eff = m / 2;
+    const double rs = r / 2;
+    c = 6 * M_PI * 0.5 * rs * rs / 1e-4; // Eq. 4, G_f = 1, delta = gap_min
+    e.dt = a * m_eff / c;                // a = dt c / m*
+    e.damping_scheme = scheme;
+    e.implicit.tolerance = 1e-9; // below the default 1e-6, for the tight checks below
+    e.setup();
+    momentum0 = m * (e.particles.vx[0] + e.particles.vx[1]);
+  }
+  double u() const { return e.particles.vx[0] - e.particles.vx[1]; }
+};
+} // namespace
+
+TEST_CASE("head-on pair, constant damping: each half-kick divides u by 1 + (dt/2) c/m*") {
+  // The exact discrete solution of backward-Euler half-kicks (core/implicit_damping.hpp) is
+  // u_n = u_0 (1 + a/2)^(-2n), a = dt c/m*, at any a. The conjugate-gradient solve of this 2-body
+  // system is exact after a few iterations (few distinct eigenvalues) and stops at a relative
+  // residual of 1e-9: 1e-9 per step bounds the relative error.
+  for (double a : {0.01, 1.0, 20.0}) {
+    INFO("a = dt c/m* = " << a);
+    HeadOn s(DampingScheme::backward_euler, a);
+    const double u0 = s.u();
+    const int steps = 40;
+    for (int n = 1; n <= steps; ++n) {
+      s.e.step();
+      const double want = u0 * std::pow(1 + a / 2, -2 * n);
+      CHECK(s.u() == doctest::Approx(want).epsilon(1e-9 * n));
+      CHECK(s.u() > 0); // monotone: never overshoots through zero
+    }
+    // Internal forces: total momentum is conserved to the solve's tolerance (1e-9 of m u0).
+    const double m = s.e.particles.mass[0];
+    CHECK(std::abs(m * (s.e.particles.vx[0] + s.e.particles.vx[1]) - s.momentum0) <=
+          1e-9 * m * u0 * steps);
+  }
+  // Small a: the scheme converges to the exact exp(-c t/m*). ln of the ratio is
+  // 2n (ln(1 + a/2) - a/2) ~ -n a^2/4, the first-order error of backward Euler.
+  const double a = 0.01;
+  HeadOn s(DampingScheme::backward_euler, a);
+  const double u0 = s.u();
+  const int n = 100; // c t/m* = 1
+  for (int k = 0; k < n; ++k)
+    s.e.step();
+  const double log_error = std::log(s.u() / (u0 * std::exp(-a * n)));
+  CHECK(std::abs(log_error) <= 1.05 * n * a * a / 4);
+  CHECK(std::abs(log_error) >= 0.95 * n * a * a / 4); // and it is that error, not another
+}
+
+TEST_CASE("head-on pair at a = dt c/m* = 10: explicit Verlet grows by (1 - a) per step") {
+  // Explicit: the force at the half-step velocity gives u_(n+1/2) = (1 - a) u_(n-1/2): unstable
+  // for a > 2, the limit shear_cell enforces (dt < 2 m*/sum c). The same dt is stable implicitly.
+  // Worked out: u_(1/2) = (1 - a/2) u_0 = -4 u_0, u_1 = -4 u_(1/2) = 16 u_0, u_(3/2) = 36 u_0,
+  // u_2 = -144 u_0, u_(5/2) = -324 u_0, u_3 = 1296 u_0 (the gap moves < gap_min: c constant).
+  HeadOn exp_(DampingScheme::explicit_verlet, 10);
+  HeadOn imp(DampingScheme::backward_euler, 10);
+  const double u0 = exp_.u();
+  for (int k = 0; k < 3; ++k)
+    exp_.e.step(), imp.e.step();
+  CHECK(exp_.u() == doctest::Approx(1296 * u0).epsilon(1e-12));
+  CHECK(imp.u() == doctest::Approx(u0 * std::pow(6.0, -6)).epsilon(3e-9));
+}
+
+TEST_CASE("sphere sliding and spinning on a plane: translation and rotation damp together") {
+  // Sphere-plane lubrication (R* = R, m* = m) with the sphere moving along x at a fixed height:
+  // the contact-point slip u = v_x - l w_y obeys du/dt = -c_t (1/m + l^2/I) u, and the angular
+  // momentum about the contact line, I w_y + m l v_x, is conserved (the force acts there).
+  // Backward Euler keeps both exactly: u_n = u_0 (1 + a/2)^(-2n), a = dt c_t (1/m + l^2/I).
+  Engine<double, PitoisLubrication<double>> e(test::closed_box<double>(viscous(0.5)));
+  const double r = 5e-4, gap = 5e-5; // below gap_min: delta = gap_min, c_t constant
+  e.planes.push_back({{0, 0, 0}, {0, 0, 1}});
+  e.particles.add(0, 0, r + gap, r, 2650);
+  e.particles.vx = {1e-3};
+  e.particles.wy = {3.0};
+  const double m = e.particles.mass[0], inertia = 0.4 * m * r * r, l = r + gap / 2;
+  const double ct = 6 * M_PI * 0.5 * r * (8.0 / 15.0 * std::log(r / 1e-4) + 0.9588);
+  const double a = 10;
+  e.dt = a / (ct * (1 / m + l * l / inertia));
+  e.damping_scheme = DampingScheme::backward_euler;
+  e.implicit.tolerance = 1e-9;
+  e.setup();
+  auto slip = [&] { return e.particles.vx[0] - l * e.particles.wy[0]; };
+  auto moment = [&] { return inertia * e.particles.wy[0] + m * l * e.particles.vx[0]; };
+  const double u0 = slip(), L0 = moment();
+  for (int n = 1; n <= 10; ++n) {
+    e.step();
+    CHECK(slip() == doctest::Approx(u0 * std::pow(1 + a / 2, -2 * n)).epsilon(1e-9 * n));
+    CHECK(moment() == doctest::Approx(L0).epsilon(1e-9 * n));
+    CHECK(e.particles.z[0] == doctest::Approx(r + gap).epsilon(1e-15)); // no normal motion
+  }
+}
+
+TEST_CASE("a dense random packing under lubrication at 10x the explicit limit only dissipates") {
+  // Backward Euler contracts the kinetic energy (M-norm) in every half-kick: (M + hC) v' = M v
+  // with C positive semi-definite gives |v'|_M <= |v|_M. So with lubrication alone the kinetic
+  // energy must fall every step and total momentum stay where it was (periodic box, no external
+  // force); explicitly, the same dt explodes. Tolerances from the solve's: its residual r is 1e-9
+  // of |b| = |h F| <~ 10 |M v| here, so a kick may raise the energy by ~2e-8 of itself (bound
+  // 1e-7), and move the momentum by sum r <= sqrt(3N) |r| ~ 5e-7 |M v|, 120 kicks: 6e-5 (bound).
+  auto make = [](DampingScheme scheme) {
+    Engine<double, PitoisLubrication<double>> e(viscous(10));
+    test::random_spheres(e.particles, e.box, 300, 0.5, 7);
+    e.box.periodic = {true, true, true};
+    std::mt19937_64 rng(3);
+    std::normal_distribution<double> v(0, 0.05), w(0, 50);
+    for (std::size_t k = 0; k < e.particles.size(); ++k) {
+      e.particles.vx[k] = v(rng), e.particles.vy[k] = v(rng), e.particles.vz[k] = v(rng);
+      e.particles.wx[k] = w(rng), e.particles.wy[k] = w(rng), e.particles.wz[k] = w(rng);
+    }
+    // shear_cell's explicit limit for the smallest sphere (d = 1 mm) with 12 neighbours at
+    // gap_min: 2 m*/(12 c), m* = m/2, c = 6 pi eta R*^2/gap_min, R* = d/4; ten times it.
+    const double m = 2650 * M_PI / 6 * 1e-9, rs = 2.5e-4;
+    e.dt = 10 * 2 * (m / 2) / (12 * 6 * M_PI * 10 * rs * rs / 1e-4);
+    e.damping_scheme = scheme;
+    e.implicit.tolerance = 1e-9;
+    e.setup();
+    return e;
+  };
+  auto kinetic = [](const auto& e) {
+    const auto& p = e.particles;
+    double k = 0;
+    for (std::size_t i = 0; i < p.size(); ++i)
+      k += 0.5 * p.mass[i] * (p.vx[i] * p.vx[i] + p.vy[i] * p.vy[i] + p.vz[i] * p.vz[i]) +
+           0.5 / p.inv_inertia[i] * (p.wx[i] * p.wx[i] + p.wy[i] * p.wy[i] + p.wz[i] * p.wz[i]);
+    return k;
+  };
+  auto momentum = [](const auto& e) {
+    const auto& p = e.particles;
+    std::array<double, 3> s{0, 0, 0};
+    for (std::size_t i = 0; i < p.size(); ++i)
+      s[0] += p.mass[i] * p.vx[i], s[1] += p.mass[i] * p.vy[i], s[2] += p.mass[i] * p.vz[i];
+    return s;
+  };
+  auto imp = make(DampingScheme::backward_euler);
+  auto exp_ = make(DampingScheme::explicit_verlet);
+  const double k0 = kinetic(imp);
+  const auto p0 = momentum(imp);
+  double scale = 0; // sum |m v|: the momentum error is relative to it
+  for (std::size_t i = 0; i < imp.particles.size(); ++i)
+    scale += imp.particles.mass[i] * std::abs(imp.particles.vx[i]);
+  double k_last = k0;
+  int max_iterations = 0;
+  for (int s = 0; s < 60; ++s) {
+    imp.step();
+    const double k = kinetic(imp);
+    REQUIRE(std::isfinite(k));
+    CHECK(k <= k_last * (1 + 1e-7));
+    k_last = k;
+    max_iterations = std::max(max_iterations, imp.implicit.iterations);
+  }
+  CHECK(k_last < 0.5 * k0); // it does damp
+  const auto p1 = momentum(imp);
+  for (int a = 0; a < 3; ++a)
+    CHECK(std::abs(p1[a] - p0[a]) <= 6e-5 * scale);
+  // Explicit: stepped until it has grown a thousandfold (then stopped, before the positions run
+  // away), which must happen within the same 60 steps.
+  int s = 0;
+  for (; s < 60 && kinetic(exp_) < 1e3 * k0; ++s)
+    exp_.step();
+  CHECK(s < 60);
+  MESSAGE("conjugate-gradient iterations per half-kick, at most: " << max_iterations);
+}
+
+TEST_CASE("backward Euler gives bit-identical states on 1 and 2 threads") {
+  // The solve's dot products are blocked sums in a fixed order and every per-particle sum walks
+  // its interactions in list order, so the thread count cannot change a single bit. (Also the
+  // scene the ThreadSanitizer preset runs: `ctest --preset threads`.)
+  auto run = [&](int threads) {
+    omp_set_num_threads(threads);
+    Engine<double, PitoisLubrication<double>> e(viscous(10));
+    test::random_spheres(e.particles, e.box, 1500, 0.5, 11);
+    e.box.periodic = {true, true, true};
+    std::mt19937_64 rng(5);
+    std::normal_distribution<double> v(0, 0.05);
+    for (std::size_t k = 0; k < e.particles.size(); ++k)
+      e.particles.vx[k] = v(rng), e.particles.vy[k] = v(rng), e.particles.vz[k] = v(rng);
+    e.dt = 2e-6;
+    e.damping_scheme = DampingScheme::backward_euler;
+    e.setup();
+    e.run(40);
+    omp_set_num_threads(2);
+    return e.particles;
+  };
+  const auto one = run(1), two = run(2);
+  CHECK(one.id == two.id);
+  CHECK(one.x == two.x);
+  CHECK(one.vz == two.vz);
+  CHECK(one.wy == two.wy);
+}
+
+TEST_CASE("the implicit scheme is refused for a model without a linear damping part") {
+  Material m{"glass", 1e7, 0.3, 2650, 0.8, 0.5};
+  auto e = test::closed_box<double>(Dry<double>(HertzMindlin<double>({m}, {})));
+  e.particles.add(0, 0, 0, 5e-4, 2650);
+  e.damping_scheme = DampingScheme::backward_euler;
+  CHECK_THROWS_WITH_AS(e.setup(), doctest::Contains("no linear damping part"), InputError);
+}
