@@ -11,12 +11,13 @@ namespace {
 
 using namespace dem;
 
-template <class T, class M>
+template <class T, class M, DampingScheme scheme = DampingScheme::explicit_verlet>
 void BM_Step(benchmark::State& state) {
   const auto n = std::size_t(state.range(0));
   const auto& base = bench::relaxed<T, M>(n);
   omp_set_num_threads(int(state.range(1)));
   Engine<T, M> e = base;
+  if (scheme != e.damping_scheme) e.damping_scheme = scheme, e.setup(); // with damping terms
   const auto rebuilds0 = e.neighbors.rebuild_count();
   for (auto _ : state) {
     e.step();
@@ -30,6 +31,8 @@ void BM_Step(benchmark::State& state) {
       steps * double(n) * 1e-9, benchmark::Counter::kIsRate | benchmark::Counter::kInvert);
   state.counters["rebuilds/step"] = double(e.neighbors.rebuild_count() - rebuilds0) / steps;
   state.counters["pairs/particle"] = double(e.neighbors.pairs.size()) / double(n);
+  if (scheme == DampingScheme::backward_euler)
+    state.counters["cg_iterations"] = double(e.implicit.iterations); // of the last half-kick
   // Rebuilds the relaxation of the scene needed (beyond setup's), over its relax steps: the
   // rebuild rate of this scene when the timed window is too short to contain one.
   state.counters["relax_rebuilds"] = double(base.neighbors.rebuild_count() - 1);
@@ -52,6 +55,11 @@ benchmark::internal::Benchmark* reg(const std::string& name, Fn fn) {
         ->Args({6400, threads});
     reg("step/lubricated/float", BM_Step<float, Lubricated<float>>)->Args({6400, threads});
     reg("step/lubricated/double", BM_Step<double, Lubricated<double>>)->Args({6400, threads});
+    // The same step with lubrication by backward Euler (core/implicit_damping.hpp), at the
+    // scene's eta = 0.1 Pa s and dt: the cost of the solve per step, not what it saves in dt.
+    reg("step/lubricated_implicit/double",
+        BM_Step<double, Lubricated<double>, DampingScheme::backward_euler>)
+        ->Args({6400, threads});
   }
   // Cost per particle-step against N (dry, double, 1 thread). The 1e6 scene takes a while to
   // build (and relaxes only 20 steps), so it runs a fixed, small number of steps.

@@ -621,6 +621,8 @@ int run(const Params& prm, Model model, const fs::path& dir, const std::string& 
     }
   }
   ts.close();
+  // The end state, for `--from` (a new run from here) and for a `--restart` that adds nothing.
+  write_checkpoint(dir, prm, e, st);
   auto& snapshots = st.snapshots;
 
   // Steady state: h and mu_eff stationary (halves agree within 3 standard errors) from `start` on.

@@ -345,17 +345,20 @@ TEST_CASE("stability: eta = 1e4 cP runs at the lubrication-limited default dt; b
   CHECK(log.find("lubrication binds") != std::string::npos);
   CHECK(std::isfinite(mean(s, "mu_eff")));
   CHECK(s["dt"].get<double>() < 1e-6);
-  // The implicit integrator has no lubrication limit: the same viscosity at the contact-limited
-  // default dt (dt_fraction t_c = 0.02 t_c, ~2.5e-6 s here: 4x the explicit default), within the
-  // same watchdog bounds.
+  // The implicit integrator has no lubrication limit: the same viscosity at dt = 0.1 t_c (the
+  // setting BENCHMARKS.md recommends at this eta: 0.04% in mu_eff), 20x the explicit default,
+  // within the same watchdog bounds. Prepared at eta = 0.01 Pa s (a denser packing than the
+  // creeping one above) and sheared at u_h = 0.1 m/s with a ramp: at 0.3 m/s the viscous stress
+  // (~30 sigma) presses this dense packing's soft spheres past 0.1 R, which is physics, not dt.
   const auto i = run_cell("eta_max_implicit",
-                          small + " --set model=lubricated --set viscosity=10 --set wall_speed=0.3 "
-                                  "--set shear_strain=0.2 --set transient_strain=0 --set "
-                                  "lubrication_integrator=implicit --set compression_viscosity=0.01",
+                          small + " --set model=lubricated --set viscosity=10 --set wall_speed=0.1 "
+                                  "--set wall_speed_ramp=0.05 --set shear_strain=0.2 --set "
+                                  "transient_strain=0 --set lubrication_integrator=implicit --set "
+                                  "compression_viscosity=0.01 --set dt_fraction=0.1",
                           0, &log);
   CHECK(log.find("contact binds") != std::string::npos);
   CHECK(std::isfinite(mean(i, "mu_eff")));
-  CHECK(i["dt"].get<double>() > 2 * s["dt"].get<double>());
+  CHECK(i["dt"].get<double>() > 10 * s["dt"].get<double>());
   run_cell("dt_too_big", small + " --set dt=1e-4", 2, &log);
   CHECK(log.find("dt = 0.0001 s is above the stable step") != std::string::npos);
 }

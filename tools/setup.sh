@@ -3,7 +3,7 @@
 set -euo pipefail
 packages=(build-essential cmake libeigen3-dev libxsimd-dev xtl-dev libfmt-dev doctest-dev
           libbenchmark-dev libtomlplusplus-dev libcli11-dev nlohmann-json3-dev
-          libopenmpi-dev openmpi-bin clang libclang-rt-14-dev
+          libopenmpi-dev openmpi-bin clang libclang-rt-14-dev libomp-dev
           python3 python3-numpy python3-matplotlib python3-scipy)
 missing=()
 for p in "${packages[@]}"; do dpkg -s "$p" >/dev/null 2>&1 || missing+=("$p"); done
