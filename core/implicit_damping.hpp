@@ -66,17 +66,11 @@ public:
     const double bb = inner_preconditioned(r_, r_);
     iterations = 0, residual = 0;
     if (!(bb > 0)) return; // no force: dv = 0
-    // x0 = P^-1 b, r = b - A x0, z = P^-1 r, s = z.
+    // x0 = 0, so r = b (no mat-vec): the first step then moves along P^-1 b by the optimal
+    // length, at least as good as starting from the Jacobi guess P^-1 b. z = s = P^-1 r.
     for_free(p, [&](std::size_t k) {
       for (int a = 0; a < dofs; ++a)
-        dv.c[a][k] = inv_diag_[a / 3][k] * r_.c[a][k];
-    });
-    apply(p, nl, pairs.damping, planes.damping, h, dv, as_);
-    for_free(p, [&](std::size_t k) {
-      for (int a = 0; a < dofs; ++a) {
-        r_.c[a][k] -= as_.c[a][k];
         z_.c[a][k] = s_.c[a][k] = inv_diag_[a / 3][k] * r_.c[a][k];
-      }
     });
     double rz = inner(r_, z_);
     const double goal = double(tolerance) * double(tolerance) * bb;

@@ -8,7 +8,7 @@
    glued rough walls, Hertz E = 1e7 Pa, nu 0.3, e 0.8, mu_p 0.5, Tsuji damping, Mindlin
    tangential, dt 3.6 us, skin 0.2 <d>, sigma = 200 Pa, u_h = 0.5 m/s) and shears it for --steps
    steps; the state at the start of shear (snapshots/state_000000.vtu) is the scene for both.
-2. Our engine: `shear_cell --restart` re-runs the shear phase from its checkpoint --reps times;
+2. Our engine: `shear_cell --from` runs the shear phase from the compressed state --reps times;
    the rate is the shear phase's steps/s (its progress line).
 3. Each peer (--install runs apt-get install for the missing ones) gets the same particles as a
    data file, the bottom wall a rigid body free in z under the constant force sigma A, the top
@@ -156,8 +156,8 @@ def main():
             run(["apt-get", "install", "-y", "-q", "--no-install-recommends", package])
     os.makedirs(args.out, exist_ok=True)
     env = dict(os.environ, OMP_NUM_THREADS=str(args.threads))
-    ours_dir = os.path.join(args.out, "ours")
-    shutil.rmtree(ours_dir, ignore_errors=True)
+    prep_dir = os.path.join(args.out, "prepared")
+    shutil.rmtree(prep_dir, ignore_errors=True)
     p = {"youngs_modulus": 1e7, "restitution": 0.8, "poisson_ratio": 0.3, "friction": 0.5,
          "normal_stress": 200.0, "wall_speed": 0.5, "density": 2650.0}
     d_mean = 1.25e-3
@@ -165,31 +165,34 @@ def main():
     # Strain for about --steps shear steps at h ~ 59 mm (the exact count is read back).
     strain = args.steps * p["wall_speed"] * args.dt / 0.0595
     sets = [f"{k}={v}" for k, v in p.items()] + [
-        "particles=6400", f"dt={args.dt}", f"skin={skin}", f"shear_strain={strain}",
-        "transient_strain=0", "plots=false", "checkpoint_strain=100", "snapshot_strain=100",
-        "sample_strain=" + str(strain / 4)]
-    cmd = [os.path.join(args.build, "drivers", "shear_cell"), "--out", ours_dir]
+        "particles=6400", f"dt={args.dt}", f"skin={skin}", "shear_strain=1e-9",
+        "transient_strain=0", "plots=false", "checkpoint_strain=100", "snapshot_strain=100"]
+    exe = os.path.join(args.build, "drivers", "shear_cell")
+    cmd = [exe, "--out", prep_dir]
     for s in sets:
         cmd += ["--set", s]
     print("side_by_side: building and compressing the scene with shear_cell ...", flush=True)
-    log = run(cmd, env)
-    compression_steps = int(re.search(r"compressed to .* \((\d+) steps\)", log).group(1))
-    summary = json.load(open(os.path.join(ours_dir, "summary.json")))
-    steps = summary["steps"] - compression_steps
+    run(cmd, env)
+    # Each repetition is a new shear run from the compressed state (shear_cell --from).
+    ours, summary = [], None
+    for k in range(args.reps):
+        ours_dir = os.path.join(args.out, f"ours_{k}")
+        shutil.rmtree(ours_dir, ignore_errors=True)
+        log = run([exe, "--from", prep_dir, "--out", ours_dir, "--set", f"shear_strain={strain}",
+                   "--set", f"sample_strain={strain / 4}"], env)
+        ours.append(float(re.findall(r"(\d+) steps/s", log)[-1]))
+        if k == 0:
+            first_step = int(re.search(r"new run from the state at step (\d+)", log).group(1))
+            summary = json.load(open(os.path.join(ours_dir, "summary.json")))
+            ours_dir0 = ours_dir
+    steps = summary["steps"] - first_step
     lx, ly = summary["parameters"]["length_x"], summary["parameters"]["length_y"]
-
-    def our_rate(text):
-        return float(re.findall(r"(\d+) steps/s", text)[-1])
-
-    ours = []
-    for _ in range(args.reps):
-        ours.append(our_rate(run(cmd[:1] + ["--restart", ours_dir], env)))
-    final = read_vtu(os.path.join(ours_dir, summary["final"]["snapshot"]))
+    final = read_vtu(os.path.join(ours_dir0, summary["final"]["snapshot"]))
     scenes = {"ours": scene_measures(final["Points"], final["radius"], final["body"],
                                      final["contacts"], lx * ly)}
     rates = {"ours": ours}
 
-    start = read_vtu(os.path.join(ours_dir, "snapshots", "state_000000.vtu"))
+    start = read_vtu(os.path.join(ours_dir0, "snapshots", "state_000000.vtu"))
     xyz, radius, body, vel = start["Points"], start["radius"], start["body"], start["velocity"]
     n = len(radius)
     types = np.where(body < 0, 1, np.where(body == 0, 2, 3))
