@@ -169,7 +169,8 @@ private:
 #pragma omp parallel for schedule(static)
       for (std::size_t k = 0; k < p.size(); ++k) {
         p.vx[k] += d[0][k], p.vy[k] += d[1][k], p.vz[k] += d[2][k];
-        if constexpr (Model::needs_rotation) p.wx[k] += d[3][k], p.wy[k] += d[4][k], p.wz[k] += d[5][k];
+        if constexpr (Model::needs_rotation)
+          p.wx[k] += d[3][k], p.wy[k] += d[4][k], p.wz[k] += d[5][k];
       }
     } else {
 #pragma omp parallel for schedule(static)
@@ -216,7 +217,8 @@ private:
 #pragma omp parallel for schedule(static)
       for (std::size_t k = 0; k < p.size(); ++k) {
         p.fx[k] += d[0][k], p.fy[k] += d[1][k], p.fz[k] += d[2][k];
-        if constexpr (Model::needs_rotation) p.tx[k] += d[3][k], p.ty[k] += d[4][k], p.tz[k] += d[5][k];
+        if constexpr (Model::needs_rotation)
+          p.tx[k] += d[3][k], p.ty[k] += d[4][k], p.tz[k] += d[5][k];
       }
       sum_body_forces();
     }

@@ -50,8 +50,8 @@ public:
 
   // Solves (M + h C) dv = h F for the free particles (body particles keep dv = 0).
   template <int C>
-  void solve(const Particles<T>& p, const NeighborList<T>& nl,
-             const InteractionForces<T, C>& pairs, const InteractionForces<T, C>& planes, T h) {
+  void solve(const Particles<T>& p, const NeighborList<T>& nl, const InteractionForces<T, C>& pairs,
+             const InteractionForces<T, C>& planes, T h) {
     const std::size_t n = p.size();
     // Zeros everywhere first: body particles (whose storage slots move at every re-sort) keep them.
     for (auto* v : {&dv, &r_, &z_, &s_, &as_})
@@ -220,8 +220,8 @@ private:
     }
   }
 
-  void interaction_forces(const Interactions<T>& list, const DampingTerms<T>& d,
-                          const Twist<T>& x, InteractionForces<T, 1>& out, bool plane) const {
+  void interaction_forces(const Interactions<T>& list, const DampingTerms<T>& d, const Twist<T>& x,
+                          InteractionForces<T, 1>& out, bool plane) const {
     auto block = [&]<class B>(B, std::size_t q) { damping_block<B>(list, d, x, out, plane, q); };
     if (path == Path::simd)
       evaluate_all<Path::simd>(list, out, block);

@@ -49,10 +49,10 @@ concept PairModel = requires(const M& m, const PairKinematics<typename M::real>&
 
 // A model with a linear damping part: which output channel carries it, and its coefficients.
 template <class M>
-concept LinearDamping =
-    PairModel<M> && requires(const M& m, const PairKinematics<typename M::real>& k) {
-      { M::damping_channel } -> std::convertible_to<int>;
-      { m.damping(k) } -> std::same_as<Damping<typename M::real>>;
-    };
+concept LinearDamping = PairModel<M> &&
+    requires(const M& m, const PairKinematics<typename M::real>& k) {
+  { M::damping_channel } -> std::convertible_to<int>;
+  { m.damping(k) } -> std::same_as<Damping<typename M::real>>;
+};
 
 } // namespace dem

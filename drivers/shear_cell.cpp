@@ -835,15 +835,23 @@ int main(int argc, char** argv) {
         throw InputError(fmt::format("--from {}: --out must be another directory", from_dir));
       load_checkpoint_of(from_dir);
       // The scene stays what it is; what may change is how it is run and measured.
-      static const std::vector<std::string> run_keys = {
-          "dt",           "dt_fraction",       "force_dt",          "lubrication_integrator",
-          "shear_strain", "transient_strain",  "sample_strain",     "snapshot_strain",
-          "checkpoint_strain", "plots", "implicit_tolerance", "max_overlap"};
+      static const std::vector<std::string> run_keys = {"dt",
+                                                        "dt_fraction",
+                                                        "force_dt",
+                                                        "lubrication_integrator",
+                                                        "shear_strain",
+                                                        "transient_strain",
+                                                        "sample_strain",
+                                                        "snapshot_strain",
+                                                        "checkpoint_strain",
+                                                        "plots",
+                                                        "implicit_tolerance",
+                                                        "max_overlap"};
       for (const auto& s : sets) {
         const auto eq = s.find('=');
         const std::string key = s.substr(0, eq);
-        if (eq == std::string::npos || std::find(run_keys.begin(), run_keys.end(), key) ==
-                                           run_keys.end())
+        if (eq == std::string::npos ||
+            std::find(run_keys.begin(), run_keys.end(), key) == run_keys.end())
           throw InputError(fmt::format("--from: --set {}: allowed: one of {} = value", s,
                                        fmt::join(run_keys, ", ")));
         set_value(prm, key, s.substr(eq + 1), "--set");

@@ -77,12 +77,13 @@ inline const std::map<std::string, std::vector<std::string>> text_keys = {
     {"plots", {"true", "false"}},
     {"force_dt", {"true", "false"}},
 };
-inline const std::map<std::string, std::string> text_defaults = {{"model", "dry"},
-                                                                 {"precision", "double"},
-                                                                 {"lubrication_tangential", "true"},
-                                                                 {"lubrication_integrator", "explicit"},
-                                                                 {"plots", "true"},
-                                                                 {"force_dt", "false"}};
+inline const std::map<std::string, std::string> text_defaults = {
+    {"model", "dry"},
+    {"precision", "double"},
+    {"lubrication_tangential", "true"},
+    {"lubrication_integrator", "explicit"},
+    {"plots", "true"},
+    {"force_dt", "false"}};
 
 struct Params {
   std::map<std::string, double> num;

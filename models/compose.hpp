@@ -62,9 +62,7 @@ struct Compose {
   }
 
   template <class B>
-  Damping<B> damping(const PairKinematics<B>& k) const
-    requires(damping_part >= 0)
-  {
+  Damping<B> damping(const PairKinematics<B>& k) const requires(damping_part >= 0) {
     return std::get<std::size_t(damping_part)>(parts).damping(k);
   }
 

@@ -18,8 +18,8 @@ PitoisLubrication<double> viscous(double eta) {
 
 struct HeadOn {
   Engine<double, PitoisLubrication<double>> e;
-  double m_eff, c;    // kg, N s/m
-  double momentum0;   // kg m/s
+  double m_eff, c;  // kg, N s/m
+  double momentum0; // kg m/s
   explicit HeadOn(DampingScheme scheme, double a) : e(test::closed_box<double>(viscous(0.5))) {
     const double r = 5e-4;
     e.particles.add(0, 0, 0, r, 2650);

@@ -324,11 +324,10 @@ TEST_CASE("--from starts a new run from a sheared state with another dt and inte
   CHECK(s["final"]["h"].get<double>() ==
         doctest::Approx(src["final"]["h"].get<double>()).epsilon(0.02));
   // The scene cannot be changed, only how it is run.
-  const auto bad =
-      dem_test::run_driver("shear_cell",
-                           fmt::format("--from {} --out {} --set particles=900", src_dir.string(),
-                                       dir.string()),
-                           dir.string() + ".bad.log");
+  const auto bad = dem_test::run_driver(
+      "shear_cell",
+      fmt::format("--from {} --out {} --set particles=900", src_dir.string(), dir.string()),
+      dir.string() + ".bad.log");
   CHECK(bad.code == 2);
   CHECK(bad.log.find("--set particles=900: allowed: one of dt") != std::string::npos);
 }
