@@ -67,19 +67,8 @@ def run(cmd, env=None, cwd=None):
     return r.stdout + r.stderr
 
 
-LAMMPS_INPUT = """# written by tools/side_by_side.py: the shear_cell scene at the start of shear
-units si
-atom_style sphere
-atom_modify map array
-boundary p p f
-newton off
-comm_modify vel yes
-read_data scene.data
-pair_style granular
-pair_coeff * * hertz/material {E} {e} {nu} tangential mindlin NULL 1.0 {mu} damping tsuji
-neighbor {skin} bin
-neigh_modify delay 0 every 1 check yes exclude type 2 2 exclude type 3 3
-group free type 1
+# The walls, the integration and the output: the same commands in both peers.
+SHARED_TAIL = """group free type 1
 group bottom type 2
 group top type 3
 fix integrate free nve/sphere
@@ -94,6 +83,19 @@ dump_modify final sort id
 run {steps}
 """
 
+LAMMPS_INPUT = """# written by tools/side_by_side.py: the shear_cell scene at the start of shear
+units si
+atom_style sphere
+atom_modify map array
+boundary p p f
+newton off
+comm_modify vel yes
+read_data scene.data
+pair_style granular
+pair_coeff * * hertz/material {E} {e} {nu} tangential mindlin NULL 1.0 {mu} damping tsuji
+neighbor {skin} bin
+neigh_modify delay 0 every 1 check yes exclude type 2 2 exclude type 3 3
+""" + SHARED_TAIL
 
 LIGGGHTS_INPUT = """# written by tools/side_by_side.py: the shear_cell scene at the start of shear
 atom_style granular
@@ -111,20 +113,7 @@ fix m3 all property/global coefficientRestitution peratomtypepair 3 {e9}
 fix m4 all property/global coefficientFriction peratomtypepair 3 {mu9}
 pair_style gran model hertz tangential history
 pair_coeff * *
-group free type 1
-group bottom type 2
-group top type 3
-fix integrate free nve/sphere
-fix top_wall top move linear {u_h} 0 0
-fix load bottom addforce 0 0 {f_atom}
-fix bottom_wall bottom rigid single force * off off on torque * off off off
-compute contacts free contact/atom
-timestep {dt}
-thermo 1000
-dump final all custom {steps} final.dump id type radius x y z c_contacts
-dump_modify final sort id
-run {steps}
-"""
+""" + SHARED_TAIL
 
 # name: (executable, Debian package, input template, the data file's Atoms header)
 PEERS = {
