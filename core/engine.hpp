@@ -60,9 +60,17 @@ public:
     implicit.path = path;
     pair_forces.keep_damping = plane_forces.keep_damping =
         damping_scheme == DampingScheme::backward_euler;
+    implicit.terms_changed();
     neighbors.configure(model.max_gap(), skin, model.material_count());
     plane_arrays_ = PlaneArrays<T>(planes);
-    if (restored) return;
+    if (restored) {
+      // The next half-kick solves with the checkpoint's damping terms: they must be there.
+      if (implicit_damping() && (pair_forces.damping.cn.size() != neighbors.pairs.size() ||
+                                 plane_forces.damping.cn.size() != neighbors.planes.size()))
+        throw InputError("the checkpoint has no damping terms for its lists (written by the "
+                         "explicit scheme); allowed: restore it with the scheme that wrote it");
+      return;
+    }
     sync_body_particles();
     neighbors.rebuild(particles, box, planes);
     compute_forces();
@@ -145,6 +153,15 @@ private:
     return LinearDamping<Model> && damping_scheme == DampingScheme::backward_euler;
   }
 
+  // to[a][k] += d.c[a][k]: velocities and spins, or forces and torques (rotation: all six).
+  void add_twist(const Twist<T>& d, std::array<std::vector<T>*, 6> to) {
+    constexpr int dofs = Model::needs_rotation ? 6 : 3;
+#pragma omp parallel for schedule(static)
+    for (std::size_t k = 0; k < particles.size(); ++k)
+      for (int a = 0; a < dofs; ++a)
+        (*to[std::size_t(a)])[k] += d.c[std::size_t(a)][k];
+  }
+
   void sum_body_forces() {
     if (bodies.empty()) return;
     auto& p = particles;
@@ -165,13 +182,7 @@ private:
     auto& p = particles;
     if (implicit_damping()) {
       implicit.solve(p, neighbors, pair_forces, plane_forces, h);
-      const auto& d = implicit.dv.c;
-#pragma omp parallel for schedule(static)
-      for (std::size_t k = 0; k < p.size(); ++k) {
-        p.vx[k] += d[0][k], p.vy[k] += d[1][k], p.vz[k] += d[2][k];
-        if constexpr (Model::needs_rotation)
-          p.wx[k] += d[3][k], p.wy[k] += d[4][k], p.wz[k] += d[5][k];
-      }
+      add_twist(implicit.dv, {&p.vx, &p.vy, &p.vz, &p.wx, &p.wy, &p.wz});
     } else {
 #pragma omp parallel for schedule(static)
       for (std::size_t k = 0; k < p.size(); ++k) {
@@ -213,13 +224,7 @@ private:
       };
       add(pair_forces, implicit.pair_forces());
       add(plane_forces, implicit.plane_forces());
-      const auto& d = correction_.c;
-#pragma omp parallel for schedule(static)
-      for (std::size_t k = 0; k < p.size(); ++k) {
-        p.fx[k] += d[0][k], p.fy[k] += d[1][k], p.fz[k] += d[2][k];
-        if constexpr (Model::needs_rotation)
-          p.tx[k] += d[3][k], p.ty[k] += d[4][k], p.tz[k] += d[5][k];
-      }
+      add_twist(correction_, {&p.fx, &p.fy, &p.fz, &p.tx, &p.ty, &p.tz});
       sum_body_forces();
     }
   }

@@ -10,15 +10,20 @@
 // If F holds the damping force at the velocity v the kick starts from, v + dv is the backward-Euler
 // velocity: M (v + dv - v) = h (F_other - C (v + dv)). The engine keeps that so: after the second
 // half-kick it adds -C dv to the stored forces (particles and the damping channel of each pair),
-// which then hold the damping force of the new velocity, as the stress measurement wants.
+// which then hold the damping force of the new velocity, as the stress measurement wants. Wall
+// (body) particles are not unknowns: their velocities are imposed (top wall) or follow the loaded
+// wall's own explicit kick, so the terms of free-wall pairs are implicit in the free side only
+// (stable: the wall body's mass is that of all its particles).
 // For C = c (scalar) each half-kick multiplies v by 1/(1 + h c/m): monotone and unconditionally
 // stable, first order in h c/m. The solve is Jacobi-preconditioned conjugate gradients; its dot
 // products are blocked sums, so the result is the same for any thread count.
 #include "core/error.hpp"
 #include "core/pair_stage.hpp"
 #include "core/reduce.hpp"
+#include <array>
 #include <cmath>
 #include <fmt/format.h>
+#include <stdexcept>
 
 namespace dem {
 
@@ -63,7 +68,7 @@ public:
       for (int a = 0; a < dofs; ++a)
         r_.c[a][k] = h * f[a];
     });
-    const double bb = inner_preconditioned(r_, r_);
+    const double bb = inner(r_, r_, true);
     iterations = 0, residual = 0;
     if (!(bb > 0)) return; // no force: dv = 0
     // x0 = 0, so r = b (no mat-vec): the first step then moves along P^-1 b by the optimal
@@ -131,17 +136,12 @@ private:
       if (p.body[k] == free_body) f(k);
   }
 
-  // Fixed-order sums (thread-count independent); body particles hold zeros everywhere.
-  double inner(const Twist<T>& u, const Twist<T>& v) const {
+  // u . v, or u . P^-1 v: fixed-order sums (thread-count independent); body particles hold zeros.
+  double inner(const Twist<T>& u, const Twist<T>& v, bool preconditioned = false) const {
     return blocked_sum(u.c[0].size(), 1, [&](std::size_t k, double* acc) {
       for (int a = 0; a < dofs; ++a)
-        acc[0] += double(u.c[a][k]) * double(v.c[a][k]);
-    })[0];
-  }
-  double inner_preconditioned(const Twist<T>& u, const Twist<T>& v) const {
-    return blocked_sum(u.c[0].size(), 1, [&](std::size_t k, double* acc) {
-      for (int a = 0; a < dofs; ++a)
-        acc[0] += double(u.c[a][k]) * double(inv_diag_[a / 3][k]) * double(v.c[a][k]);
+        acc[0] += double(u.c[a][k]) * double(v.c[a][k]) *
+                  (preconditioned ? double(inv_diag_[a / 3][k]) : 1.0);
     })[0];
   }
 

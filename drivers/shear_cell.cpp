@@ -454,8 +454,12 @@ int run(const Params& prm, Model model, const fs::path& dir, const std::string& 
   if constexpr (LinearDamping<Model>)
     if (prm.text.at("lubrication_integrator") == "implicit") {
       e.damping_scheme = DampingScheme::backward_euler;
-      e.implicit.tolerance = T(prm["implicit_tolerance"]);
+      if (prm["implicit_tolerance"] > 0) e.implicit.tolerance = T(prm["implicit_tolerance"]);
     }
+  if constexpr (!LinearDamping<Model>)
+    if (prm.text.at("lubrication_integrator") == "implicit")
+      fmt::print("shear_cell: note: lubrication_integrator = implicit has no effect: the model is "
+                 "dry (no lubrication to integrate)\n");
   const Cell cell = cell_of(prm);
   const std::size_t n_free = cell.n_free;
   const double sigma = prm["normal_stress"], rho = prm["density"], d_mean = cell.d_mean;
@@ -474,14 +478,15 @@ int run(const Params& prm, Model model, const fs::path& dir, const std::string& 
     // and forces are rebuilt for the new dt and integrator (one extra history update: close to,
     // not bit-identical with, a continuation).
     e.dt = T(choose_dt(prm, cell.d_mean, e.model.max_gap() > 0));
+    e.bodies[1].velocity[0] = T(prm["wall_speed"]); // at speed, even if the state was mid-ramp
     e.setup();
     st = RunState{.phase = "new shear"};
     fmt::print("shear_cell: new run from the state at step {}, t = {:.6g} s, dt = {:.3g} s\n",
                e.step_count, e.time, double(e.dt));
   } else {
     build_scene(prm, e, cell, st); // every check of the scene (geometry, dt) happens here
-    if (how.check_only) return 0;
   }
+  if (how.check_only) return 0;
   fmt::print("shear_cell: model {} ({}), N = {} free + {} wall particles, L_x = {:.4g} mm, L_y = "
              "{:.4g} mm\n",
              model_name, prm.text.at("precision"), n_free, e.particles.size() - n_free,

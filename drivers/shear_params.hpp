@@ -64,8 +64,9 @@ inline const std::vector<Key> numeric_keys = {
     {"checkpoint_strain", "", 0.5, 0, inf, true, "strain between checkpoints (DIR/checkpoint.bin)"},
     {"skin", "m", 0, 0, inf, false, "pair-list skin; 0 = 0.2 <d>"},
     {"gravity", "m/s^2", 0, 0, 1e3, false, "gravity along -z on the free particles (paper: none)"},
-    {"implicit_tolerance", "", 1e-6, 0, 0.1, true,
-     "lubrication_integrator = implicit: relative residual at which each solve stops"},
+    {"implicit_tolerance", "", 0, 0, 0.1, false,
+     "lubrication_integrator = implicit: relative residual at which each solve stops; 0 = 1e-6 "
+     "(double) or 1e-4 (float)"},
     {"max_overlap", "", 0.1, 0, 1, true,
      "watchdog: largest overlap allowed, as a fraction of the smaller radius"},
 };

@@ -61,8 +61,10 @@ struct PitoisLubrication {
   template <class B>
   void evaluate(const PairKinematics<B>& k, Vec3<B>&, ChannelForce<B>* out) const {
     const Damping<B> c = damping(k);
-    out[0].normal = -c.normal * k.v_n;
-    out[0].tangential = -c.tangential * k.v_t;
+    // Beyond gap_max the coefficients are zero; the select keeps that force +0 (not -0 x v).
+    const auto active = k.gap < B(gap_max);
+    out[0].normal = simd::select(active, -c.normal * k.v_n, B(0));
+    out[0].tangential = select(active, -c.tangential * k.v_t, Vec3<B>::zero());
   }
 };
 

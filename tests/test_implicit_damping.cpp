@@ -189,21 +189,25 @@ TEST_CASE("a dense random packing under lubrication at 10x the explicit limit on
 
 TEST_CASE("backward Euler gives bit-identical states on 1 and 2 threads") {
   // The solve's dot products are blocked sums in a fixed order and every per-particle sum walks
-  // its interactions in list order, so the thread count cannot change a single bit. (Also the
-  // scene the ThreadSanitizer preset runs: `ctest --preset threads`.)
+  // its interactions in list order, so the thread count cannot change a single bit. 6200 spheres
+  // (3 reduction blocks of 2048) and a skin small enough for several list rebuilds (which re-sort
+  // the particles) within the 40 steps. (Also the scene of the race check, `ctest --preset
+  // threads`.)
   auto run = [&](int threads) {
     omp_set_num_threads(threads);
     Engine<double, PitoisLubrication<double>> e(viscous(10));
-    test::random_spheres(e.particles, e.box, 1500, 0.5, 11);
+    test::random_spheres(e.particles, e.box, 6200, 0.5, 11);
     e.box.periodic = {true, true, true};
     std::mt19937_64 rng(5);
-    std::normal_distribution<double> v(0, 0.05);
+    std::normal_distribution<double> v(0, 0.5);
     for (std::size_t k = 0; k < e.particles.size(); ++k)
       e.particles.vx[k] = v(rng), e.particles.vy[k] = v(rng), e.particles.vz[k] = v(rng);
     e.dt = 2e-6;
+    e.skin = 1e-5;
     e.damping_scheme = DampingScheme::backward_euler;
     e.setup();
     e.run(40);
+    CHECK(e.neighbors.rebuild_count() >= 3);
     omp_set_num_threads(2);
     return e.particles;
   };
@@ -212,6 +216,91 @@ TEST_CASE("backward Euler gives bit-identical states on 1 and 2 threads") {
   CHECK(one.x == two.x);
   CHECK(one.vz == two.vz);
   CHECK(one.wy == two.wy);
+}
+
+TEST_CASE(
+    "the solver's damping operator is the pair stage's force, symmetric, same on both paths") {
+  // The mat-vec (forces_of) must give, at the particles' own velocities, the viscous force the
+  // pair stage computed from the same state (pairs and a plane), for every interaction; the
+  // operator C must be symmetric (u . C v = v . C u: it is J^T D J) for CG to apply; and its SIMD
+  // and scalar paths must agree. Tolerances: the two computations differ in operation order only,
+  // a few ulp of each term (1e-12 of the largest force; 1e-12 of |u||C||v| for the products).
+  Engine<double, PitoisLubrication<double>> e(viscous(10));
+  test::random_spheres(e.particles, e.box, 400, 0.45, 21);
+  e.planes = {Plane<double>{{0, 0, 0}, {0, 0, 1}, 0}};
+  std::mt19937_64 rng(9);
+  std::normal_distribution<double> g(0, 1);
+  auto random_twist = [&](double v_scale, double w_scale) {
+    Twist<double> t;
+    t.reset(e.particles.size());
+    for (std::size_t k = 0; k < e.particles.size(); ++k)
+      for (int a = 0; a < 6; ++a)
+        t.c[std::size_t(a)][k] = (a < 3 ? v_scale : w_scale) * g(rng);
+    return t;
+  };
+  const auto vel = random_twist(0.1, 100);
+  auto& p = e.particles;
+  for (std::size_t k = 0; k < p.size(); ++k) {
+    p.vx[k] = vel.c[0][k], p.vy[k] = vel.c[1][k], p.vz[k] = vel.c[2][k];
+    p.wx[k] = vel.c[3][k], p.wy[k] = vel.c[4][k], p.wz[k] = vel.c[5][k];
+  }
+  e.damping_scheme = DampingScheme::backward_euler;
+  e.setup(); // re-sorts the particles by cell: read their velocities back in storage order
+  REQUIRE(e.neighbors.planes.size() > 0);
+  Twist<double> state;
+  state.reset(p.size());
+  for (std::size_t k = 0; k < p.size(); ++k) {
+    const double v6[6] = {p.vx[k], p.vy[k], p.vz[k], p.wx[k], p.wy[k], p.wz[k]};
+    for (std::size_t a = 0; a < 6; ++a)
+      state.c[a][k] = v6[a];
+  }
+  Twist<double> sum;
+  auto& solver = e.implicit;
+  solver.forces_of(p, e.neighbors, e.pair_forces.damping, e.plane_forces.damping, state, sum);
+  auto check_same = [](const InteractionForces<double, 1>& got,
+                       const InteractionForces<double, 1>& want) {
+    double scale = 0;
+    for (double f : want.fx[0])
+      scale = std::max(scale, std::abs(f));
+    REQUIRE(got.fx[0].size() == want.fx[0].size());
+    for (std::size_t q = 0; q < want.fx[0].size(); ++q) {
+      CHECK(std::abs(got.fx[0][q] - want.fx[0][q]) <= 1e-12 * scale);
+      CHECK(std::abs(got.fz[0][q] - want.fz[0][q]) <= 1e-12 * scale);
+      CHECK(std::abs(got.tay[q] - want.tay[q]) <= 1e-12 * scale * 1e-3); // lever ~ 1e-3 m
+    }
+  };
+  check_same(solver.pair_forces(), e.pair_forces);
+  check_same(solver.plane_forces(), e.plane_forces);
+
+  const auto u = random_twist(1, 1000), v = random_twist(1, 1000);
+  auto apply = [&](const Twist<double>& x) { // C x = minus the damping forces of x
+    Twist<double> y;
+    solver.forces_of(p, e.neighbors, e.pair_forces.damping, e.plane_forces.damping, x, y);
+    return y;
+  };
+  auto dot = [&](const Twist<double>& a, const Twist<double>& b, double& norm) {
+    double d = 0;
+    norm = 0;
+    for (int c = 0; c < 6; ++c)
+      for (std::size_t k = 0; k < p.size(); ++k)
+        d -= a.c[std::size_t(c)][k] * b.c[std::size_t(c)][k],
+            norm += std::abs(a.c[std::size_t(c)][k] * b.c[std::size_t(c)][k]);
+    return d;
+  };
+  double n1, n2;
+  const auto cu = apply(u), cv = apply(v);
+  const double ucv = dot(u, cv, n1), vcu = dot(v, cu, n2);
+  CHECK(std::abs(ucv - vcu) <= 1e-12 * std::max(n1, n2));
+  CHECK(dot(u, cu, n1) >= 0); // u . C u: positive semi-definite C
+  solver.path = Path::scalar;
+  const auto cu_scalar = apply(u);
+  for (std::size_t c = 0; c < 6; ++c) {
+    double scale = 0;
+    for (double y : cu.c[c])
+      scale = std::max(scale, std::abs(y));
+    for (std::size_t k = 0; k < p.size(); ++k)
+      CHECK(std::abs(cu_scalar.c[c][k] - cu.c[c][k]) <= 1e-12 * scale);
+  }
 }
 
 TEST_CASE("the implicit scheme is refused for a model without a linear damping part") {

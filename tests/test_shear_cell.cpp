@@ -318,11 +318,13 @@ TEST_CASE("--from starts a new run from a sheared state with another dt and inte
   const auto s = json::parse(std::ifstream(dir / "summary.json"));
   CHECK(s["dt"].get<double>() == doctest::Approx(dt).epsilon(1e-12));
   CHECK(s["parameters"]["lubrication_integrator"] == "implicit");
-  // The new run starts where the source ended: its clock, and (0.1 strain later) nearly its h:
-  // the wall gap moves by dilatancy fluctuations of a few tenths of a percent at this size.
-  CHECK(s["final"]["time"].get<double>() > src["final"]["time"].get<double>());
+  // The new run starts exactly where the source ended (its last step and clock), and 0.1 strain
+  // later h is still the source's to within what dilatancy moves it in that strain at eta =
+  // 0.05 Pa s (here 1e-5; bound 1%: a wall that did not carry over would move it by >10%).
+  CHECK(r.log.find(fmt::format("new run from the state at step {},",
+                               src["steps"].get<std::int64_t>())) != std::string::npos);
   CHECK(s["final"]["h"].get<double>() ==
-        doctest::Approx(src["final"]["h"].get<double>()).epsilon(0.02));
+        doctest::Approx(src["final"]["h"].get<double>()).epsilon(0.01));
   // The scene cannot be changed, only how it is run.
   const auto bad = dem_test::run_driver(
       "shear_cell",
@@ -355,7 +357,7 @@ TEST_CASE("stability: eta = 1e4 cP runs at the lubrication-limited default dt; b
                                   "transient_strain=0 --set lubrication_integrator=implicit --set "
                                   "compression_viscosity=0.01 --set dt_fraction=0.1",
                           0, &log);
-  CHECK(log.find("contact binds") != std::string::npos);
+  CHECK(log.find("lubrication 2 m*/sum(c) = inf s; contact binds") != std::string::npos);
   CHECK(std::isfinite(mean(i, "mu_eff")));
   CHECK(i["dt"].get<double>() > 10 * s["dt"].get<double>());
   run_cell("dt_too_big", small + " --set dt=1e-4", 2, &log);
