@@ -308,7 +308,7 @@ double choose_dt(const Params& prm, double d_mean, bool lubricated) {
   // Stable time step (PHYSICS.md, time-step limits). Contact: the Hertz contact time t_c of the
   // smallest pair at the fastest expected impact (twice the faster of u_h and the compression
   // speed); velocity Verlet is refused above 0.2 t_c. Lubrication: explicit viscous damping is
-  // stable for dt < 2 m*/c with c = 6 pi eta R*^2 G_f^2 / gap_min (G_f <= 1) summed over the 12
+  // stable for dt < 2 m*/c, c the faster mode's coefficient (below; G_f <= 1) summed over the 12
   // neighbours a sphere can have at gap_min; the default takes half of it. The implicit
   // integrator (core/implicit_damping.hpp) has no such limit.
   const double e_star =
@@ -323,7 +323,15 @@ double choose_dt(const Params& prm, double d_mean, bool lubricated) {
   if (lubricated && prm.text.at("lubrication_integrator") == "explicit") {
     const double eta = prm["viscosity"],
                  gap_min = prm["gap_min"] > 0 ? prm["gap_min"] : d_mean / 10;
-    const double c = 12 * 6 * M_PI * eta * r_star * r_star / gap_min;
+    // Two modes per pair at gap_min: the normal one, rate c_n/m*, and the slip of the contact
+    // point, rate c_t (1/m* + l_a^2/I_a + l_b^2/I_b) = 3.5 c_t/m* for equal spheres (l = R,
+    // I = 2/5 m R^2), since the tangential force also spins both spheres. At gap_min = <d>/10 the
+    // slip mode binds (3.5 c_t = 4.65 against c_n = 2, in units of 6 pi eta R*).
+    const double c_n = 6 * M_PI * eta * r_star * r_star / gap_min;
+    const double bracket = std::max(8.0 / 15.0 * std::log(r_star / gap_min) + 0.9588, 0.0);
+    const double c_t =
+        prm.text.at("lubrication_tangential") == "true" ? 6 * M_PI * eta * r_star * bracket : 0;
+    const double c = 12 * std::max(c_n, 3.5 * c_t);
     dt_lubrication = c > 0 ? 2 * (m_min / 2) / c : inf;
   }
   const double dt_limit = std::min(0.2 * t_contact, dt_lubrication);

@@ -2,12 +2,30 @@ find_package(doctest REQUIRED)
 
 # Each test file is its own executable so ctest can label and time them apart.
 function(dem_test name)
-  cmake_parse_arguments(T "" "" "LABELS" ${ARGN})
+  cmake_parse_arguments(T "" "" "LABELS;SHARDS" ${ARGN})
   add_executable(${name} ${name}.cpp test_main.cpp)
   target_link_libraries(${name} PRIVATE dem doctest::doctest tomlplusplus::tomlplusplus)
-  add_test(NAME ${name} COMMAND ${name})
+  # A long file can be split into ctest entries by doctest test-case patterns (SHARDS
+  # "tag=pattern": entry ${name}_tag; the rest runs as ${name}), so that `ctest -j` spreads it
+  # over the cores.
+  set(entries ${name})
+  set(excluded "")
+  foreach(shard IN LISTS T_SHARDS)
+    string(REPLACE "=" ";" parts "${shard}")
+    list(GET parts 0 tag)
+    list(GET parts 1 pattern)
+    add_test(NAME ${name}_${tag} COMMAND ${name} "--test-case=${pattern}")
+    list(APPEND entries ${name}_${tag})
+    list(APPEND excluded "${pattern}")
+  endforeach()
+  if(excluded)
+    list(JOIN excluded "," excluded)
+    add_test(NAME ${name} COMMAND ${name} "--test-case-exclude=${excluded}")
+  else()
+    add_test(NAME ${name} COMMAND ${name})
+  endif()
   # One thread per test: ctest runs tests side by side, and oversubscribed OpenMP spins badly.
-  set_tests_properties(${name} PROPERTIES LABELS "${T_LABELS}"
+  set_tests_properties(${entries} PROPERTIES LABELS "${T_LABELS}"
                        ENVIRONMENT "DEM_BUILD=${CMAKE_BINARY_DIR};DEM_SOURCE=${CMAKE_SOURCE_DIR};OMP_NUM_THREADS=1")
 endfunction()
 
@@ -22,7 +40,7 @@ dem_test(test_simd LABELS "models;sanitize")
 dem_test(test_conservation LABELS "models")
 dem_test(test_collide_cli LABELS "drivers")
 add_dependencies(test_collide_cli collide)
-dem_test(test_shear_cell LABELS "drivers")
+dem_test(test_shear_cell LABELS "drivers" SHARDS "stability=stability*" "restart=*restart*")
 target_link_libraries(test_shear_cell PRIVATE nlohmann_json::nlohmann_json)
 add_dependencies(test_shear_cell shear_cell)
 dem_test(test_stress LABELS "drivers;stress")

@@ -336,27 +336,26 @@ TEST_CASE("--from starts a new run from a sheared state with another dt and inte
 
 TEST_CASE("stability: eta = 1e4 cP runs at the lubrication-limited default dt; bad dt is refused") {
   std::string log;
-  // At eta = 10 Pa s the lubrication limit 2 m*/(12 c) (~1.2e-6 s for the smallest pair) binds
-  // below the contact limit; the default dt is half of it, and the run must stay finite and within
-  // the watchdog's bounds (no overlap > 0.1 R, no runaway kinetic energy).
-  const auto s = run_cell("eta_max",
-                          small + " --set model=lubricated --set viscosity=10 --set wall_speed=0.3 "
-                                  "--set shear_strain=0.2 --set transient_strain=0",
-                          0, &log);
+  // One scene, both integrators: eta = 10 Pa s, prepared at eta = 0.01 Pa s (film drainage at
+  // 10 Pa s makes compression creep for ~1e6 steps) and sheared at u_h = 0.1 m/s with a ramp (at
+  // 0.3 m/s the viscous stress, ~30 sigma, presses this dense packing's soft spheres past 0.1 R:
+  // physics, not dt). Each run must stay finite and within the watchdog's bounds (no overlap
+  // > 0.1 R, no runaway kinetic energy, no particle out of the cell).
+  const std::string scene = small + " --set model=lubricated --set viscosity=10 --set "
+                                    "wall_speed=0.1 --set wall_speed_ramp=0.05 --set "
+                                    "shear_strain=0.2 --set transient_strain=0 --set "
+                                    "compression_viscosity=0.01";
+  // Explicit: the lubrication limit 2 m*/(12 c) (~1.2e-6 s for the smallest pair) binds below
+  // the contact limit; the default dt is half of it.
+  const auto s = run_cell("eta_max", scene, 0, &log);
   CHECK(log.find("lubrication binds") != std::string::npos);
   CHECK(std::isfinite(mean(s, "mu_eff")));
   CHECK(s["dt"].get<double>() < 1e-6);
-  // The implicit integrator has no lubrication limit: the same viscosity at dt = 0.1 t_c (the
-  // setting BENCHMARKS.md recommends at this eta: 0.04% in mu_eff), 20x the explicit default,
-  // within the same watchdog bounds. Prepared at eta = 0.01 Pa s (a denser packing than the
-  // creeping one above) and sheared at u_h = 0.1 m/s with a ramp: at 0.3 m/s the viscous stress
-  // (~30 sigma) presses this dense packing's soft spheres past 0.1 R, which is physics, not dt.
-  const auto i = run_cell("eta_max_implicit",
-                          small + " --set model=lubricated --set viscosity=10 --set wall_speed=0.1 "
-                                  "--set wall_speed_ramp=0.05 --set shear_strain=0.2 --set "
-                                  "transient_strain=0 --set lubrication_integrator=implicit --set "
-                                  "compression_viscosity=0.01 --set dt_fraction=0.1",
-                          0, &log);
+  // Implicit: no lubrication limit; dt = 0.1 t_c (the setting BENCHMARKS.md recommends at this
+  // eta: 0.04% in mu_eff), 20x the explicit default.
+  const auto i =
+      run_cell("eta_max_implicit",
+               scene + " --set lubrication_integrator=implicit --set dt_fraction=0.1", 0, &log);
   CHECK(log.find("lubrication 2 m*/sum(c) = inf s; contact binds") != std::string::npos);
   CHECK(std::isfinite(mean(i, "mu_eff")));
   CHECK(i["dt"].get<double>() > 10 * s["dt"].get<double>());

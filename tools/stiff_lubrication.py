@@ -28,9 +28,10 @@ import sys
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
 
-# (integrator, dt in s). Explicit: half the default (the quick sweep's choice), the default (half
-# the printed limit 2 m*/sum c), the limit, and twice it (forced). Implicit: 0.02, 0.05, 0.1 and
-# 0.2 t_c (the contact limit) at t_c = 1.25e-4 s of the quick cell.
+# (integrator, dt in s). Explicit: 1.5e-7 (the reference), 3e-7 (near the default 2.6e-7 s, half
+# the limit 5.3e-7 s that shear_cell prints), 6.1e-7 and 1.2e-6 (the default and the limit it
+# printed before the contact-slip mode was counted), 2.4e-6 (forced). Implicit: 0.02, 0.05, 0.1
+# and 0.2 t_c (the contact limit) at t_c = 1.25e-4 s of the quick cell.
 RUNS = [("explicit", 1.5e-7), ("explicit", 3e-7), ("explicit", 6.1e-7), ("explicit", 1.2e-6),
         ("explicit", 2.4e-6), ("implicit", 2.51e-6), ("implicit", 6.3e-6),
         ("implicit", 1.25e-5), ("implicit", 2.5e-5)]
