@@ -29,6 +29,8 @@ function(dem_test name)
                        ENVIRONMENT "DEM_BUILD=${CMAKE_BINARY_DIR};DEM_SOURCE=${CMAKE_SOURCE_DIR};OMP_NUM_THREADS=1")
 endfunction()
 
+# Tests labelled sanitize or threads are also the targets of the sanitize and threads build presets
+# (CMakePresets.json): a new one goes into both lists.
 dem_test(test_pair_list LABELS "core;sanitize")
 dem_test(test_history LABELS "core;sanitize")
 dem_test(test_integrator LABELS "core;sanitize;threads")
