@@ -40,9 +40,10 @@ concept PairModel = requires(const M& m, const PairKinematics<typename M::real>&
   typename M::real;
   { M::channels } -> std::convertible_to<int>; // output channels it writes
   { M::channel_names } -> std::convertible_to<std::array<std::string_view, M::channels>>;
-  { M::has_history } -> std::convertible_to<bool>;          // keeps a per-pair 3-vector
-  { M::needs_rotation } -> std::convertible_to<bool>;       // produces tangential forces
-  { m.max_gap() } -> std::convertible_to<typename M::real>; // largest gap at which it acts (m)
+  { M::has_history } -> std::convertible_to<bool>;    // keeps a per-pair 3-vector
+  { M::needs_rotation } -> std::convertible_to<bool>; // produces tangential forces
+  // Largest gap at which it acts (m): at gap >= max_gap its force is zero and its history reset.
+  { m.max_gap() } -> std::convertible_to<typename M::real>;
   { m.material_count() } -> std::convertible_to<int>;
   m.evaluate(k, history, out);
 };

@@ -122,8 +122,10 @@ inline void pair_block(const Model& model, const Particles<T>& p, const Box<T>& 
   PairKinematics<B> kin;
   kin.n = (B(1) / dist) * r;
   kin.gap = dist - ra - rb;
-  kin.r_eff = ra * rb / (ra + rb);
-  kin.m_eff = ma * mb / (ma + mb);
+  // R* = ra rb/(ra + rb) and m* = ma mb/(ma + mb) from one division.
+  const B r_sum = ra + rb, m_sum = ma + mb, inv = B(1) / (r_sum * m_sum);
+  kin.r_eff = ra * rb * m_sum * inv;
+  kin.m_eff = ma * mb * r_sum * inv;
   const Vec3<B> v = gather3<B>(p.vx, p.vy, p.vz, a) - gather3<B>(p.vx, p.vy, p.vz, b);
   kin.v_n = dot(v, kin.n);
   kin.v_t = v - kin.v_n * kin.n;

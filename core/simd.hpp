@@ -61,6 +61,8 @@ template <std::floating_point T>
 inline T select(bool c, T a, T b) {
   return c ? a : b;
 }
+// Whether any lane of a comparison holds.
+inline bool any(bool c) { return c; }
 
 template <class T, class A>
 inline auto sqrt(const xsimd::batch<T, A>& x) {
@@ -90,6 +92,10 @@ template <class T, class A>
 inline auto select(const xsimd::batch_bool<T, A>& c, const xsimd::batch<T, A>& a,
                    const xsimd::batch<T, A>& b) {
   return xsimd::select(c, a, b);
+}
+template <class T, class A>
+inline bool any(const xsimd::batch_bool<T, A>& c) {
+  return xsimd::any(c);
 }
 
 // Loads: contiguous (pair arrays) and indexed (particle arrays gathered through pair indices).

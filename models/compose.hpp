@@ -68,13 +68,30 @@ struct Compose {
 
   template <class B>
   void evaluate(const PairKinematics<B>& k, Vec3<B>& history, ChannelForce<B>* out) const {
+    const real range = max_gap();
     std::apply(
         [&](const auto&... m) {
           int offset = 0;
-          ((m.evaluate(k, history, out + offset), offset += std::decay_t<decltype(m)>::channels),
+          ((evaluate_part(m, range, k, history, out + offset),
+            offset += std::decay_t<decltype(m)>::channels),
            ...);
         },
         parts);
+  }
+
+private:
+  // A part that acts on a shorter range than the list (the contact within a lubrication list) is
+  // skipped for a block with no pair in its range: beyond its max_gap a model's force is zero and
+  // its history reset (core/model.hpp), which is what `out` and the history then hold. With 2-4 %
+  // of lubricated pairs in contact, ~80 % of 8-pair blocks skip Hertz-Mindlin.
+  template <class M, class B>
+  static void evaluate_part(const M& m, real range, const PairKinematics<B>& k, Vec3<B>& history,
+                            ChannelForce<B>* out) {
+    if (m.max_gap() < range && !simd::any(k.gap < B(m.max_gap()))) {
+      if constexpr (M::has_history) history = Vec3<B>::zero();
+      return;
+    }
+    m.evaluate(k, history, out);
   }
 };
 

@@ -22,16 +22,21 @@ struct HertzMindlin {
   static constexpr bool has_history = Frictional;
   static constexpr bool needs_rotation = Frictional;
 
-  // Per material pair, indexed like the pair types (a * n + b).
-  std::vector<T> e_star, g_star, alpha, friction;
+  // Per material pair, indexed like the pair types (a * n + b), the factors of the force law that
+  // do not depend on the overlap: k_n = kn_coef sqrt(R* delta), k_t = kt_coef sqrt(R* delta), and,
+  // as eta = alpha sqrt(m* k), eta_n = eta_n_coef s, eta_t = eta_t_coef s with s = sqrt(m*
+  // sqrt(R* delta)): one square root per pair for both dashpots.
+  std::vector<T> kn_coef, kt_coef, eta_n_coef, eta_t_coef, friction;
   int n_materials = 1;
 
   HertzMindlin() : HertzMindlin(std::vector<Material>{Material{}}, {}) {}
   HertzMindlin(const std::vector<Material>& mats, const std::vector<PairOverride>& overrides)
       : n_materials(int(mats.size())) {
     for (const auto& c : mix_table(mats, overrides)) {
-      e_star.push_back(T(c.e_star)), g_star.push_back(T(c.g_star));
-      alpha.push_back(T(c.alpha)), friction.push_back(T(c.friction));
+      kn_coef.push_back(T(4.0 / 3.0 * c.e_star)), kt_coef.push_back(T(8 * c.g_star));
+      eta_n_coef.push_back(T(c.alpha * std::sqrt(4.0 / 3.0 * c.e_star)));
+      eta_t_coef.push_back(T(c.alpha * std::sqrt(8 * c.g_star)));
+      friction.push_back(T(c.friction));
       if (!Frictional && c.friction != 0)
         throw InputError(fmt::format("friction = {} with the frictionless contact model; "
                                      "allowed: 0 (or the frictional HertzMindlin)",
@@ -42,25 +47,30 @@ struct HertzMindlin {
   T max_gap() const { return 0; }
   int material_count() const { return n_materials; }
 
+  // A one-material scene (type 0 everywhere) reads the table once instead of gathering it.
+  template <class B>
+  B per_type(const std::vector<T>& table, const index_of<B>& type) const {
+    return n_materials == 1 ? B(table[0]) : simd::gather<B>(table.data(), type);
+  }
+
   template <class B>
   void evaluate(const PairKinematics<B>& k, Vec3<B>& xi, ChannelForce<B>* out) const {
     const B overlap = -k.gap;
     const auto touching = overlap > B(0);
     const B d = simd::max(overlap, B(0));
-    const B E = simd::gather<B>(e_star.data(), k.type), G = simd::gather<B>(g_star.data(), k.type);
-    const B a = simd::gather<B>(alpha.data(), k.type),
-            mu = simd::gather<B>(friction.data(), k.type);
     const B sqrt_rd = simd::sqrt(k.r_eff * d);
-    const B kn = B(T(4) / T(3)) * E * sqrt_rd;
-    const B kt = B(8) * G * sqrt_rd;
-    const B eta_n = a * simd::sqrt(k.m_eff * kn), eta_t = a * simd::sqrt(k.m_eff * kt);
-    const B fn = simd::max(kn * d - eta_n * k.v_n, B(0));
+    const B kn = per_type<B>(kn_coef, k.type) * sqrt_rd;
+    const B s = simd::sqrt(k.m_eff * sqrt_rd);
+    const B fn = simd::max(kn * d - per_type<B>(eta_n_coef, k.type) * s * k.v_n, B(0));
     if constexpr (!Frictional) {
-      (void)G, (void)mu, (void)kt, (void)eta_t, (void)xi; // the normal force alone
+      (void)xi; // the normal force alone
       out[0].normal = simd::select(touching, fn, B(0));
       out[0].tangential = Vec3<B>::zero();
       return;
     } else {
+      const B kt = per_type<B>(kt_coef, k.type) * sqrt_rd;
+      const B eta_t = per_type<B>(eta_t_coef, k.type) * s;
+      const B mu = per_type<B>(friction, k.type);
 
       // Rotate the old spring into the current tangent plane, keeping its length, then stretch it.
       const B len2 = norm2(xi);
@@ -74,13 +84,19 @@ struct HertzMindlin {
       // is rescaled to k_t |xi| = mu F_n and the force is the capped spring force. Otherwise the
       // force is spring plus dashpot, itself capped at mu F_n. The friction force then never points
       // along the slip, however large the dashpot term is at first touch.
+      // One square root and one division serve both caps: a sliding spring is rescaled (and then
+      // the force is the spring force, of length cap), otherwise the trial force is.
       const B cap = mu * fn, spring2 = kt * kt * norm2(xi);
       const auto slide = spring2 > cap * cap;
-      xi = simd::select(slide, cap / simd::sqrt(simd::select(slide, spring2, B(1))), B(1)) * xi;
-      Vec3<B> ft = -(kt * xi) - simd::select(slide, B(0), eta_t) * k.v_t;
-      const B ft2 = norm2(ft);
-      const auto over = ft2 > cap * cap;
-      ft = simd::select(over, cap / simd::sqrt(simd::select(over, ft2, B(1))), B(1)) * ft;
+      const Vec3<B> trial = -(kt * xi) - eta_t * k.v_t;
+      const B trial2 = norm2(trial);
+      const auto over = trial2 > cap * cap;
+      const auto capped = slide || over;
+      const B scale = simd::select(
+          capped,
+          cap / simd::sqrt(simd::select(capped, simd::select(slide, spring2, trial2), B(1))), B(1));
+      xi = simd::select(slide, scale, B(1)) * xi;
+      const Vec3<B> ft = select(slide, -(kt * xi), simd::select(over, scale, B(1)) * trial);
 
       out[0].normal = simd::select(touching, fn, B(0));
       out[0].tangential = select(touching, ft, Vec3<B>::zero());

@@ -52,28 +52,57 @@ std::vector<double> vtu_array(const fs::path& file, const std::string& name) {
 }
 } // namespace
 
+// Mean of correlated samples and its standard error, from the lag-1 autocorrelation rho:
+// n_eff = n (1 - rho)/(1 + rho) (an AR(1) estimate of the independent samples).
+struct MeanWithError {
+  double mean, standard_error;
+};
+MeanWithError mean_with_error(const std::vector<double>& v) {
+  const double n = double(v.size());
+  double m = 0, var = 0, cov = 0;
+  for (double x : v)
+    m += x / n;
+  for (std::size_t k = 0; k < v.size(); ++k) {
+    var += (v[k] - m) * (v[k] - m) / n;
+    if (k + 1 < v.size()) cov += (v[k] - m) * (v[k + 1] - m) / (n - 1);
+  }
+  const double rho = var > 0 ? std::clamp(cov / var, 0.0, 0.99) : 0;
+  return {m, std::sqrt(var / (n * (1 - rho) / (1 + rho)))};
+}
+
 TEST_CASE("at rest (u_h = 0) the packing carries sigma on both walls") {
   const auto s = run_cell(
-      "static", small + " --set wall_speed=0 --set shear_strain=0.3 --set transient_strain=0");
-  // Static force balance of the free particles: top and bottom normal stresses both equal sigma =
-  // 200 Pa. The residual kinetic energy after compression is small; 5% covers its inertial share.
+      "static", small + " --set wall_speed=0 --set shear_strain=1 --set transient_strain=0");
+  // Static force balance: the time-averaged normal stresses on the top and bottom walls are
+  // equal, and the bottom wall (pushed by sigma A = 200 Pa A, damped by c = sigma A / u_c) carries
+  // sigma less its damping force: while the packing creeps (h falls by ~1% of u_c t), the
+  // particles feel sigma (1 + (dh/dt) / u_c); the walls' inertia M dv / (A T) is ~1e-4 of that.
+  // The packing keeps breathing after compression (the top-wall stress fluctuates by ~15-30 Pa
+  // between samples, correlated over ~2 samples), so each mean is checked to 3 standard errors of
+  // its samples, and those must be small enough (3 SE <= 20% of sigma) that a wrong stress, wall
+  // area or wall force would fail.
   const auto& p = s["parameters"];
   CHECK(p["normal_stress"].get<double>() == 200);
   std::ifstream ts(fs::temp_directory_path() / "dem_shear_static" / "timeseries.csv");
   std::string line;
   std::getline(ts, line);
-  double top = 0, bottom = 0;
-  int n = 0;
+  std::vector<double> t, h, top, bottom;
   while (std::getline(ts, line)) {
     std::stringstream row(line);
     std::vector<double> v;
     for (std::string f; std::getline(row, f, ',');)
       v.push_back(std::stod(f));
-    top += v[4], bottom += v[5], ++n;
+    t.push_back(v[0]), h.push_back(v[2]), top.push_back(v[4]), bottom.push_back(v[5]);
   }
-  REQUIRE(n > 10);
-  CHECK(top / n == doctest::Approx(200).epsilon(0.05));
-  CHECK(bottom / n == doctest::Approx(200).epsilon(0.05));
+  REQUIRE(top.size() > 30);
+  const double creep = (h.back() - h.front()) / (t.back() - t.front());
+  const double expected = 200 * (1 + creep / p["compression_speed"].get<double>());
+  for (const auto& wall : {top, bottom}) {
+    const auto [m, se] = mean_with_error(wall);
+    INFO("mean " << m << " Pa, standard error " << se << " Pa, expected " << expected << " Pa");
+    CHECK(3 * se <= 0.2 * 200);
+    CHECK(std::abs(m - expected) <= 3 * se);
+  }
   CHECK(std::abs(mean(s, "mu_eff")) < 0.1); // no shear: only frozen-in tangential forces
 }
 
