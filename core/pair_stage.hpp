@@ -103,9 +103,11 @@ inline void evaluate_and_store(const Model& model, PairKinematics<B>& kin, const
   }
 }
 
-// Sphere-sphere: interactions [q, q + width(B)).
+// Sphere-sphere: interactions [q, q + width(B)). `flatten` inlines the model into the block: left
+// to itself GCC calls HertzMindlin::evaluate out of line in some translation units (perf: ~15% of
+// the step in bench_step), passing the kinematics through memory.
 template <class B, PairModel Model, class T, int C>
-inline void pair_block(const Model& model, const Particles<T>& p, const Box<T>& box,
+[[gnu::flatten]] inline void pair_block(const Model& model, const Particles<T>& p, const Box<T>& box,
                        Interactions<T>& list, InteractionForces<T, C>& out, T dt, std::size_t q) {
   using I = index_of<B>;
   const I a = simd::load<I>(list.a.data() + q), b = simd::load<I>(list.b.data() + q);
@@ -142,7 +144,7 @@ inline void pair_block(const Model& model, const Particles<T>& p, const Box<T>& 
 
 // Sphere-plane: the plane is fixed, has R* = R and m* = m (PHYSICS.md, sphere-plane).
 template <class B, PairModel Model, class T, int C>
-inline void plane_block(const Model& model, const Particles<T>& p, const PlaneArrays<T>& w,
+[[gnu::flatten]] inline void plane_block(const Model& model, const Particles<T>& p, const PlaneArrays<T>& w,
                         Interactions<T>& list, InteractionForces<T, C>& out, T dt, std::size_t q) {
   using I = index_of<B>;
   const I a = simd::load<I>(list.a.data() + q), b = simd::load<I>(list.b.data() + q);
