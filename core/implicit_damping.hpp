@@ -193,16 +193,17 @@ private:
     using I = index_of<B>;
     const auto& X = x.c;
     auto at = [q](const std::vector<T>& v) { return simd::load<B>(v.data() + q); };
-    const I a = simd::load<I>(list.a.data() + q);
     const Vec3<B> n{at(d.nx), at(d.ny), at(d.nz)};
     const B la = at(d.la), lb = at(d.lb), ct = at(d.ct);
-    Vec3<B> u = detail::gather3<B>(X[0], X[1], X[2], a);
-    Vec3<B> spin = Vec3<B>::zero();
-    if constexpr (rotation) spin = la * detail::gather3<B>(X[3], X[4], X[5], a);
+    Vec3<B> u, spin = Vec3<B>::zero();
+    detail::with_side_a<B>(list, q, [&](const auto& a) {
+      u = detail::read3(a, X[0], X[1], X[2]);
+      if constexpr (rotation) spin = la * detail::read3(a, X[3], X[4], X[5]);
+    });
     if (!plane) {
-      const I b = simd::load<I>(list.b.data() + q);
-      u -= detail::gather3<B>(X[0], X[1], X[2], b);
-      if constexpr (rotation) spin += lb * detail::gather3<B>(X[3], X[4], X[5], b);
+      const detail::Gathered<B> b{simd::load<I>(list.b.data() + q)};
+      u -= detail::read3(b, X[0], X[1], X[2]);
+      if constexpr (rotation) spin += lb * detail::read3(b, X[3], X[4], X[5]);
     }
     if constexpr (rotation) u -= cross(spin, n);
     const B un = dot(u, n);

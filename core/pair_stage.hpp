@@ -54,10 +54,40 @@ struct PlaneArrays {
 
 namespace detail {
 
-template <class B, class T, class I>
-inline Vec3<B> gather3(const std::vector<T>& x, const std::vector<T>& y, const std::vector<T>& z,
-                       const I& k) {
-  return {simd::gather<B>(x.data(), k), simd::gather<B>(y.data(), k), simd::gather<B>(z.data(), k)};
+// The particles (or planes) on one side of a block, read from per-particle arrays: through the
+// lane indices (a gather), or one read broadcast to every lane when all lanes have one particle.
+template <class B>
+struct Gathered {
+  index_of<B> idx;
+  template <class T>
+  B operator()(const std::vector<T>& v) const {
+    return simd::gather<B>(v.data(), idx);
+  }
+};
+template <class B>
+struct Broadcast {
+  std::size_t k;
+  template <class T>
+  B operator()(const std::vector<T>& v) const {
+    return B(v[k]);
+  }
+};
+template <class Side, class T>
+inline auto read3(const Side& s, const std::vector<T>& x, const std::vector<T>& y,
+                  const std::vector<T>& z) {
+  return Vec3<decltype(s(x))>{s(x), s(y), s(z)};
+}
+
+// Calls f with side a of the block [q, q + W). A list is sorted by a, and consecutive entries
+// often share it (a lubricated list holds ~22 pairs per particle, so most 8-pair blocks have a
+// single a): then each array is read once and broadcast instead of gathered.
+template <class B, class T, class F>
+inline void with_side_a(const Interactions<T>& list, std::size_t q, F&& f) {
+  constexpr std::size_t last = lanes<B>::width - 1;
+  if (list.a[q] == list.a[q + last])
+    f(Broadcast<B>{std::size_t(list.a[q])});
+  else
+    f(Gathered<B>{simd::load<index_of<B>>(list.a.data() + q)});
 }
 
 // Evaluates the model on kinematics `kin` and stores the result for interaction q.
@@ -107,64 +137,68 @@ inline void evaluate_and_store(const Model& model, PairKinematics<B>& kin, const
 // to itself GCC calls HertzMindlin::evaluate out of line in some translation units (perf: ~15% of
 // the step in bench_step), passing the kinematics through memory.
 template <class B, PairModel Model, class T, int C>
-[[gnu::flatten]] inline void pair_block(const Model& model, const Particles<T>& p, const Box<T>& box,
-                       Interactions<T>& list, InteractionForces<T, C>& out, T dt, std::size_t q) {
-  using I = index_of<B>;
-  const I a = simd::load<I>(list.a.data() + q), b = simd::load<I>(list.b.data() + q);
-  Vec3<B> r = gather3<B>(p.x, p.y, p.z, a) - gather3<B>(p.x, p.y, p.z, b);
-  B* comp[3] = {&r.x, &r.y, &r.z};
-  for (int ax = 0; ax < 3; ++ax)
-    if (box.periodic[ax]) {
-      const T L = box.length(ax);
-      *comp[ax] -= B(L) * simd::round_nearest(*comp[ax] * B(T(1) / L));
-    }
-  const B dist = simd::sqrt(norm2(r));
-  const B ra = simd::gather<B>(p.radius.data(), a), rb = simd::gather<B>(p.radius.data(), b);
-  const B ma = simd::gather<B>(p.mass.data(), a), mb = simd::gather<B>(p.mass.data(), b);
-  PairKinematics<B> kin;
-  kin.n = (B(1) / dist) * r;
-  kin.gap = dist - ra - rb;
-  // R* = ra rb/(ra + rb) and m* = ma mb/(ma + mb) from one division.
-  const B r_sum = ra + rb, m_sum = ma + mb, inv = B(1) / (r_sum * m_sum);
-  kin.r_eff = ra * rb * m_sum * inv;
-  kin.m_eff = ma * mb * r_sum * inv;
-  const Vec3<B> v = gather3<B>(p.vx, p.vy, p.vz, a) - gather3<B>(p.vx, p.vy, p.vz, b);
-  kin.v_n = dot(v, kin.n);
-  kin.v_t = v - kin.v_n * kin.n;
-  kin.type = simd::load<I>(list.type.data() + q);
-  kin.dt = B(dt);
-  // Lever arms to the contact point, the middle of the gap or overlap (Hertz: R - delta/2). Then
-  // lever_a + lever_b = |r_ij|, and every pair conserves angular momentum exactly.
-  const B half_gap = kin.gap * B(0.5);
-  Vec3<B> wa = Vec3<B>::zero(), wb = Vec3<B>::zero();
-  if constexpr (Model::needs_rotation)
-    wa = gather3<B>(p.wx, p.wy, p.wz, a), wb = gather3<B>(p.wx, p.wy, p.wz, b);
-  evaluate_and_store(model, kin, wa, wb, ra + half_gap, rb + half_gap, list, out, q);
+[[gnu::flatten]] inline void pair_block(const Model& model, const Particles<T>& p,
+                                        const Box<T>& box, Interactions<T>& list,
+                                        InteractionForces<T, C>& out, T dt, std::size_t q) {
+  const Gathered<B> b{simd::load<index_of<B>>(list.b.data() + q)};
+  with_side_a<B>(list, q, [&](const auto& a) {
+    Vec3<B> r = read3(a, p.x, p.y, p.z) - read3(b, p.x, p.y, p.z);
+    B* comp[3] = {&r.x, &r.y, &r.z};
+    for (int ax = 0; ax < 3; ++ax)
+      if (box.periodic[ax]) {
+        const T L = box.length(ax);
+        *comp[ax] -= B(L) * simd::round_nearest(*comp[ax] * B(T(1) / L));
+      }
+    const B dist = simd::sqrt(norm2(r));
+    const B ra = a(p.radius), rb = b(p.radius);
+    const B ma = a(p.mass), mb = b(p.mass);
+    PairKinematics<B> kin;
+    kin.n = (B(1) / dist) * r;
+    kin.gap = dist - ra - rb;
+    // R* = ra rb/(ra + rb) and m* = ma mb/(ma + mb) from one division.
+    const B r_sum = ra + rb, m_sum = ma + mb, inv = B(1) / (r_sum * m_sum);
+    kin.r_eff = ra * rb * m_sum * inv;
+    kin.m_eff = ma * mb * r_sum * inv;
+    const Vec3<B> v = read3(a, p.vx, p.vy, p.vz) - read3(b, p.vx, p.vy, p.vz);
+    kin.v_n = dot(v, kin.n);
+    kin.v_t = v - kin.v_n * kin.n;
+    kin.type = simd::load<index_of<B>>(list.type.data() + q);
+    kin.dt = B(dt);
+    // Lever arms to the contact point, the middle of the gap or overlap (Hertz: R - delta/2).
+    // Then lever_a + lever_b = |r_ij|, and every pair conserves angular momentum exactly.
+    const B half_gap = kin.gap * B(0.5);
+    Vec3<B> wa = Vec3<B>::zero(), wb = Vec3<B>::zero();
+    if constexpr (Model::needs_rotation)
+      wa = read3(a, p.wx, p.wy, p.wz), wb = read3(b, p.wx, p.wy, p.wz);
+    evaluate_and_store(model, kin, wa, wb, ra + half_gap, rb + half_gap, list, out, q);
+  });
 }
 
 // Sphere-plane: the plane is fixed, has R* = R and m* = m (PHYSICS.md, sphere-plane).
 template <class B, PairModel Model, class T, int C>
-[[gnu::flatten]] inline void plane_block(const Model& model, const Particles<T>& p, const PlaneArrays<T>& w,
-                        Interactions<T>& list, InteractionForces<T, C>& out, T dt, std::size_t q) {
-  using I = index_of<B>;
-  const I a = simd::load<I>(list.a.data() + q), b = simd::load<I>(list.b.data() + q);
-  const Vec3<B> nrm = gather3<B>(w.nx, w.ny, w.nz, b);
-  const Vec3<B> r = gather3<B>(p.x, p.y, p.z, a) - gather3<B>(w.px, w.py, w.pz, b);
-  const B dist = dot(r, nrm);
-  const B ra = simd::gather<B>(p.radius.data(), a);
-  PairKinematics<B> kin;
-  kin.n = nrm;
-  kin.gap = dist - ra;
-  kin.r_eff = ra;
-  kin.m_eff = simd::gather<B>(p.mass.data(), a);
-  const Vec3<B> v = gather3<B>(p.vx, p.vy, p.vz, a);
-  kin.v_n = dot(v, kin.n);
-  kin.v_t = v - kin.v_n * kin.n;
-  kin.type = simd::load<I>(list.type.data() + q);
-  kin.dt = B(dt);
-  Vec3<B> wa = Vec3<B>::zero();
-  if constexpr (Model::needs_rotation) wa = gather3<B>(p.wx, p.wy, p.wz, a);
-  evaluate_and_store(model, kin, wa, Vec3<B>::zero(), ra + kin.gap * B(0.5), B(0), list, out, q);
+[[gnu::flatten]] inline void plane_block(const Model& model, const Particles<T>& p,
+                                         const PlaneArrays<T>& w, Interactions<T>& list,
+                                         InteractionForces<T, C>& out, T dt, std::size_t q) {
+  const Gathered<B> b{simd::load<index_of<B>>(list.b.data() + q)};
+  with_side_a<B>(list, q, [&](const auto& a) {
+    const Vec3<B> nrm = read3(b, w.nx, w.ny, w.nz);
+    const Vec3<B> r = read3(a, p.x, p.y, p.z) - read3(b, w.px, w.py, w.pz);
+    const B dist = dot(r, nrm);
+    const B ra = a(p.radius);
+    PairKinematics<B> kin;
+    kin.n = nrm;
+    kin.gap = dist - ra;
+    kin.r_eff = ra;
+    kin.m_eff = a(p.mass);
+    const Vec3<B> v = read3(a, p.vx, p.vy, p.vz);
+    kin.v_n = dot(v, kin.n);
+    kin.v_t = v - kin.v_n * kin.n;
+    kin.type = simd::load<index_of<B>>(list.type.data() + q);
+    kin.dt = B(dt);
+    Vec3<B> wa = Vec3<B>::zero();
+    if constexpr (Model::needs_rotation) wa = read3(a, p.wx, p.wy, p.wz);
+    evaluate_and_store(model, kin, wa, Vec3<B>::zero(), ra + kin.gap * B(0.5), B(0), list, out, q);
+  });
 }
 
 } // namespace detail

@@ -61,8 +61,9 @@ template <std::floating_point T>
 inline T select(bool c, T a, T b) {
   return c ? a : b;
 }
-// Whether any lane of a comparison holds.
+// Whether any (all) lanes of a comparison hold.
 inline bool any(bool c) { return c; }
+inline bool all(bool c) { return c; }
 
 template <class T, class A>
 inline auto sqrt(const xsimd::batch<T, A>& x) {
@@ -96,6 +97,10 @@ inline auto select(const xsimd::batch_bool<T, A>& c, const xsimd::batch<T, A>& a
 template <class T, class A>
 inline bool any(const xsimd::batch_bool<T, A>& c) {
   return xsimd::any(c);
+}
+template <class T, class A>
+inline bool all(const xsimd::batch_bool<T, A>& c) {
+  return xsimd::all(c);
 }
 
 // Loads: contiguous (pair arrays) and indexed (particle arrays gathered through pair indices).
