@@ -6,7 +6,6 @@
 #include "core/bodies.hpp"
 #include "core/implicit_damping.hpp"
 #include "core/pair_stage.hpp"
-#include "core/reduce.hpp"
 #include "core/validate.hpp"
 
 namespace dem {
@@ -63,6 +62,7 @@ public:
     implicit.terms_changed();
     neighbors.configure(model.max_gap(), skin, model.material_count());
     plane_arrays_ = PlaneArrays<T>(planes);
+    find_body_particles();
     if (restored) {
       // The next half-kick solves with the checkpoint's damping terms: they must be there.
       if (implicit_damping() && (pair_forces.damping.cn.size() != neighbors.pairs.size() ||
@@ -73,28 +73,43 @@ public:
     }
     sync_body_particles();
     neighbors.rebuild(particles, box, planes);
+    find_body_particles();
     compute_forces();
   }
 
+  // One velocity-Verlet step. Under the explicit scheme the first half-kick, the drift and the
+  // skin check are one pass over the particles, and the second half-kick rides on the force sum:
+  // the same arithmetic as separate passes (bit-identical), with fewer passes over memory and
+  // fewer parallel regions.
   void step() {
     const T h = dt / 2;
     auto& p = particles;
-    kick(h);
+    if (implicit_damping()) implicit_kick(h);
+    kick_bodies(h);
     for (auto& b : bodies)
       for (int a = 0; a < 3; ++a)
         b.displacement[a] += dt * b.velocity[a];
-#pragma omp parallel for schedule(static)
+    const bool kick_here = !implicit_damping();
+    T moved2 = 0; // largest squared displacement since the last rebuild
+    const bool built = neighbors.built_for(p);
+#pragma omp parallel for schedule(static) reduction(max : moved2)
     for (std::size_t k = 0; k < p.size(); ++k) {
       if (p.body[k] == free_body) {
+        if (kick_here) kick_particle(k, h);
         p.x[k] += dt * p.vx[k], p.y[k] += dt * p.vy[k], p.z[k] += dt * p.vz[k];
       } else {
         const auto& v = bodies[static_cast<std::size_t>(p.body[k])].velocity;
         p.x[k] += dt * v[0], p.y[k] += dt * v[1], p.z[k] += dt * v[2];
       }
+      if (built) moved2 = std::max(moved2, neighbors.displacement2(p, k));
     }
-    if (neighbors.needs_rebuild(p)) neighbors.rebuild(p, box, planes);
-    compute_forces();
-    kick(h);
+    if (!built || neighbors.exceeds_skin(moved2)) {
+      neighbors.rebuild(p, box, planes);
+      find_body_particles();
+    }
+    compute_forces(kick_here ? h : T(0));
+    if (implicit_damping()) implicit_kick(h);
+    kick_bodies(h);
     if (implicit_damping()) store_damping_of_kick();
     sync_body_particles();
     time += dt;
@@ -106,8 +121,9 @@ public:
       step();
   }
 
-  // Forces and torques on every particle and the summed force on every body.
-  void compute_forces() {
+  // Forces and torques on every particle and the summed force on every body; with kick_h > 0
+  // each free particle is then half-kicked by kick_h (explicit scheme, the step's second kick).
+  void compute_forces(T kick_h = 0) {
     auto& p = particles;
     evaluate_pairs_on(path, neighbors.pairs, pair_forces, true);
     evaluate_pairs_on(path, neighbors.planes, plane_forces, false);
@@ -116,11 +132,13 @@ public:
     for (std::size_t k = 0; k < p.size(); ++k) {
       T f[3], t[3];
       sum_on_particle<Model::needs_rotation>(k, neighbors, pair_forces, plane_forces, f, t);
-      if (p.body[k] == free_body)
+      const bool free = p.body[k] == free_body;
+      if (free)
         for (int a = 0; a < 3; ++a)
           f[a] += p.mass[k] * gravity[a];
       p.fx[k] = f[0], p.fy[k] = f[1], p.fz[k] = f[2];
       p.tx[k] = t[0], p.ty[k] = t[1], p.tz[k] = t[2];
+      if (free && kick_h > 0) kick_particle(k, kick_h);
     }
     sum_body_forces();
   }
@@ -162,39 +180,40 @@ private:
         (*to[std::size_t(a)])[k] += d.c[std::size_t(a)][k];
   }
 
+  // The summed force on every body, in storage order of its particles (a fixed order).
   void sum_body_forces() {
     if (bodies.empty()) return;
     auto& p = particles;
-    const std::size_t nb = bodies.size();
-    const auto sum = blocked_sum(p.size(), 3 * nb, [&](std::size_t k, double* acc) {
-      if (p.body[k] == free_body) return;
-      double* b = acc + 3 * std::size_t(p.body[k]);
+    std::vector<double> sum(3 * bodies.size(), 0.0);
+    for (auto k : body_particles_) {
+      double* b = sum.data() + 3 * std::size_t(p.body[k]);
       b[0] += p.fx[k], b[1] += p.fy[k], b[2] += p.fz[k];
-    });
-    for (std::size_t b = 0; b < nb; ++b)
+    }
+    for (std::size_t b = 0; b < bodies.size(); ++b)
       for (int a = 0; a < 3; ++a)
         bodies[b].force[a] = T(sum[3 * b + std::size_t(a)]);
   }
 
-  // Half-kick of free particles (translation and rotation) and of the free axes of bodies. Under
-  // backward Euler the particles' velocity change solves (M + h C) dv = h F instead.
-  void kick(T h) {
+  // Half-kick of a free particle (translation and rotation).
+  void kick_particle(std::size_t k, T h) {
     auto& p = particles;
-    if (implicit_damping()) {
-      implicit.solve(p, neighbors, pair_forces, plane_forces, h);
-      add_twist(implicit.dv, {&p.vx, &p.vy, &p.vz, &p.wx, &p.wy, &p.wz});
-    } else {
-#pragma omp parallel for schedule(static)
-      for (std::size_t k = 0; k < p.size(); ++k) {
-        if (p.body[k] != free_body) continue;
-        const T a = h * p.inv_mass[k];
-        p.vx[k] += a * p.fx[k], p.vy[k] += a * p.fy[k], p.vz[k] += a * p.fz[k];
-        if constexpr (Model::needs_rotation) {
-          const T b = h * p.inv_inertia[k];
-          p.wx[k] += b * p.tx[k], p.wy[k] += b * p.ty[k], p.wz[k] += b * p.tz[k];
-        }
-      }
+    const T a = h * p.inv_mass[k];
+    p.vx[k] += a * p.fx[k], p.vy[k] += a * p.fy[k], p.vz[k] += a * p.fz[k];
+    if constexpr (Model::needs_rotation) {
+      const T b = h * p.inv_inertia[k];
+      p.wx[k] += b * p.tx[k], p.wy[k] += b * p.ty[k], p.wz[k] += b * p.tz[k];
     }
+  }
+
+  // Backward Euler half-kick of the particles: (M + h C) dv = h F (core/implicit_damping.hpp).
+  void implicit_kick(T h) {
+    auto& p = particles;
+    implicit.solve(p, neighbors, pair_forces, plane_forces, h);
+    add_twist(implicit.dv, {&p.vx, &p.vy, &p.vz, &p.wx, &p.wy, &p.wz});
+  }
+
+  // Half-kick of the free axes of bodies.
+  void kick_bodies(T h) {
     for (auto& b : bodies)
       for (int a = 0; a < 3; ++a)
         if (b.free_axis[a])
@@ -232,15 +251,22 @@ private:
   // Glued particles move with their body and do not spin.
   void sync_body_particles() {
     auto& p = particles;
-    for (std::size_t k = 0; k < p.size(); ++k) {
-      if (p.body[k] == free_body) continue;
+    for (auto k : body_particles_) {
       const auto& v = bodies[static_cast<std::size_t>(p.body[k])].velocity;
       p.vx[k] = v[0], p.vy[k] = v[1], p.vz[k] = v[2];
       p.wx[k] = p.wy[k] = p.wz[k] = 0;
     }
   }
 
+  // The storage slots of glued particles, in storage order (after every re-ordering).
+  void find_body_particles() {
+    body_particles_.clear();
+    for (std::size_t k = 0; k < particles.size(); ++k)
+      if (particles.body[k] != free_body) body_particles_.push_back(k);
+  }
+
   PlaneArrays<T> plane_arrays_;
+  std::vector<std::size_t> body_particles_;
   Twist<T> correction_; // damping forces of the last kick's dv, per particle
 };
 

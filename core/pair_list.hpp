@@ -123,14 +123,18 @@ public:
   T max_displacement2(const Particles<T>& p) const {
     T m = 0;
 #pragma omp parallel for schedule(static) reduction(max : m)
-    for (std::size_t k = 0; k < p.size(); ++k) {
-      const T dx = p.x[k] - x0_[k], dy = p.y[k] - y0_[k], dz = p.z[k] - z0_[k];
-      m = std::max(m, dx * dx + dy * dy + dz * dz);
-    }
+    for (std::size_t k = 0; k < p.size(); ++k)
+      m = std::max(m, displacement2(p, k));
     return m;
   }
+  T displacement2(const Particles<T>& p, std::size_t k) const {
+    const T dx = p.x[k] - x0_[k], dy = p.y[k] - y0_[k], dz = p.z[k] - z0_[k];
+    return dx * dx + dy * dy + dz * dz;
+  }
+  bool built_for(const Particles<T>& p) const { return x0_.size() == p.size(); }
+  bool exceeds_skin(T max_displacement2) const { return max_displacement2 > skin_ * skin_ / 4; }
   bool needs_rebuild(const Particles<T>& p) const {
-    return x0_.size() != p.size() || max_displacement2(p) > skin_ * skin_ / 4;
+    return !built_for(p) || exceeds_skin(max_displacement2(p));
   }
 
   // Wraps positions into the box, sorts particles by cell, rebuilds both lists and carries the

@@ -133,6 +133,14 @@ inline void evaluate_and_store(const Model& model, PairKinematics<B>& kin, const
   }
 }
 
+// The material-pair index of each lane; a one-material model has type 0 throughout and reads
+// none (8 bytes per pair less to move).
+template <class B, PairModel Model, class T>
+inline index_of<B> pair_type(const Model& model, const Interactions<T>& list, std::size_t q) {
+  using I = index_of<B>;
+  return model.material_count() > 1 ? simd::load<I>(list.type.data() + q) : I(0);
+}
+
 // Sphere-sphere: interactions [q, q + width(B)). `flatten` inlines the model into the block: left
 // to itself GCC calls HertzMindlin::evaluate out of line in some translation units (perf: ~15% of
 // the step in bench_step), passing the kinematics through memory.
@@ -162,7 +170,7 @@ template <class B, PairModel Model, class T, int C>
     const Vec3<B> v = read3(a, p.vx, p.vy, p.vz) - read3(b, p.vx, p.vy, p.vz);
     kin.v_n = dot(v, kin.n);
     kin.v_t = v - kin.v_n * kin.n;
-    kin.type = simd::load<index_of<B>>(list.type.data() + q);
+    kin.type = pair_type<B>(model, list, q);
     kin.dt = B(dt);
     // Lever arms to the contact point, the middle of the gap or overlap (Hertz: R - delta/2).
     // Then lever_a + lever_b = |r_ij|, and every pair conserves angular momentum exactly.
@@ -193,7 +201,7 @@ template <class B, PairModel Model, class T, int C>
     const Vec3<B> v = read3(a, p.vx, p.vy, p.vz);
     kin.v_n = dot(v, kin.n);
     kin.v_t = v - kin.v_n * kin.n;
-    kin.type = simd::load<index_of<B>>(list.type.data() + q);
+    kin.type = pair_type<B>(model, list, q);
     kin.dt = B(dt);
     Vec3<B> wa = Vec3<B>::zero();
     if constexpr (Model::needs_rotation) wa = read3(a, p.wx, p.wy, p.wz);
@@ -215,7 +223,9 @@ void evaluate_all(const Interactions<T>& list, InteractionForces<T, C>& out, Blo
   out.resize(n);
   constexpr std::size_t W = path == Path::simd ? Batch::size : 1;
   const std::size_t full = n / W;
-#pragma omp parallel for schedule(static)
+  // A short list (the plane entries: a few hundred) costs less than waking the other threads.
+  constexpr std::size_t min_parallel_blocks = 256;
+#pragma omp parallel for schedule(static) if (full >= min_parallel_blocks)
   for (std::size_t blk = 0; blk < full; ++blk) {
     if constexpr (path == Path::simd)
       block(Batch{}, blk * W);
