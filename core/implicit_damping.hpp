@@ -157,14 +157,16 @@ private:
     const T third = T(1) / T(3);
     for_free(p, [&](std::size_t k) {
       T tr = 0, rot = 0;
-      for (auto q = std::size_t(pl.a_begin[k]); q < std::size_t(pl.a_begin[k + 1]); ++q)
+      pl.for_each_of(k, [&](std::size_t q) {
         tr += dp.cn[q] + 2 * dp.ct[q], rot += dp.la[q] * dp.la[q] * dp.ct[q];
+      });
       for (auto m = std::size_t(nl.b_begin[k]); m < std::size_t(nl.b_begin[k + 1]); ++m) {
         const auto q = std::size_t(nl.b_pairs[m]);
         tr += dp.cn[q] + 2 * dp.ct[q], rot += dp.lb[q] * dp.lb[q] * dp.ct[q];
       }
-      for (auto q = std::size_t(pw.a_begin[k]); q < std::size_t(pw.a_begin[k + 1]); ++q)
+      pw.for_each_of(k, [&](std::size_t q) {
         tr += dw.cn[q] + 2 * dw.ct[q], rot += dw.la[q] * dw.la[q] * dw.ct[q];
+      });
       inv_diag_[0][k] = T(1) / (p.mass[k] + h * third * tr);
       inv_diag_[1][k] = T(1) / (T(1) / p.inv_inertia[k] + h * 2 * third * rot);
     });

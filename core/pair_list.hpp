@@ -5,6 +5,7 @@
 #include "core/cell_list.hpp"
 #include "core/plane.hpp"
 #include <algorithm>
+#include <array>
 #include <cstdint>
 #include <omp.h>
 #include <span>
@@ -18,7 +19,10 @@ inline std::uint64_t pair_key(std::int64_t a, std::int64_t b) {
   return (static_cast<std::uint64_t>(a) << 32) | static_cast<std::uint32_t>(b);
 }
 
-// Entries (particle pairs or particle-plane pairs) with history; a or b index the partner.
+// Entries (particle pairs or particle-plane pairs) with history; a or b index the partner. The
+// entries come in two segments, each sorted by a: those in contact when the list was built
+// ("near"), then the rest ("far"). Contacts last many steps, so most blocks of the far segment
+// hold no contact, and the pair stage skips the model for a block with no entry in its range.
 template <std::floating_point T>
 struct Interactions {
   using index = index_t<T>;
@@ -27,13 +31,29 @@ struct Interactions {
   std::vector<std::uint64_t> key;
   std::vector<std::uint8_t> a_is_low; // 1 if id(a) < id(b): history is oriented from a to b
   std::vector<T> hx, hy, hz;          // history, zero for an entry not in contact
-  std::vector<index> a_begin;         // entries of particle p as a: [a_begin[p], a_begin[p+1])
+  // Entries of particle p as a in segment s (0 near, 1 far): [a_begin[s][p], a_begin[s][p+1]).
+  std::array<std::vector<index>, 2> a_begin;
 
   std::size_t size() const { return a.size(); }
   // Every array, for checkpoints: a restored list is the list, not a rebuild of it.
   template <class F>
   void for_each_array(F&& f) {
-    f(a), f(b), f(type), f(key), f(a_is_low), f(hx), f(hy), f(hz), f(a_begin);
+    f(a), f(b), f(type), f(key), f(a_is_low), f(hx), f(hy), f(hz), f(a_begin[0]), f(a_begin[1]);
+  }
+  // Entries [0, near_count()) are the near segment.
+  std::size_t near_count() const { return a_begin[1].empty() ? 0 : std::size_t(a_begin[1][0]); }
+  // Whether entries q..q+last all have one a: the segments are sorted by a, so the two ends
+  // decide, unless the range crosses from one segment into the other.
+  bool same_a(std::size_t q, std::size_t last) const {
+    const std::size_t near = near_count();
+    return a[q] == a[q + last] && (q + last < near || q >= near);
+  }
+  // Visits the entries of particle k as a: near, then far (a fixed order).
+  template <class F>
+  void for_each_of(std::size_t k, F&& f) const {
+    for (const auto& seg : a_begin)
+      for (auto q = std::size_t(seg[k]); q < std::size_t(seg[k + 1]); ++q)
+        f(q);
   }
   void clear() {
     for (auto* v : {&a, &b, &type})
@@ -48,12 +68,18 @@ struct Interactions {
     a.insert(a.end(), o.a.begin(), o.a.end());
     b.insert(b.end(), o.b.begin(), o.b.end());
   }
-  void finish(std::size_t n_particles) {
-    a_begin.assign(n_particles + 1, 0);
-    for (auto k : a)
-      ++a_begin[static_cast<std::size_t>(k) + 1];
-    for (std::size_t p = 0; p < n_particles; ++p)
-      a_begin[p + 1] += a_begin[p];
+  // Entries [0, near) form the near segment, [near, size()) the far one.
+  void finish(std::size_t n_particles, std::size_t near) {
+    for (int s = 0; s < 2; ++s) {
+      const std::size_t lo = s == 0 ? 0 : near, hi = s == 0 ? near : size();
+      auto& seg = a_begin[std::size_t(s)];
+      seg.assign(n_particles + 1, 0);
+      for (std::size_t q = lo; q < hi; ++q)
+        ++seg[static_cast<std::size_t>(a[q]) + 1];
+      seg[0] = index(lo);
+      for (std::size_t p = 0; p < n_particles; ++p)
+        seg[p + 1] += seg[p];
+    }
     hx.assign(size(), T(0)), hy.assign(size(), T(0)), hz.assign(size(), T(0));
   }
 
@@ -172,9 +198,10 @@ private:
   void build_pairs(const Particles<T>& p, const Box<T>& box) {
     const int n_cells = cells_.cell_count();
     const int threads = omp_get_max_threads();
-    std::vector<Interactions<T>> part(static_cast<std::size_t>(threads));
+    // Per thread, the near and far entries it finds.
+    std::vector<std::array<Interactions<T>, 2>> part(static_cast<std::size_t>(threads));
     // Static schedule over cells = contiguous, ordered ranges of i per thread; concatenating the
-    // per-thread lists in thread order gives the same list for any thread count.
+    // per-thread lists in thread order (near, then far) gives the same list for any thread count.
 #pragma omp parallel num_threads(threads)
     {
       auto& mine = part[static_cast<std::size_t>(omp_get_thread_num())];
@@ -192,16 +219,21 @@ private:
               const T dx = box.minimum_image(p.x[ui] - p.x[uj], 0);
               const T dy = box.minimum_image(p.y[ui] - p.y[uj], 1);
               const T dz = box.minimum_image(p.z[ui] - p.z[uj], 2);
-              const T reach = p.radius[ui] + p.radius[uj] + gap_range_ + skin_;
-              if (dx * dx + dy * dy + dz * dz < reach * reach) mine.push(i, j);
+              const T d2 = dx * dx + dy * dy + dz * dz, contact = p.radius[ui] + p.radius[uj];
+              const T reach = contact + gap_range_ + skin_;
+              if (d2 < reach * reach) mine[d2 < contact * contact ? 0 : 1].push(i, j);
             }
         }
       }
     }
     pairs.clear();
-    for (auto& t : part)
-      pairs.append(t);
-    pairs.finish(p.size());
+    std::size_t near = 0;
+    for (int s = 0; s < 2; ++s)
+      for (auto& t : part) {
+        pairs.append(t[std::size_t(s)]);
+        if (s == 0) near += t[0].size();
+      }
+    pairs.finish(p.size(), near);
     pairs.key.resize(pairs.size());
     pairs.type.resize(pairs.size());
     pairs.a_is_low.resize(pairs.size());
@@ -215,19 +247,21 @@ private:
 
   void build_planes(const Particles<T>& p, std::span<const Plane<T>> walls) {
     planes.clear();
-    for (std::size_t k = 0; k < p.size(); ++k)
-      for (std::size_t w = 0; w < walls.size(); ++w) {
-        const auto& pl = walls[w];
-        const T d = (p.x[k] - pl.point[0]) * pl.normal[0] + (p.y[k] - pl.point[1]) * pl.normal[1] +
-                    (p.z[k] - pl.point[2]) * pl.normal[2];
-        if (d < p.radius[k] + gap_range_ + skin_) {
+    std::size_t near = 0;
+    for (int s = 0; s < 2; ++s) // near entries (touching their plane), then far ones
+      for (std::size_t k = 0; k < p.size(); ++k)
+        for (std::size_t w = 0; w < walls.size(); ++w) {
+          const auto& pl = walls[w];
+          const T d = (p.x[k] - pl.point[0]) * pl.normal[0] +
+                      (p.y[k] - pl.point[1]) * pl.normal[1] + (p.z[k] - pl.point[2]) * pl.normal[2];
+          if (!(d < p.radius[k] + gap_range_ + skin_) || (d < p.radius[k]) != (s == 0)) continue;
           planes.push(index(k), index(w));
           planes.key.push_back(pair_key(p.id[k], -static_cast<std::int64_t>(w) - 1));
           planes.a_is_low.push_back(1);
           planes.type.push_back(p.material[k] * n_materials_ + index(pl.material));
+          near += s == 0;
         }
-      }
-    planes.finish(p.size());
+    planes.finish(p.size(), near);
   }
 
   CellList<T> cells_;

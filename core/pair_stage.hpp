@@ -84,7 +84,7 @@ inline auto read3(const Side& s, const std::vector<T>& x, const std::vector<T>& 
 template <class B, class T, class F>
 inline void with_side_a(const Interactions<T>& list, std::size_t q, F&& f) {
   constexpr std::size_t last = lanes<B>::width - 1;
-  if (list.a[q] == list.a[q + last])
+  if (list.same_a(q, last))
     f(Broadcast<B>{std::size_t(list.a[q])});
   else
     f(Gathered<B>{simd::load<index_of<B>>(list.a.data() + q)});
@@ -133,6 +133,22 @@ inline void evaluate_and_store(const Model& model, PairKinematics<B>& kin, const
   }
 }
 
+// A block with no entry within the model's range: its forces are zero and its history reset
+// (core/model.hpp, PairModel), stored without gathering velocities or evaluating the model.
+template <class B, PairModel Model, class T, int C>
+inline void store_idle(Interactions<T>& list, InteractionForces<T, C>& out, std::size_t q) {
+  const B zero(0);
+  const auto put = [&](std::vector<T>& v) { simd::store(v.data() + q, zero); };
+  for (int c = 0; c < C; ++c)
+    put(out.fx[c]), put(out.fy[c]), put(out.fz[c]);
+  if constexpr (Model::needs_rotation)
+    for (auto* v : {&out.tax, &out.tay, &out.taz, &out.tbx, &out.tby, &out.tbz})
+      put(*v);
+  if constexpr (Model::has_history) put(list.hx), put(list.hy), put(list.hz);
+  if constexpr (LinearDamping<Model>)
+    if (out.keep_damping) out.damping.for_each_array(put);
+}
+
 // The material-pair index of each lane; a one-material model has type 0 throughout and reads
 // none (8 bytes per pair less to move).
 template <class B, PairModel Model, class T>
@@ -159,10 +175,11 @@ template <class B, PairModel Model, class T, int C>
       }
     const B dist = simd::sqrt(norm2(r));
     const B ra = a(p.radius), rb = b(p.radius);
-    const B ma = a(p.mass), mb = b(p.mass);
     PairKinematics<B> kin;
-    kin.n = (B(1) / dist) * r;
     kin.gap = dist - ra - rb;
+    if (!simd::any(kin.gap < B(model.max_gap()))) return store_idle<B, Model>(list, out, q);
+    const B ma = a(p.mass), mb = b(p.mass);
+    kin.n = (B(1) / dist) * r;
     // R* = ra rb/(ra + rb) and m* = ma mb/(ma + mb) from one division.
     const B r_sum = ra + rb, m_sum = ma + mb, inv = B(1) / (r_sum * m_sum);
     kin.r_eff = ra * rb * m_sum * inv;
@@ -196,6 +213,7 @@ template <class B, PairModel Model, class T, int C>
     PairKinematics<B> kin;
     kin.n = nrm;
     kin.gap = dist - ra;
+    if (!simd::any(kin.gap < B(model.max_gap()))) return store_idle<B, Model>(list, out, q);
     kin.r_eff = ra;
     kin.m_eff = a(p.mass);
     const Vec3<B> v = read3(a, p.vx, p.vy, p.vz);
@@ -261,22 +279,22 @@ inline void sum_on_particle(std::size_t k, const NeighborList<T>& nl,
   f[0] = f[1] = f[2] = t[0] = t[1] = t[2] = 0;
   const auto& pl = nl.pairs;
   const auto& pw = nl.planes;
-  for (auto q = std::size_t(pl.a_begin[k]); q < std::size_t(pl.a_begin[k + 1]); ++q) {
+  pl.for_each_of(k, [&](std::size_t q) {
     for (int c = 0; c < C; ++c)
       f[0] += F.fx[c][q], f[1] += F.fy[c][q], f[2] += F.fz[c][q];
     if constexpr (rotation) t[0] += F.tax[q], t[1] += F.tay[q], t[2] += F.taz[q];
-  }
+  });
   for (auto m = std::size_t(nl.b_begin[k]); m < std::size_t(nl.b_begin[k + 1]); ++m) {
     const auto q = std::size_t(nl.b_pairs[m]);
     for (int c = 0; c < C; ++c)
       f[0] -= F.fx[c][q], f[1] -= F.fy[c][q], f[2] -= F.fz[c][q];
     if constexpr (rotation) t[0] += F.tbx[q], t[1] += F.tby[q], t[2] += F.tbz[q];
   }
-  for (auto q = std::size_t(pw.a_begin[k]); q < std::size_t(pw.a_begin[k + 1]); ++q) {
+  pw.for_each_of(k, [&](std::size_t q) {
     for (int c = 0; c < C; ++c)
       f[0] += W.fx[c][q], f[1] += W.fy[c][q], f[2] += W.fz[c][q];
     if constexpr (rotation) t[0] += W.tax[q], t[1] += W.tay[q], t[2] += W.taz[q];
-  }
+  });
 }
 
 } // namespace dem

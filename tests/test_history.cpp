@@ -6,6 +6,7 @@
 // the same inputs.
 #include "models/linear_spring.hpp"
 #include "scenes.hpp"
+#include <algorithm>
 #include <doctest/doctest.h>
 #include <map>
 
@@ -47,7 +48,8 @@ TEST_CASE_TEMPLATE("history follows its pair through 100+ rebuilds and re-orderi
     ref.permute(by_id); // slot k now holds the particle of id k
     // Each pair is evaluated with its sides in the engine's current storage order, so that both
     // computations see identical operands (with FMA contraction a*b + c*d is not symmetric).
-    Interactions<T> list;
+    // Lists are sorted by side a (core/pair_list.hpp): collect, sort, then push.
+    std::vector<std::pair<index_t<T>, index_t<T>>> entries;
     for (std::size_t i = 0; i < ref.size(); ++i)
       for (std::size_t j = i + 1; j < ref.size(); ++j) {
         const T dx = box.minimum_image(ref.x[i] - ref.x[j], 0),
@@ -56,12 +58,16 @@ TEST_CASE_TEMPLATE("history follows its pair through 100+ rebuilds and re-orderi
         const T reach = ref.radius[i] + ref.radius[j] + skin; // the kernel itself decides contact
         if (dx * dx + dy * dy + dz * dz < reach * reach) {
           if (by_id[i] < by_id[j])
-            list.push(index_t<T>(i), index_t<T>(j));
+            entries.emplace_back(index_t<T>(i), index_t<T>(j));
           else
-            list.push(index_t<T>(j), index_t<T>(i));
+            entries.emplace_back(index_t<T>(j), index_t<T>(i));
         }
       }
-    list.finish(ref.size());
+    std::sort(entries.begin(), entries.end());
+    Interactions<T> list;
+    for (auto [a, b] : entries)
+      list.push(a, b);
+    list.finish(ref.size(), 0); // one segment
     list.type.assign(list.size(), 0);
     auto orientation = [&](std::size_t q) { return list.a[q] < list.b[q] ? T(1) : T(-1); };
     for (std::size_t q = 0; q < list.size(); ++q) {

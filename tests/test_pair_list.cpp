@@ -81,3 +81,19 @@ TEST_CASE_TEMPLATE("particles are stored in cell order after a rebuild", T, floa
     CHECK(nl.cells().cell_of(p.x[k - 1], p.y[k - 1], p.z[k - 1]) <=
           nl.cells().cell_of(p.x[k], p.y[k], p.z[k]));
 }
+
+TEST_CASE("a block of entries has one side a only within one segment") {
+  // Near segment: (3, 4); far segment: (0, 1), (1, 2), (3, 5). The near entry and the last far
+  // entry share a = 3, but the entries between them do not: a broadcast of side a would be wrong.
+  Interactions<double> list;
+  for (auto [a, b] : {std::pair{3, 4}, {0, 1}, {1, 2}, {3, 5}})
+    list.push(a, b);
+  list.finish(6, 1);
+  CHECK(list.near_count() == 1);
+  CHECK_FALSE(list.same_a(0, 3));
+  CHECK_FALSE(list.same_a(1, 2));
+  CHECK(list.same_a(3, 0));
+  std::vector<std::size_t> of3;
+  list.for_each_of(3, [&](std::size_t q) { of3.push_back(q); });
+  CHECK(of3 == std::vector<std::size_t>{0, 3}); // near, then far
+}
