@@ -19,10 +19,11 @@ inline std::uint64_t pair_key(std::int64_t a, std::int64_t b) {
   return (static_cast<std::uint64_t>(a) << 32) | static_cast<std::uint32_t>(b);
 }
 
-// Entries (particle pairs or particle-plane pairs) with history; a or b index the partner. The
-// entries come in two segments, each sorted by a: those in contact when the list was built
-// ("near"), then the rest ("far"). Contacts last many steps, so most blocks of the far segment
-// hold no contact, and the pair stage skips the model for a block with no entry in its range.
+// Entries (particle pairs or particle-plane pairs) with history; a or b index the partner.
+// NeighborList builds them in chunks of consecutive cells; each chunk holds its entries in contact
+// at the rebuild ("near") and then the rest ("far"), both sorted by a. Contacts last many steps,
+// so most blocks of a far part hold no contact, and the pair stage skips the model for a block
+// with no entry in its range; a particle's entries stay within its chunk, close in memory.
 template <std::floating_point T>
 struct Interactions {
   using index = index_t<T>;
@@ -31,29 +32,21 @@ struct Interactions {
   std::vector<std::uint64_t> key;
   std::vector<std::uint8_t> a_is_low; // 1 if id(a) < id(b): history is oriented from a to b
   std::vector<T> hx, hy, hz;          // history, zero for an entry not in contact
-  // Entries of particle p as a in segment s (0 near, 1 far): [a_begin[s][p], a_begin[s][p+1]).
-  std::array<std::vector<index>, 2> a_begin;
+  // Entries of particle p as a, in increasing order: a_order[a_first[p] .. a_first[p+1]). One
+  // range per particle (not its near and its far range): one loop, one mispredicted loop exit.
+  std::vector<index> a_first, a_order;
 
   std::size_t size() const { return a.size(); }
   // Every array, for checkpoints: a restored list is the list, not a rebuild of it.
   template <class F>
   void for_each_array(F&& f) {
-    f(a), f(b), f(type), f(key), f(a_is_low), f(hx), f(hy), f(hz), f(a_begin[0]), f(a_begin[1]);
+    f(a), f(b), f(type), f(key), f(a_is_low), f(hx), f(hy), f(hz), f(a_first), f(a_order);
   }
-  // Entries [0, near_count()) are the near segment.
-  std::size_t near_count() const { return a_begin[1].empty() ? 0 : std::size_t(a_begin[1][0]); }
-  // Whether entries q..q+last all have one a: the segments are sorted by a, so the two ends
-  // decide, unless the range crosses from one segment into the other.
-  bool same_a(std::size_t q, std::size_t last) const {
-    const std::size_t near = near_count();
-    return a[q] == a[q + last] && (q + last < near || q >= near);
-  }
-  // Visits the entries of particle k as a: near, then far (a fixed order).
+  // Visits the entries of particle k as a, in increasing order (a fixed order).
   template <class F>
   void for_each_of(std::size_t k, F&& f) const {
-    for (const auto& seg : a_begin)
-      for (auto q = std::size_t(seg[k]); q < std::size_t(seg[k + 1]); ++q)
-        f(q);
+    for (auto m = std::size_t(a_first[k]); m < std::size_t(a_first[k + 1]); ++m)
+      f(std::size_t(a_order[m]));
   }
   void clear() {
     for (auto* v : {&a, &b, &type})
@@ -68,18 +61,16 @@ struct Interactions {
     a.insert(a.end(), o.a.begin(), o.a.end());
     b.insert(b.end(), o.b.begin(), o.b.end());
   }
-  // Entries [0, near) form the near segment, [near, size()) the far one.
-  void finish(std::size_t n_particles, std::size_t near) {
-    for (int s = 0; s < 2; ++s) {
-      const std::size_t lo = s == 0 ? 0 : near, hi = s == 0 ? near : size();
-      auto& seg = a_begin[std::size_t(s)];
-      seg.assign(n_particles + 1, 0);
-      for (std::size_t q = lo; q < hi; ++q)
-        ++seg[static_cast<std::size_t>(a[q]) + 1];
-      seg[0] = index(lo);
-      for (std::size_t p = 0; p < n_particles; ++p)
-        seg[p + 1] += seg[p];
-    }
+  void finish(std::size_t n_particles) {
+    a_first.assign(n_particles + 1, 0);
+    for (auto k : a)
+      ++a_first[static_cast<std::size_t>(k) + 1];
+    for (std::size_t p = 0; p < n_particles; ++p)
+      a_first[p + 1] += a_first[p];
+    a_order.resize(size());
+    std::vector<index> fill(a_first.begin(), a_first.end() - 1);
+    for (std::size_t q = 0; q < size(); ++q)
+      a_order[static_cast<std::size_t>(fill[static_cast<std::size_t>(a[q])]++)] = index(q);
     hx.assign(size(), T(0)), hy.assign(size(), T(0)), hz.assign(size(), T(0));
   }
 
@@ -198,42 +189,48 @@ private:
   void build_pairs(const Particles<T>& p, const Box<T>& box) {
     const int n_cells = cells_.cell_count();
     const int threads = omp_get_max_threads();
-    // Per thread, the near and far entries it finds.
-    std::vector<std::array<Interactions<T>, 2>> part(static_cast<std::size_t>(threads));
-    // Static schedule over cells = contiguous, ordered ranges of i per thread; concatenating the
-    // per-thread lists in thread order (near, then far) gives the same list for any thread count.
+    // Chunks of consecutive cells holding ~128 particles, split among threads by a static
+    // schedule: contiguous, ordered chunks per thread, so concatenating the per-thread lists in
+    // thread order gives the same list for any thread count.
+    const int cells_per_chunk =
+        std::max(1, int(128 * std::size_t(n_cells) / std::max<std::size_t>(p.size(), 1)));
+    const int n_chunks = (n_cells + cells_per_chunk - 1) / cells_per_chunk;
+    std::vector<Interactions<T>> part(static_cast<std::size_t>(threads));
 #pragma omp parallel num_threads(threads)
     {
       auto& mine = part[static_cast<std::size_t>(omp_get_thread_num())];
+      std::array<std::vector<std::pair<index, index>>, 2> chunk; // near, far
       std::array<int, 27> st{};
 #pragma omp for schedule(static)
-      for (int c = 0; c < n_cells; ++c) {
-        const int ns = cells_.stencil(c, st);
-        for (index i = cells_.begin(c); i < cells_.end(c); ++i) {
-          const auto ui = static_cast<std::size_t>(i);
-          for (int s = 0; s < ns; ++s)
-            for (index j = std::max<index>(cells_.begin(st[static_cast<std::size_t>(s)]), i + 1);
-                 j < cells_.end(st[static_cast<std::size_t>(s)]); ++j) {
-              const auto uj = static_cast<std::size_t>(j);
-              if (p.body[ui] != free_body && p.body[ui] == p.body[uj]) continue;
-              const T dx = box.minimum_image(p.x[ui] - p.x[uj], 0);
-              const T dy = box.minimum_image(p.y[ui] - p.y[uj], 1);
-              const T dz = box.minimum_image(p.z[ui] - p.z[uj], 2);
-              const T d2 = dx * dx + dy * dy + dz * dz, contact = p.radius[ui] + p.radius[uj];
-              const T reach = contact + gap_range_ + skin_;
-              if (d2 < reach * reach) mine[d2 < contact * contact ? 0 : 1].push(i, j);
-            }
+      for (int m = 0; m < n_chunks; ++m) {
+        chunk[0].clear(), chunk[1].clear();
+        for (int c = m * cells_per_chunk; c < std::min(n_cells, (m + 1) * cells_per_chunk); ++c) {
+          const int ns = cells_.stencil(c, st);
+          for (index i = cells_.begin(c); i < cells_.end(c); ++i) {
+            const auto ui = static_cast<std::size_t>(i);
+            for (int s = 0; s < ns; ++s)
+              for (index j = std::max<index>(cells_.begin(st[static_cast<std::size_t>(s)]), i + 1);
+                   j < cells_.end(st[static_cast<std::size_t>(s)]); ++j) {
+                const auto uj = static_cast<std::size_t>(j);
+                if (p.body[ui] != free_body && p.body[ui] == p.body[uj]) continue;
+                const T dx = box.minimum_image(p.x[ui] - p.x[uj], 0);
+                const T dy = box.minimum_image(p.y[ui] - p.y[uj], 1);
+                const T dz = box.minimum_image(p.z[ui] - p.z[uj], 2);
+                const T d2 = dx * dx + dy * dy + dz * dz, contact = p.radius[ui] + p.radius[uj];
+                const T reach = contact + gap_range_ + skin_;
+                if (d2 < reach * reach) chunk[d2 < contact * contact ? 0 : 1].emplace_back(i, j);
+              }
+          }
         }
+        for (const auto& entries : chunk)
+          for (auto [i, j] : entries)
+            mine.push(i, j);
       }
     }
     pairs.clear();
-    std::size_t near = 0;
-    for (int s = 0; s < 2; ++s)
-      for (auto& t : part) {
-        pairs.append(t[std::size_t(s)]);
-        if (s == 0) near += t[0].size();
-      }
-    pairs.finish(p.size(), near);
+    for (auto& t : part)
+      pairs.append(t);
+    pairs.finish(p.size());
     pairs.key.resize(pairs.size());
     pairs.type.resize(pairs.size());
     pairs.a_is_low.resize(pairs.size());
@@ -245,10 +242,10 @@ private:
     }
   }
 
+  // One chunk: the entries touching their plane, then the others.
   void build_planes(const Particles<T>& p, std::span<const Plane<T>> walls) {
     planes.clear();
-    std::size_t near = 0;
-    for (int s = 0; s < 2; ++s) // near entries (touching their plane), then far ones
+    for (int s = 0; s < 2; ++s)
       for (std::size_t k = 0; k < p.size(); ++k)
         for (std::size_t w = 0; w < walls.size(); ++w) {
           const auto& pl = walls[w];
@@ -259,9 +256,8 @@ private:
           planes.key.push_back(pair_key(p.id[k], -static_cast<std::int64_t>(w) - 1));
           planes.a_is_low.push_back(1);
           planes.type.push_back(p.material[k] * n_materials_ + index(pl.material));
-          near += s == 0;
         }
-    planes.finish(p.size(), near);
+    planes.finish(p.size());
   }
 
   CellList<T> cells_;

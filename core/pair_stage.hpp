@@ -78,16 +78,17 @@ inline auto read3(const Side& s, const std::vector<T>& x, const std::vector<T>& 
   return Vec3<decltype(s(x))>{s(x), s(y), s(z)};
 }
 
-// Calls f with side a of the block [q, q + W). A list is sorted by a, and consecutive entries
-// often share it (a lubricated list holds ~22 pairs per particle, so most 8-pair blocks have a
-// single a): then each array is read once and broadcast instead of gathered.
+// Calls f with side a of the block [q, q + W). Consecutive entries often share it (a lubricated
+// list holds ~22 pairs per particle, so most 8-pair blocks have a single a): then each array is
+// read once and broadcast instead of gathered.
 template <class B, class T, class F>
 inline void with_side_a(const Interactions<T>& list, std::size_t q, F&& f) {
-  constexpr std::size_t last = lanes<B>::width - 1;
-  if (list.same_a(q, last))
+  using I = index_of<B>;
+  const I idx = simd::load<I>(list.a.data() + q);
+  if (simd::all(idx == I(list.a[q])))
     f(Broadcast<B>{std::size_t(list.a[q])});
   else
-    f(Gathered<B>{simd::load<index_of<B>>(list.a.data() + q)});
+    f(Gathered<B>{idx});
 }
 
 // Evaluates the model on kinematics `kin` and stores the result for interaction q.
@@ -276,25 +277,23 @@ template <bool rotation, class T, int C>
 inline void sum_on_particle(std::size_t k, const NeighborList<T>& nl,
                             const InteractionForces<T, C>& F, const InteractionForces<T, C>& W,
                             T (&f)[3], T (&t)[3]) {
-  f[0] = f[1] = f[2] = t[0] = t[1] = t[2] = 0;
-  const auto& pl = nl.pairs;
-  const auto& pw = nl.planes;
-  pl.for_each_of(k, [&](std::size_t q) {
+  // Accumulated in locals (registers): sums written through f and t inside the loops could alias
+  // the force arrays, and the compiler would reload every array's address per entry.
+  T fx = 0, fy = 0, fz = 0, tx = 0, ty = 0, tz = 0;
+  const auto side_a = [&](const InteractionForces<T, C>& from, std::size_t q) {
     for (int c = 0; c < C; ++c)
-      f[0] += F.fx[c][q], f[1] += F.fy[c][q], f[2] += F.fz[c][q];
-    if constexpr (rotation) t[0] += F.tax[q], t[1] += F.tay[q], t[2] += F.taz[q];
-  });
+      fx += from.fx[c][q], fy += from.fy[c][q], fz += from.fz[c][q];
+    if constexpr (rotation) tx += from.tax[q], ty += from.tay[q], tz += from.taz[q];
+  };
+  nl.pairs.for_each_of(k, [&](std::size_t q) { side_a(F, q); });
   for (auto m = std::size_t(nl.b_begin[k]); m < std::size_t(nl.b_begin[k + 1]); ++m) {
     const auto q = std::size_t(nl.b_pairs[m]);
     for (int c = 0; c < C; ++c)
-      f[0] -= F.fx[c][q], f[1] -= F.fy[c][q], f[2] -= F.fz[c][q];
-    if constexpr (rotation) t[0] += F.tbx[q], t[1] += F.tby[q], t[2] += F.tbz[q];
+      fx -= F.fx[c][q], fy -= F.fy[c][q], fz -= F.fz[c][q];
+    if constexpr (rotation) tx += F.tbx[q], ty += F.tby[q], tz += F.tbz[q];
   }
-  pw.for_each_of(k, [&](std::size_t q) {
-    for (int c = 0; c < C; ++c)
-      f[0] += W.fx[c][q], f[1] += W.fy[c][q], f[2] += W.fz[c][q];
-    if constexpr (rotation) t[0] += W.tax[q], t[1] += W.tay[q], t[2] += W.taz[q];
-  });
+  nl.planes.for_each_of(k, [&](std::size_t q) { side_a(W, q); });
+  f[0] = fx, f[1] = fy, f[2] = fz, t[0] = tx, t[1] = ty, t[2] = tz;
 }
 
 } // namespace dem

@@ -48,7 +48,7 @@ TEST_CASE_TEMPLATE("history follows its pair through 100+ rebuilds and re-orderi
     ref.permute(by_id); // slot k now holds the particle of id k
     // Each pair is evaluated with its sides in the engine's current storage order, so that both
     // computations see identical operands (with FMA contraction a*b + c*d is not symmetric).
-    // Lists are sorted by side a (core/pair_list.hpp): collect, sort, then push.
+    // Sorted by side a, as NeighborList builds them: collect, sort, then push.
     std::vector<std::pair<index_t<T>, index_t<T>>> entries;
     for (std::size_t i = 0; i < ref.size(); ++i)
       for (std::size_t j = i + 1; j < ref.size(); ++j) {
@@ -67,7 +67,7 @@ TEST_CASE_TEMPLATE("history follows its pair through 100+ rebuilds and re-orderi
     Interactions<T> list;
     for (auto [a, b] : entries)
       list.push(a, b);
-    list.finish(ref.size(), 0); // one segment
+    list.finish(ref.size());
     list.type.assign(list.size(), 0);
     auto orientation = [&](std::size_t q) { return list.a[q] < list.b[q] ? T(1) : T(-1); };
     for (std::size_t q = 0; q < list.size(); ++q) {

@@ -2,6 +2,7 @@
 // them straddling the periodic boundaries. Claim: the Verlet list holds exactly the pairs a
 // brute-force O(N^2) search over minimum images finds within R_i + R_j + gap + skin.
 #include "scenes.hpp"
+#include <algorithm>
 #include <doctest/doctest.h>
 #include <set>
 
@@ -82,18 +83,39 @@ TEST_CASE_TEMPLATE("particles are stored in cell order after a rebuild", T, floa
           nl.cells().cell_of(p.x[k], p.y[k], p.z[k]));
 }
 
-TEST_CASE("a block of entries has one side a only within one segment") {
-  // Near segment: (3, 4); far segment: (0, 1), (1, 2), (3, 5). The near entry and the last far
-  // entry share a = 3, but the entries between them do not: a broadcast of side a would be wrong.
-  Interactions<double> list;
-  for (auto [a, b] : {std::pair{3, 4}, {0, 1}, {1, 2}, {3, 5}})
-    list.push(a, b);
-  list.finish(6, 1);
-  CHECK(list.near_count() == 1);
-  CHECK_FALSE(list.same_a(0, 3));
-  CHECK_FALSE(list.same_a(1, 2));
-  CHECK(list.same_a(3, 0));
-  std::vector<std::size_t> of3;
-  list.for_each_of(3, [&](std::size_t q) { of3.push_back(q); });
-  CHECK(of3 == std::vector<std::size_t>{0, 3}); // near, then far
+TEST_CASE_TEMPLATE("each chunk lists its contacts first; every entry is visited once, by its a", T,
+                   float, double) {
+  // A dense random packing (overlaps allowed) so that both parts of a chunk are populated. Within
+  // a particle's entries (increasing order) the ones in contact at the rebuild come first.
+  Particles<T> p;
+  Box<T> box;
+  test::random_spheres(p, box, 2000, 0.6, 5);
+  NeighborList<T> nl;
+  nl.configure(0, T(2e-4), 1);
+  nl.rebuild(p, box, {});
+  const auto& pl = nl.pairs;
+  std::vector<int> seen(pl.size(), 0);
+  std::size_t near = 0;
+  for (std::size_t k = 0; k < p.size(); ++k) {
+    bool far_seen = false;
+    std::size_t last = 0;
+    pl.for_each_of(k, [&](std::size_t q) {
+      ++seen[q];
+      CHECK(std::size_t(pl.a[q]) == k);
+      CHECK((last == 0 || q > last));
+      last = q;
+      const auto j = std::size_t(pl.b[q]);
+      const T dx = box.minimum_image(p.x[k] - p.x[j], 0),
+              dy = box.minimum_image(p.y[k] - p.y[j], 1),
+              dz = box.minimum_image(p.z[k] - p.z[j], 2);
+      const T contact = p.radius[k] + p.radius[j];
+      const bool touching = dx * dx + dy * dy + dz * dz < contact * contact;
+      if (!touching) far_seen = true;
+      CHECK_FALSE((touching && far_seen)); // no contact after a non-contact
+      near += touching;
+    });
+  }
+  CHECK(std::all_of(seen.begin(), seen.end(), [](int c) { return c == 1; }));
+  CHECK(near > 0);
+  CHECK(near < pl.size());
 }

@@ -112,7 +112,9 @@ TEST_CASE(
   // u_h = 1 m/s (reached over 0.1 strain) gives I_c ~ 0.27. mu(I) of PHYSICS.md then predicts a
   // rise of ~0.09; the fast run is 24 strain units long so that its standard error (~0.013) makes
   // that rise several combined errors (a run is chaotic: any change of rounding reshuffles it).
-  const auto slow = run_cell("dry_slow", small + " --set wall_speed=0.15 --set shear_strain=3");
+  // The slow run's kinetic energy still grows for ~2.5 strain units (the velocity profile
+  // developing; a 3-strain run was sometimes not yet stationary), so it runs 5.
+  const auto slow = run_cell("dry_slow", small + " --set wall_speed=0.15 --set shear_strain=5");
   const auto fast = run_cell("dry_fast", small + " --set wall_speed=1.0 --set wall_speed_ramp=0.1 "
                                                  "--set shear_strain=24");
   INFO("I_c slow " << mean(slow, "I_c") << ", fast " << mean(fast, "I_c"));
