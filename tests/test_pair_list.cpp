@@ -71,13 +71,22 @@ TEST_CASE_TEMPLATE("two cells per periodic axis: -1 and +1 neighbours coincide, 
   CHECK(listed == brute_force(p, box, skin));
 }
 
-TEST_CASE_TEMPLATE("particles are stored in cell order after a rebuild", T, float, double) {
+// Random spheres (overlaps allowed) and their contact-range list with a 0.2 mm skin.
+template <class T>
+struct ListedPacking {
   Particles<T> p;
   Box<T> box;
-  test::random_spheres(p, box, 500, 0.4, 11);
   NeighborList<T> nl;
-  nl.configure(0, T(2e-4), 1);
-  nl.rebuild(p, box, {});
+  ListedPacking(std::size_t n, double solid_fraction, unsigned seed) {
+    test::random_spheres(p, box, n, solid_fraction, seed);
+    nl.configure(0, T(2e-4), 1);
+    nl.rebuild(p, box, {});
+  }
+};
+
+TEST_CASE_TEMPLATE("particles are stored in cell order after a rebuild", T, float, double) {
+  ListedPacking<T> s(500, 0.4, 11);
+  const auto& [p, box, nl] = s;
   for (std::size_t k = 1; k < p.size(); ++k)
     CHECK(nl.cells().cell_of(p.x[k - 1], p.y[k - 1], p.z[k - 1]) <=
           nl.cells().cell_of(p.x[k], p.y[k], p.z[k]));
@@ -87,12 +96,8 @@ TEST_CASE_TEMPLATE("each chunk lists its contacts first; every entry is visited 
                    float, double) {
   // A dense random packing (overlaps allowed) so that both parts of a chunk are populated. Within
   // a particle's entries (increasing order) the ones in contact at the rebuild come first.
-  Particles<T> p;
-  Box<T> box;
-  test::random_spheres(p, box, 2000, 0.6, 5);
-  NeighborList<T> nl;
-  nl.configure(0, T(2e-4), 1);
-  nl.rebuild(p, box, {});
+  ListedPacking<T> s(2000, 0.6, 5);
+  const auto& [p, box, nl] = s;
   const auto& pl = nl.pairs;
   std::vector<int> seen(pl.size(), 0);
   std::size_t near = 0;
