@@ -30,7 +30,12 @@ target_include_directories(dem INTERFACE ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(dem INTERFACE xsimd Eigen3::Eigen OpenMP::OpenMP_CXX fmt::fmt
                                     nlohmann_json::nlohmann_json)
 if(DEM_NATIVE)
-  target_compile_options(dem INTERFACE -march=native)
+  # No gathers from GCC's own loop vectoriser: it turned the per-particle force sum (a few
+  # entries per particle through an index list) into 8-lane gathers with in-order reductions,
+  # 1.5x slower than the scalar loop on this AMD core (perf, BENCHMARKS.md session 5). The pair
+  # stage's gathers are written explicitly (xsimd) and are not affected.
+  target_compile_options(dem INTERFACE -march=native
+                                       $<$<CXX_COMPILER_ID:GNU>:-mtune-ctrl=^use_gather>)
 endif()
 target_compile_options(dem INTERFACE -Wall -Wextra $<$<CONFIG:Release>:-O3>)
 

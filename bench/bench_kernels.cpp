@@ -3,7 +3,7 @@
 //   pairs/<model>/<real>/<path>   evaluate_pairs on the Verlet list of the model's range
 //   planes/dry/<real>/<path>      evaluate_planes on the particle-wall list
 //   rebuild/<model>/<real>        NeighborList::rebuild (wrap, cell sort, permute, both lists,
-//                                 history carry-over, j-incidence)
+//                                 history carry-over, per-particle incidence)
 //   carry_history/<model>/<real>  Interactions::carry_history_from alone (a part of rebuild)
 //   cellsort/<model>/<real>       CellList::sort alone;  permute/<real>: Particles::permute alone
 // The argument is the OpenMP thread count (1 unless stated). Every pair kernel run restores the
@@ -54,9 +54,11 @@ void BM_Pairs(benchmark::State& state) {
   const auto& e = bench::relaxed<T, M>(n_particles);
   omp_set_num_threads(int(state.range(0)));
   Interactions<T> list = e.neighbors.pairs;
-  const std::vector<T> hx = list.hx, hy = list.hy, hz = list.hz;
   InteractionForces<T, M::channels> out;
-  evaluate_pairs<P>(e.model, e.particles, e.box, list, out, e.dt); // sizes `out`, warms caches
+  // Sizes `out`, warms caches and sets the idle flags as a running engine has them; each call
+  // then starts from the history this call left (zero in every idle block, as the flags claim).
+  evaluate_pairs<P>(e.model, e.particles, e.box, list, out, e.dt);
+  const std::vector<T> hx = list.hx, hy = list.hy, hz = list.hz;
   for (auto _ : state) {
     state.PauseTiming();
     std::copy(hx.begin(), hx.end(), list.hx.begin());

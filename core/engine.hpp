@@ -64,6 +64,9 @@ public:
     plane_arrays_ = PlaneArrays<T>(planes);
     find_body_particles();
     if (restored) {
+      // The restored lists are not the ones the (empty or earlier) stored forces describe.
+      neighbors.pairs.changed(), neighbors.planes.changed();
+      pair_forces.forget_idle(), plane_forces.forget_idle();
       // The next half-kick solves with the checkpoint's damping terms: they must be there.
       if (implicit_damping() && (pair_forces.damping.cn.size() != neighbors.pairs.size() ||
                                  plane_forces.damping.cn.size() != neighbors.planes.size()))
@@ -131,7 +134,8 @@ public:
 #pragma omp parallel for schedule(static)
     for (std::size_t k = 0; k < p.size(); ++k) {
       T f[3], t[3];
-      sum_on_particle<Model::needs_rotation>(k, neighbors, pair_forces, plane_forces, f, t);
+      sum_on_particle<Model::needs_rotation>(k, p.radius[k], neighbors, pair_forces, plane_forces,
+                                             pair_forces.half_gap, plane_forces.half_gap, f, t);
       const bool free = p.body[k] == free_body;
       if (free)
         for (int a = 0; a < 3; ++a)
@@ -235,10 +239,8 @@ private:
 #pragma omp parallel for schedule(static)
         for (std::size_t q = 0; q < m; ++q) {
           to.fx[c][q] += from.fx[0][q], to.fy[c][q] += from.fy[0][q], to.fz[c][q] += from.fz[0][q];
-          if constexpr (Model::needs_rotation) {
-            to.tax[q] += from.tax[q], to.tay[q] += from.tay[q], to.taz[q] += from.taz[q];
-            to.tbx[q] += from.tbx[q], to.tby[q] += from.tby[q], to.tbz[q] += from.tbz[q];
-          }
+          if constexpr (Model::needs_rotation) // the same half gaps: the moments add
+            to.mx[q] += from.mx[q], to.my[q] += from.my[q], to.mz[q] += from.mz[q];
         }
       };
       add(pair_forces, implicit.pair_forces());

@@ -109,16 +109,16 @@ public:
   void terms_changed() { preconditioned_for_ = T(-1); }
 
   // The damping forces of the velocities `x`: per interaction into `pf` and `wf` (channel 0 and
-  // the torques, as the pair stage stores them), and their sum per particle into `sum`.
+  // the moments, as the pair stage stores them), and their sum per particle into `sum`.
   void forces_of(const Particles<T>& p, const NeighborList<T>& nl, const DampingTerms<T>& dp,
                  const DampingTerms<T>& dw, const Twist<T>& x, Twist<T>& sum) {
     if (sum.c[0].size() != p.size()) sum.reset(p.size()); // every entry is written below
-    interaction_forces(nl.pairs, dp, x, pf_, false);
-    interaction_forces(nl.planes, dw, x, wf_, true);
+    interaction_forces(p, nl.pairs, dp, x, pf_, false);
+    interaction_forces(p, nl.planes, dw, x, wf_, true);
 #pragma omp parallel for schedule(static)
     for (std::size_t k = 0; k < p.size(); ++k) {
       T f[3], t[3];
-      sum_on_particle<rotation>(k, nl, pf_, wf_, f, t);
+      sum_on_particle<rotation>(k, p.radius[k], nl, pf_, wf_, dp.half_gap, dw.half_gap, f, t);
       for (int a = 0; a < 3; ++a)
         sum.c[a][k] = f[a], sum.c[3 + a][k] = t[a];
     }
@@ -157,16 +157,13 @@ private:
     const T third = T(1) / T(3);
     for_free(p, [&](std::size_t k) {
       T tr = 0, rot = 0;
-      pl.for_each_of(k, [&](std::size_t q) {
-        tr += dp.cn[q] + 2 * dp.ct[q], rot += dp.la[q] * dp.la[q] * dp.ct[q];
-      });
-      for (auto m = std::size_t(nl.b_begin[k]); m < std::size_t(nl.b_begin[k + 1]); ++m) {
-        const auto q = std::size_t(nl.b_pairs[m]);
-        tr += dp.cn[q] + 2 * dp.ct[q], rot += dp.lb[q] * dp.lb[q] * dp.ct[q];
-      }
-      pw.for_each_of(k, [&](std::size_t q) {
-        tr += dw.cn[q] + 2 * dw.ct[q], rot += dw.la[q] * dw.la[q] * dw.ct[q];
-      });
+      // A pair adds to both sides alike (the same lever formula, r_k + half gap).
+      const auto add = [&](const DampingTerms<T>& d, std::size_t q) {
+        const T lever = p.radius[k] + d.half_gap[q];
+        tr += d.cn[q] + 2 * d.ct[q], rot += lever * lever * d.ct[q];
+      };
+      pl.for_each_of(k, [&](std::size_t q, bool) { add(dp, q); });
+      pw.for_each_of(k, [&](std::size_t q, bool) { add(dw, q); });
       inv_diag_[0][k] = T(1) / (p.mass[k] + h * third * tr);
       inv_diag_[1][k] = T(1) / (T(1) / p.inv_inertia[k] + h * 2 * third * rot);
     });
@@ -186,26 +183,26 @@ private:
 
   // Force on side a (and torques) of every interaction at velocities x: the relative velocity of
   // the contact point u = x_a - x_b - (l_a w_a + l_b w_b) x n, F_a = -c_n u_n n - c_t u_t,
-  // torques -l_a n x F_t and -l_b n x F_t (core/pair_stage.hpp). Planes are fixed: x_b = 0.
+  // moment n x F_t (core/pair_stage.hpp, InteractionForces). Planes are fixed: x_b = 0.
   // Written once for B = T (the scalar reference) and B = xsimd::batch<T>, like the pair stage.
   template <class B>
-  static void damping_block(const Interactions<T>& list, const DampingTerms<T>& d,
-                            const Twist<T>& x, InteractionForces<T, 1>& out, bool plane,
-                            std::size_t q) {
+  static void damping_block(const Particles<T>& p, const Interactions<T>& list,
+                            const DampingTerms<T>& d, const Twist<T>& x,
+                            InteractionForces<T, 1>& out, bool plane, std::size_t q) {
     using I = index_of<B>;
     const auto& X = x.c;
     auto at = [q](const std::vector<T>& v) { return simd::load<B>(v.data() + q); };
     const Vec3<B> n{at(d.nx), at(d.ny), at(d.nz)};
-    const B la = at(d.la), lb = at(d.lb), ct = at(d.ct);
+    const B half_gap = at(d.half_gap), ct = at(d.ct);
     Vec3<B> u, spin = Vec3<B>::zero();
     detail::with_side_a<B>(list, q, [&](const auto& a) {
       u = detail::read3(a, X[0], X[1], X[2]);
-      if constexpr (rotation) spin = la * detail::read3(a, X[3], X[4], X[5]);
+      if constexpr (rotation) spin = (a(p.radius) + half_gap) * detail::read3(a, X[3], X[4], X[5]);
     });
     if (!plane) {
       const detail::Gathered<B> b{simd::load<I>(list.b.data() + q)};
       u -= detail::read3(b, X[0], X[1], X[2]);
-      if constexpr (rotation) spin += lb * detail::read3(b, X[3], X[4], X[5]);
+      if constexpr (rotation) spin += (b(p.radius) + half_gap) * detail::read3(b, X[3], X[4], X[5]);
     }
     if constexpr (rotation) u -= cross(spin, n);
     const B un = dot(u, n);
@@ -214,18 +211,16 @@ private:
     simd::store(out.fx[0].data() + q, f.x), simd::store(out.fy[0].data() + q, f.y),
         simd::store(out.fz[0].data() + q, f.z);
     if constexpr (rotation) {
-      const Vec3<B> mt = cross(n, ft);
-      const Vec3<B> ta = -la * mt, tb = -lb * mt;
-      simd::store(out.tax.data() + q, ta.x), simd::store(out.tay.data() + q, ta.y),
-          simd::store(out.taz.data() + q, ta.z);
-      simd::store(out.tbx.data() + q, tb.x), simd::store(out.tby.data() + q, tb.y),
-          simd::store(out.tbz.data() + q, tb.z);
+      const Vec3<B> m = cross(n, ft);
+      simd::store(out.mx.data() + q, m.x), simd::store(out.my.data() + q, m.y),
+          simd::store(out.mz.data() + q, m.z);
     }
   }
 
-  void interaction_forces(const Interactions<T>& list, const DampingTerms<T>& d, const Twist<T>& x,
-                          InteractionForces<T, 1>& out, bool plane) const {
-    auto block = [&]<class B>(B, std::size_t q) { damping_block<B>(list, d, x, out, plane, q); };
+  void interaction_forces(const Particles<T>& p, const Interactions<T>& list,
+                          const DampingTerms<T>& d, const Twist<T>& x, InteractionForces<T, 1>& out,
+                          bool plane) const {
+    auto block = [&]<class B>(B, std::size_t q) { damping_block<B>(p, list, d, x, out, plane, q); };
     if (path == Path::simd)
       evaluate_all<Path::simd>(list, out, block);
     else

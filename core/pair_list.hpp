@@ -6,6 +6,7 @@
 #include "core/plane.hpp"
 #include <algorithm>
 #include <array>
+#include <atomic>
 #include <cstdint>
 #include <omp.h>
 #include <span>
@@ -32,21 +33,32 @@ struct Interactions {
   std::vector<std::uint64_t> key;
   std::vector<std::uint8_t> a_is_low; // 1 if id(a) < id(b): history is oriented from a to b
   std::vector<T> hx, hy, hz;          // history, zero for an entry not in contact
-  // Entries of particle p as a, in increasing order: a_order[a_first[p] .. a_first[p+1]). One
-  // range per particle (not its near and its far range): one loop, one mispredicted loop exit.
-  std::vector<index> a_first, a_order;
+  // The entries of particle p, as side a and (in a pair list) as side b, in increasing order:
+  // incident[first[p] .. first[p+1]), each coded 2q + side (side 1: b). One range per particle:
+  // the per-particle sum runs one loop with one mispredicted exit (each further range per
+  // particle, such as a separate b-side range, costs another).
+  std::vector<index> first, incident;
+  // Which build this is: a new value at every finish() and restore (changed()), so data kept per
+  // entry elsewhere (the pair stage's idle flags) can tell whether it still applies; 0: none.
+  std::uint64_t generation = 0;
 
   std::size_t size() const { return a.size(); }
+  void changed() {
+    static std::atomic<std::uint64_t> counter{0};
+    generation = ++counter;
+  }
   // Every array, for checkpoints: a restored list is the list, not a rebuild of it.
   template <class F>
   void for_each_array(F&& f) {
-    f(a), f(b), f(type), f(key), f(a_is_low), f(hx), f(hy), f(hz), f(a_first), f(a_order);
+    f(a), f(b), f(type), f(key), f(a_is_low), f(hx), f(hy), f(hz), f(first), f(incident);
   }
-  // Visits the entries of particle k as a, in increasing order (a fixed order).
+  // Visits the entries of particle k in increasing order (a fixed order): f(q, on_side_b).
   template <class F>
   void for_each_of(std::size_t k, F&& f) const {
-    for (auto m = std::size_t(a_first[k]); m < std::size_t(a_first[k + 1]); ++m)
-      f(std::size_t(a_order[m]));
+    for (auto m = std::size_t(first[k]); m < std::size_t(first[k + 1]); ++m) {
+      const auto e = std::size_t(incident[m]);
+      f(e >> 1, (e & 1) != 0);
+    }
   }
   void clear() {
     for (auto* v : {&a, &b, &type})
@@ -61,17 +73,26 @@ struct Interactions {
     a.insert(a.end(), o.a.begin(), o.a.end());
     b.insert(b.end(), o.b.begin(), o.b.end());
   }
-  void finish(std::size_t n_particles) {
-    a_first.assign(n_particles + 1, 0);
-    for (auto k : a)
-      ++a_first[static_cast<std::size_t>(k) + 1];
+  // Indexes the entries per particle (b_is_particle: b is a particle index, not a plane's) and
+  // starts every history at zero.
+  void finish(std::size_t n_particles, bool b_is_particle) {
+    first.assign(n_particles + 1, 0);
+    for (std::size_t q = 0; q < size(); ++q) {
+      ++first[static_cast<std::size_t>(a[q]) + 1];
+      if (b_is_particle) ++first[static_cast<std::size_t>(b[q]) + 1];
+    }
     for (std::size_t p = 0; p < n_particles; ++p)
-      a_first[p + 1] += a_first[p];
-    a_order.resize(size());
-    std::vector<index> fill(a_first.begin(), a_first.end() - 1);
-    for (std::size_t q = 0; q < size(); ++q)
-      a_order[static_cast<std::size_t>(fill[static_cast<std::size_t>(a[q])]++)] = index(q);
+      first[p + 1] += first[p];
+    incident.resize(static_cast<std::size_t>(first[n_particles]));
+    std::vector<index> fill(first.begin(), first.end() - 1);
+    for (std::size_t q = 0; q < size(); ++q) {
+      incident[static_cast<std::size_t>(fill[static_cast<std::size_t>(a[q])]++)] = index(2 * q);
+      if (b_is_particle)
+        incident[static_cast<std::size_t>(fill[static_cast<std::size_t>(b[q])]++)] =
+            index(2 * q + 1);
+    }
     hx.assign(size(), T(0)), hy.assign(size(), T(0)), hz.assign(size(), T(0));
+    changed();
   }
 
   // Copies history from an earlier list to the same keys here; keys absent here are dropped.
@@ -115,8 +136,6 @@ public:
   using index = index_t<T>;
 
   Interactions<T> pairs, planes;
-  std::vector<index> b_begin,
-      b_pairs; // pairs of particle p as j: b_pairs[b_begin[p]..b_begin[p+1])
 
   // range: the largest surface gap at which any model acts (0 for contact-only models).
   void configure(T range, T skin, int n_materials) {
@@ -125,7 +144,7 @@ public:
   template <class F>
   void for_each_array(F&& f) {
     pairs.for_each_array(f), planes.for_each_array(f);
-    f(b_begin), f(b_pairs), f(x0_), f(y0_), f(z0_);
+    f(x0_), f(y0_), f(z0_);
   }
   T skin() const { return skin_; }
   T gap_range() const { return gap_range_; }
@@ -169,17 +188,6 @@ public:
     build_planes(p, walls);
     pairs.carry_history_from(old_pairs);
     planes.carry_history_from(old_planes);
-
-    // Incidence of each particle as j, in increasing pair order (a fixed summation order).
-    b_begin.assign(n + 1, 0);
-    for (auto j : pairs.b)
-      ++b_begin[static_cast<std::size_t>(j) + 1];
-    for (std::size_t k = 0; k < n; ++k)
-      b_begin[k + 1] += b_begin[k];
-    b_pairs.resize(pairs.size());
-    std::vector<index> fill(b_begin.begin(), b_begin.end() - 1);
-    for (std::size_t q = 0; q < pairs.size(); ++q)
-      b_pairs[static_cast<std::size_t>(fill[static_cast<std::size_t>(pairs.b[q])]++)] = index(q);
 
     x0_ = p.x, y0_ = p.y, z0_ = p.z;
     ++rebuilds_;
@@ -230,7 +238,7 @@ private:
     pairs.clear();
     for (auto& t : part)
       pairs.append(t);
-    pairs.finish(p.size());
+    pairs.finish(p.size(), true);
     pairs.key.resize(pairs.size());
     pairs.type.resize(pairs.size());
     pairs.a_is_low.resize(pairs.size());
@@ -257,7 +265,7 @@ private:
           planes.a_is_low.push_back(1);
           planes.type.push_back(p.material[k] * n_materials_ + index(pl.material));
         }
-    planes.finish(p.size());
+    planes.finish(p.size(), false);
   }
 
   CellList<T> cells_;

@@ -7,6 +7,7 @@
 #include "core/model.hpp"
 #include "core/pair_list.hpp"
 #include "core/particles.hpp"
+#include <bit>
 #include <vector>
 
 namespace dem {
@@ -17,27 +18,47 @@ template <std::floating_point T>
 struct DampingTerms {
   std::vector<T> cn, ct;     // N s/m
   std::vector<T> nx, ny, nz; // unit normal from b to a
-  std::vector<T> la, lb;     // lever arms of side a and side b (m)
+  std::vector<T> half_gap;   // m: side k's lever arm to the contact point is r_k + half_gap
   template <class F>
   void for_each_array(F&& f) {
-    f(cn), f(ct), f(nx), f(ny), f(nz), f(la), f(lb);
+    f(cn), f(ct), f(nx), f(ny), f(nz), f(half_gap);
   }
 };
 
 template <std::floating_point T, int C>
 struct InteractionForces {
   std::array<std::vector<T>, C> fx, fy, fz; // force on side a, per channel (N)
-  std::vector<T> tax, tay, taz;             // torque on side a (N m)
-  std::vector<T> tbx, tby, tbz;             // torque on side b
-  bool keep_damping = false;                // fill `damping` (models with LinearDamping)
+  // The torques, as the moment n x F_t of the total tangential force on side a (N) and half the
+  // gap (m): the tangential force acts at the contact point, the middle of the gap, so the torque
+  // on either side k is -(r_k + half_gap) n x F_t (sum_on_particle). Four arrays per interaction
+  // instead of two torques' six: the step streams these arrays, written once and read back.
+  std::vector<T> mx, my, mz, half_gap;
+  bool keep_damping = false; // fill `damping` (models with LinearDamping)
   DampingTerms<T> damping;
+  // Blocks (of idle_width entries) that held no entry in the model's range at the last
+  // evaluation of the list generation idle_generation: their zeros are stored, and while they
+  // stay out of range the pair stage stores nothing for them (most of a dry list's far part).
+  std::vector<std::uint8_t> idle;
+  std::uint64_t idle_generation = 0;
+  std::size_t idle_width = 0;
+
   void resize(std::size_t n) {
     for (int c = 0; c < C; ++c)
       fx[c].resize(n), fy[c].resize(n), fz[c].resize(n);
-    for (auto* v : {&tax, &tay, &taz, &tbx, &tby, &tbz})
+    for (auto* v : {&mx, &my, &mz, &half_gap})
       v->resize(n);
     if (keep_damping) damping.for_each_array([n](auto& v) { v.resize(n); });
   }
+  // Keeps the idle flags if they describe this list (its generation) in blocks of `width`, else
+  // starts them afresh; a list without a generation (0) is not tracked.
+  void track_idle(const Interactions<T>& list, std::size_t width) {
+    const std::size_t blocks = list.generation ? list.size() / width : 0;
+    if (list.generation == idle_generation && width == idle_width && idle.size() == blocks) return;
+    idle.assign(blocks, 0);
+    idle_generation = list.generation, idle_width = width;
+  }
+  // The stored forces no longer hold what the flags say (a checkpoint was restored).
+  void forget_idle() { idle.clear(), idle_width = 0; }
 };
 
 // Plane data as arrays so the SIMD path can gather them by plane index.
@@ -91,11 +112,20 @@ inline void with_side_a(const Interactions<T>& list, std::size_t q, F&& f) {
     f(Gathered<B>{idx});
 }
 
+// The idle flag of the block starting at q, if its width is the one tracked (the SIMD path's
+// scalar tail is not).
+template <class B, class T, int C>
+inline std::uint8_t* idle_flag(InteractionForces<T, C>& out, std::size_t q) {
+  constexpr std::size_t W = lanes<B>::width;
+  return W == out.idle_width && q / W < out.idle.size() ? &out.idle[q / W] : nullptr;
+}
+
 // Evaluates the model on kinematics `kin` and stores the result for interaction q.
 template <class B, PairModel Model, class T, int C>
 inline void evaluate_and_store(const Model& model, PairKinematics<B>& kin, const Vec3<B>& w_a,
-                               const Vec3<B>& w_b, B lever_a, B lever_b, Interactions<T>& list,
-                               InteractionForces<T, C>& out, std::size_t q) {
+                               const Vec3<B>& w_b, B lever_a, B lever_b, B half_gap,
+                               Interactions<T>& list, InteractionForces<T, C>& out, std::size_t q) {
+  if (std::uint8_t* idle = idle_flag<B>(out, q)) *idle = 0;
   if constexpr (Model::needs_rotation) kin.v_t -= cross(lever_a * w_a + lever_b * w_b, kin.n);
   Vec3<B> hist = Vec3<B>::zero();
   if constexpr (Model::has_history)
@@ -108,7 +138,7 @@ inline void evaluate_and_store(const Model& model, PairKinematics<B>& kin, const
       simd::store(d.cn.data() + q, c.normal), simd::store(d.ct.data() + q, c.tangential);
       simd::store(d.nx.data() + q, kin.n.x), simd::store(d.ny.data() + q, kin.n.y),
           simd::store(d.nz.data() + q, kin.n.z);
-      simd::store(d.la.data() + q, lever_a), simd::store(d.lb.data() + q, lever_b);
+      simd::store(d.half_gap.data() + q, half_gap);
     }
   ChannelForce<B> ch[C];
   model.evaluate(kin, hist, ch);
@@ -120,13 +150,12 @@ inline void evaluate_and_store(const Model& model, PairKinematics<B>& kin, const
     ft_total += ch[c].tangential;
   }
   if constexpr (Model::needs_rotation) {
-    // The tangential force acts at the contact point: -lever_a n on side a, +lever_b n on side b.
+    // The tangential force acts at the contact point, -lever_a n from a and +lever_b n from b;
+    // the sum forms each side's torque from the moment and the half gap (InteractionForces).
     const Vec3<B> m = cross(kin.n, ft_total);
-    const Vec3<B> ta = -lever_a * m, tb = -lever_b * m;
-    simd::store(out.tax.data() + q, ta.x), simd::store(out.tay.data() + q, ta.y),
-        simd::store(out.taz.data() + q, ta.z);
-    simd::store(out.tbx.data() + q, tb.x), simd::store(out.tby.data() + q, tb.y),
-        simd::store(out.tbz.data() + q, tb.z);
+    simd::store(out.mx.data() + q, m.x), simd::store(out.my.data() + q, m.y),
+        simd::store(out.mz.data() + q, m.z);
+    simd::store(out.half_gap.data() + q, half_gap);
   }
   if constexpr (Model::has_history) {
     simd::store(list.hx.data() + q, hist.x), simd::store(list.hy.data() + q, hist.y),
@@ -135,15 +164,19 @@ inline void evaluate_and_store(const Model& model, PairKinematics<B>& kin, const
 }
 
 // A block with no entry within the model's range: its forces are zero and its history reset
-// (core/model.hpp, PairModel), stored without gathering velocities or evaluating the model.
+// (core/model.hpp, PairModel), stored without gathering velocities or evaluating the model; if it
+// was idle at the last evaluation too, they are stored already.
 template <class B, PairModel Model, class T, int C>
 inline void store_idle(Interactions<T>& list, InteractionForces<T, C>& out, std::size_t q) {
+  std::uint8_t* idle = idle_flag<B>(out, q);
+  if (idle && *idle) return;
+  if (idle) *idle = 1;
   const B zero(0);
   const auto put = [&](std::vector<T>& v) { simd::store(v.data() + q, zero); };
   for (int c = 0; c < C; ++c)
     put(out.fx[c]), put(out.fy[c]), put(out.fz[c]);
   if constexpr (Model::needs_rotation)
-    for (auto* v : {&out.tax, &out.tay, &out.taz, &out.tbx, &out.tby, &out.tbz})
+    for (auto* v : {&out.mx, &out.my, &out.mz, &out.half_gap})
       put(*v);
   if constexpr (Model::has_history) put(list.hx), put(list.hy), put(list.hz);
   if constexpr (LinearDamping<Model>)
@@ -196,7 +229,7 @@ template <class B, PairModel Model, class T, int C>
     Vec3<B> wa = Vec3<B>::zero(), wb = Vec3<B>::zero();
     if constexpr (Model::needs_rotation)
       wa = read3(a, p.wx, p.wy, p.wz), wb = read3(b, p.wx, p.wy, p.wz);
-    evaluate_and_store(model, kin, wa, wb, ra + half_gap, rb + half_gap, list, out, q);
+    evaluate_and_store(model, kin, wa, wb, ra + half_gap, rb + half_gap, half_gap, list, out, q);
   });
 }
 
@@ -224,7 +257,9 @@ template <class B, PairModel Model, class T, int C>
     kin.dt = B(dt);
     Vec3<B> wa = Vec3<B>::zero();
     if constexpr (Model::needs_rotation) wa = read3(a, p.wx, p.wy, p.wz);
-    evaluate_and_store(model, kin, wa, Vec3<B>::zero(), ra + kin.gap * B(0.5), B(0), list, out, q);
+    const B half_gap = kin.gap * B(0.5);
+    evaluate_and_store(model, kin, wa, Vec3<B>::zero(), ra + half_gap, B(0), half_gap, list, out,
+                       q);
   });
 }
 
@@ -233,6 +268,10 @@ template <class B, PairModel Model, class T, int C>
 // Which arithmetic the pair stage uses: the SIMD path, or the scalar reference alone.
 enum class Path { simd, scalar };
 
+// The block width of a path.
+template <Path path, class T>
+constexpr std::size_t block_width = path == Path::simd ? xsimd::batch<T>::size : 1;
+
 // Evaluates every interaction of `list`. Blocks of W are split among threads; the last partial
 // block takes the scalar path, so results do not depend on the thread count.
 template <Path path, class T, int C, class Block>
@@ -240,7 +279,7 @@ void evaluate_all(const Interactions<T>& list, InteractionForces<T, C>& out, Blo
   using Batch = xsimd::batch<T>;
   const std::size_t n = list.size();
   out.resize(n);
-  constexpr std::size_t W = path == Path::simd ? Batch::size : 1;
+  constexpr std::size_t W = block_width<path, T>;
   const std::size_t full = n / W;
   // A short list (the plane entries: a few hundred) costs less than waking the other threads.
   constexpr std::size_t min_parallel_blocks = 256;
@@ -258,6 +297,7 @@ void evaluate_all(const Interactions<T>& list, InteractionForces<T, C>& out, Blo
 template <Path path = Path::simd, PairModel Model, class T, int C>
 void evaluate_pairs(const Model& model, const Particles<T>& p, const Box<T>& box,
                     Interactions<T>& list, InteractionForces<T, C>& out, T dt) {
+  out.track_idle(list, block_width<path, T>);
   evaluate_all<path>(list, out, [&]<class B>(B, std::size_t q) {
     detail::pair_block<B>(model, p, box, list, out, dt, q);
   });
@@ -266,33 +306,45 @@ void evaluate_pairs(const Model& model, const Particles<T>& p, const Box<T>& box
 template <Path path = Path::simd, PairModel Model, class T, int C>
 void evaluate_planes(const Model& model, const Particles<T>& p, const PlaneArrays<T>& w,
                      Interactions<T>& list, InteractionForces<T, C>& out, T dt) {
+  out.track_idle(list, block_width<path, T>);
   evaluate_all<path>(list, out, [&]<class B>(B, std::size_t q) {
     detail::plane_block<B>(model, p, w, list, out, dt, q);
   });
 }
 
-// The force and torque on particle k from every interaction it is in, in list order (a fixed order:
-// the sums are the same for any thread count). `rotation`: sum the torques too.
+// The force and torque on particle k (radius r_k) from every interaction it is in, in list order (a
+// fixed order: the sums are the same for any thread count). `rotation`: sum the torques too, from
+// each interaction's moment and the half gaps `pair_half_gap` and `plane_half_gap` (those of F
+// and W, or of the damping terms for the implicit solve's forces).
 template <bool rotation, class T, int C>
-inline void sum_on_particle(std::size_t k, const NeighborList<T>& nl,
-                            const InteractionForces<T, C>& F, const InteractionForces<T, C>& W,
-                            T (&f)[3], T (&t)[3]) {
+[[gnu::always_inline]] inline void
+sum_on_particle(std::size_t k, T r_k, const NeighborList<T>& nl, const InteractionForces<T, C>& F,
+                const InteractionForces<T, C>& W, const std::vector<T>& pair_half_gap,
+                const std::vector<T>& plane_half_gap, T (&f)[3], T (&t)[3]) {
   // Accumulated in locals (registers): sums written through f and t inside the loops could alias
   // the force arrays, and the compiler would reload every array's address per entry.
   T fx = 0, fy = 0, fz = 0, tx = 0, ty = 0, tz = 0;
-  const auto side_a = [&](const InteractionForces<T, C>& from, std::size_t q) {
+  // The force on side b is minus that on a; either side's torque is -(r_k + half gap) n x F_t
+  // (InteractionForces). The sign is the term's sign bit flipped, without a branch (the sides
+  // alternate unpredictably) and off the sums' latency chains (a multiply-add on the sum would
+  // lengthen them).
+  using Bits = std::conditional_t<sizeof(T) == 4, std::uint32_t, std::uint64_t>;
+  const auto add = [&](const InteractionForces<T, C>& from, const std::vector<T>& half_gap,
+                       std::size_t q, bool on_side_b) {
+    const Bits flip = Bits(on_side_b) << (8 * sizeof(T) - 1);
+    const auto signed_term = [flip](T v) {
+      return std::bit_cast<T>(Bits(std::bit_cast<Bits>(v) ^ flip));
+    };
     for (int c = 0; c < C; ++c)
-      fx += from.fx[c][q], fy += from.fy[c][q], fz += from.fz[c][q];
-    if constexpr (rotation) tx += from.tax[q], ty += from.tay[q], tz += from.taz[q];
+      fx += signed_term(from.fx[c][q]), fy += signed_term(from.fy[c][q]),
+          fz += signed_term(from.fz[c][q]);
+    if constexpr (rotation) {
+      const T lever = r_k + half_gap[q];
+      tx += -lever * from.mx[q], ty += -lever * from.my[q], tz += -lever * from.mz[q];
+    }
   };
-  nl.pairs.for_each_of(k, [&](std::size_t q) { side_a(F, q); });
-  for (auto m = std::size_t(nl.b_begin[k]); m < std::size_t(nl.b_begin[k + 1]); ++m) {
-    const auto q = std::size_t(nl.b_pairs[m]);
-    for (int c = 0; c < C; ++c)
-      fx -= F.fx[c][q], fy -= F.fy[c][q], fz -= F.fz[c][q];
-    if constexpr (rotation) tx += F.tbx[q], ty += F.tby[q], tz += F.tbz[q];
-  }
-  nl.planes.for_each_of(k, [&](std::size_t q) { side_a(W, q); });
+  nl.pairs.for_each_of(k, [&](std::size_t q, bool b) { add(F, pair_half_gap, q, b); });
+  nl.planes.for_each_of(k, [&](std::size_t q, bool b) { add(W, plane_half_gap, q, b); });
   f[0] = fx, f[1] = fy, f[2] = fz, t[0] = tx, t[1] = ty, t[2] = tz;
 }
 

@@ -67,7 +67,7 @@ TEST_CASE_TEMPLATE("history follows its pair through 100+ rebuilds and re-orderi
     Interactions<T> list;
     for (auto [a, b] : entries)
       list.push(a, b);
-    list.finish(ref.size());
+    list.finish(ref.size(), true);
     list.type.assign(list.size(), 0);
     auto orientation = [&](std::size_t q) { return list.a[q] < list.b[q] ? T(1) : T(-1); };
     for (std::size_t q = 0; q < list.size(); ++q) {

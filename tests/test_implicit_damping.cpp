@@ -266,7 +266,7 @@ TEST_CASE(
     for (std::size_t q = 0; q < want.fx[0].size(); ++q) {
       CHECK(std::abs(got.fx[0][q] - want.fx[0][q]) <= 1e-12 * scale);
       CHECK(std::abs(got.fz[0][q] - want.fz[0][q]) <= 1e-12 * scale);
-      CHECK(std::abs(got.tay[q] - want.tay[q]) <= 1e-12 * scale * 1e-3); // lever ~ 1e-3 m
+      CHECK(std::abs(got.my[q] - want.my[q]) <= 1e-12 * scale); // the moment n x F_t (N)
     }
   };
   check_same(solver.pair_forces(), e.pair_forces);

@@ -1,6 +1,7 @@
 // Velocity-Verlet with the linear spring-dashpot test model.
 #include "models/linear_spring.hpp"
 #include "scenes.hpp"
+#include <algorithm>
 #include <doctest/doctest.h>
 #include <omp.h>
 
@@ -98,8 +99,14 @@ TEST_CASE_TEMPLATE("two-body elastic collision: momentum to round-off, energy er
 // Scene: 3000 spheres on a jittered lattice with random velocities and spins, frictional linear
 // springs with damping, walls of glued particles absent. Claim: 1 and 2 threads give bit-identical
 // positions after 1000 steps (fixed-order reductions, no atomics).
+struct DenseRun {
+  bool idle_flags = true;         // false: the pair stage forgets its idle flags every step
+  std::size_t idle_to_active = 0; // blocks seen idle at one step (flag kept) and active at the next
+  std::size_t idle_block_steps = 0; // sum over steps of the blocks flagged idle
+};
+
 template <class T>
-Particles<T> dense_run(int threads) {
+Particles<T> dense_run(int threads, DenseRun* run = nullptr) {
   omp_set_num_threads(threads);
   LinearSpring<T> model{.k_n = T(200), .gamma_n = T(0.002), .k_t = T(150), .friction = T(0.5)};
   Engine<T, LinearSpring<T>> e(model);
@@ -113,7 +120,18 @@ Particles<T> dense_run(int threads) {
   e.planes = {Plane<T>{{0, 0, 0}, {0, 0, 1}, 0}, Plane<T>{{0, 0, e.box.upper[2]}, {0, 0, -1}, 0}};
   e.dt = T(2e-5);
   e.setup();
-  e.run(1000);
+  for (int s = 0; s < 1000; ++s) {
+    if (run && !run->idle_flags) e.pair_forces.forget_idle(), e.plane_forces.forget_idle();
+    const auto before = e.pair_forces.idle;
+    const auto generation = e.neighbors.pairs.generation;
+    e.step();
+    if (!run) continue;
+    const auto& now = e.pair_forces.idle;
+    if (generation == e.neighbors.pairs.generation && before.size() == now.size())
+      for (std::size_t b = 0; b < now.size(); ++b)
+        run->idle_to_active += before[b] && !now[b];
+    run->idle_block_steps += std::size_t(std::count(now.begin(), now.end(), 1));
+  }
   omp_set_num_threads(2);
   return e.particles;
 }
@@ -127,4 +145,22 @@ TEST_CASE_TEMPLATE("1 and 2 threads give bit-identical positions after 1000 step
   CHECK(one.y == two.y);
   CHECK(one.z == two.z);
   CHECK(one.wz == two.wz);
+}
+
+// The same scene with and without the pair stage's idle flags (a block out of range at two
+// evaluations in a row of one list stores nothing the second time). Claim: skipping those stores
+// changes nothing, bit for bit. Power: blocks were skipped, and some went from skipped to in
+// contact within one list (the flag must then be cleared and the block evaluated).
+TEST_CASE_TEMPLATE("the idle-block skip gives bit-identical trajectories", T, float, double) {
+  DenseRun with, without;
+  without.idle_flags = false;
+  const auto a = dense_run<T>(1, &with), b = dense_run<T>(1, &without);
+  CHECK(with.idle_block_steps > 1000);
+  CHECK(with.idle_to_active > 10);
+  CHECK(without.idle_to_active == 0);
+  CHECK(a.x == b.x);
+  CHECK(a.y == b.y);
+  CHECK(a.z == b.z);
+  CHECK(a.vx == b.vx);
+  CHECK(a.wz == b.wz);
 }

@@ -92,19 +92,24 @@ TEST_CASE_TEMPLATE("particles are stored in cell order after a rebuild", T, floa
           nl.cells().cell_of(p.x[k], p.y[k], p.z[k]));
 }
 
-TEST_CASE_TEMPLATE("each chunk lists its contacts first; every entry is visited once, by its a", T,
-                   float, double) {
+TEST_CASE_TEMPLATE("each chunk lists its contacts first; every entry is visited once by each side",
+                   T, float, double) {
   // A dense random packing (overlaps allowed) so that both parts of a chunk are populated. Within
   // a particle's entries (increasing order) the ones in contact at the rebuild come first.
   ListedPacking<T> s(2000, 0.6, 5);
   const auto& [p, box, nl] = s;
   const auto& pl = nl.pairs;
-  std::vector<int> seen(pl.size(), 0);
+  std::vector<int> seen(pl.size(), 0), seen_as_b(pl.size(), 0);
   std::size_t near = 0;
   for (std::size_t k = 0; k < p.size(); ++k) {
     bool far_seen = false;
     std::size_t last = 0;
-    pl.for_each_of(k, [&](std::size_t q) {
+    pl.for_each_of(k, [&](std::size_t q, bool on_side_b) {
+      if (on_side_b) {
+        CHECK(std::size_t(pl.b[q]) == k);
+        ++seen_as_b[q];
+        return;
+      }
       ++seen[q];
       CHECK(std::size_t(pl.a[q]) == k);
       CHECK((last == 0 || q > last));
@@ -121,6 +126,7 @@ TEST_CASE_TEMPLATE("each chunk lists its contacts first; every entry is visited 
     });
   }
   CHECK(std::all_of(seen.begin(), seen.end(), [](int c) { return c == 1; }));
+  CHECK(std::all_of(seen_as_b.begin(), seen_as_b.end(), [](int c) { return c == 1; }));
   CHECK(near > 0);
   CHECK(near < pl.size());
 }

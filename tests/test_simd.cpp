@@ -74,9 +74,9 @@ TEST_CASE_TEMPLATE("SIMD pair and plane kernels equal the scalar reference to a 
         CHECK(std::abs(double(a.fy[c][q]) - b.fy[c][q]) <= tol * mag);
         CHECK(std::abs(double(a.fz[c][q]) - b.fz[c][q]) <= tol * mag);
       }
-      const double tm = std::hypot(a.tax[q], a.tay[q], a.taz[q]);
-      CHECK(std::abs(double(a.tax[q]) - b.tax[q]) <= tol * tm);
-      CHECK(std::abs(double(a.taz[q]) - b.taz[q]) <= tol * tm);
+      const double tm = std::hypot(a.mx[q], a.my[q], a.mz[q]);
+      CHECK(std::abs(double(a.mx[q]) - b.mx[q]) <= tol * tm);
+      CHECK(std::abs(double(a.mz[q]) - b.mz[q]) <= tol * tm);
     }
     return contacts;
   };
