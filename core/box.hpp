@@ -12,11 +12,12 @@ struct Box {
   std::array<bool, 3> periodic{true, true, false};
 
   T length(int a) const { return upper[a] - lower[a]; }
-  // Shortest periodic image of a separation component along axis a.
+  // Shortest periodic image of a separation component along axis a. A multiply by 1/L (as in
+  // the pair stage), which a loop over many separations computes once.
   T minimum_image(T d, int a) const {
     if (!periodic[a]) return d;
     const T L = length(a);
-    return d - L * std::nearbyint(d / L);
+    return d - L * std::nearbyint(d * (T(1) / L));
   }
   // Maps a coordinate into [lower, upper) along a periodic axis.
   T wrap(T c, int a) const {

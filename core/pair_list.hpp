@@ -8,8 +8,11 @@
 #include <array>
 #include <atomic>
 #include <cstdint>
+#include <fmt/format.h>
+#include <limits>
 #include <omp.h>
 #include <span>
+#include <stdexcept>
 #include <vector>
 
 namespace dem {
@@ -27,7 +30,7 @@ inline std::uint64_t pair_key(std::int64_t a, std::int64_t b) {
 // with no entry in its range; a particle's entries stay within its chunk, close in memory.
 template <std::floating_point T>
 struct Interactions {
-  using index = index_t<T>;
+  using index = simd::list_index;
   std::vector<index> a, b; // storage index of i, and of j (or the plane index)
   std::vector<index> type; // material-pair index: mat_a * n_materials + mat_b
   std::vector<std::uint64_t> key;
@@ -76,6 +79,10 @@ struct Interactions {
   // Indexes the entries per particle (b_is_particle: b is a particle index, not a plane's) and
   // starts every history at zero.
   void finish(std::size_t n_particles, bool b_is_particle) {
+    if (2 * size() + 1 > std::size_t(std::numeric_limits<index>::max()))
+      throw std::length_error(fmt::format("{} interactions: more than 32-bit list indices hold "
+                                          "(at most {})",
+                                          size(), std::numeric_limits<index>::max() / 2));
     first.assign(n_particles + 1, 0);
     for (std::size_t q = 0; q < size(); ++q) {
       ++first[static_cast<std::size_t>(a[q]) + 1];
@@ -204,6 +211,11 @@ private:
         std::max(1, int(128 * std::size_t(n_cells) / std::max<std::size_t>(p.size(), 1)));
     const int n_chunks = (n_cells + cells_per_chunk - 1) / cells_per_chunk;
     std::vector<Interactions<T>> part(static_cast<std::size_t>(threads));
+    // Locals, not reads through `p` and `box`: the pushes below store to memory, after which the
+    // compiler would reload every array's address and recompute 1/L per candidate.
+    const Box<T> image = box;
+    const T *x = p.x.data(), *y = p.y.data(), *z = p.z.data(), *radius = p.radius.data();
+    const index* body = p.body.data();
 #pragma omp parallel num_threads(threads)
     {
       auto& mine = part[static_cast<std::size_t>(omp_get_thread_num())];
@@ -220,11 +232,11 @@ private:
               for (index j = std::max<index>(cells_.begin(st[static_cast<std::size_t>(s)]), i + 1);
                    j < cells_.end(st[static_cast<std::size_t>(s)]); ++j) {
                 const auto uj = static_cast<std::size_t>(j);
-                if (p.body[ui] != free_body && p.body[ui] == p.body[uj]) continue;
-                const T dx = box.minimum_image(p.x[ui] - p.x[uj], 0);
-                const T dy = box.minimum_image(p.y[ui] - p.y[uj], 1);
-                const T dz = box.minimum_image(p.z[ui] - p.z[uj], 2);
-                const T d2 = dx * dx + dy * dy + dz * dz, contact = p.radius[ui] + p.radius[uj];
+                if (body[ui] != free_body && body[ui] == body[uj]) continue;
+                const T dx = image.minimum_image(x[ui] - x[uj], 0);
+                const T dy = image.minimum_image(y[ui] - y[uj], 1);
+                const T dz = image.minimum_image(z[ui] - z[uj], 2);
+                const T d2 = dx * dx + dy * dy + dz * dz, contact = radius[ui] + radius[uj];
                 const T reach = contact + gap_range_ + skin_;
                 if (d2 < reach * reach) chunk[d2 < contact * contact ? 0 : 1].emplace_back(i, j);
               }

@@ -105,7 +105,7 @@ inline auto read3(const Side& s, const std::vector<T>& x, const std::vector<T>& 
 template <class B, class T, class F>
 inline void with_side_a(const Interactions<T>& list, std::size_t q, F&& f) {
   using I = index_of<B>;
-  const I idx = simd::load<I>(list.a.data() + q);
+  const I idx = simd::load_index<I>(list.a.data() + q);
   if (simd::all(idx == I(list.a[q])))
     f(Broadcast<B>{std::size_t(list.a[q])});
   else
@@ -188,7 +188,7 @@ inline void store_idle(Interactions<T>& list, InteractionForces<T, C>& out, std:
 template <class B, PairModel Model, class T>
 inline index_of<B> pair_type(const Model& model, const Interactions<T>& list, std::size_t q) {
   using I = index_of<B>;
-  return model.material_count() > 1 ? simd::load<I>(list.type.data() + q) : I(0);
+  return model.material_count() > 1 ? simd::load_index<I>(list.type.data() + q) : I(0);
 }
 
 // Sphere-sphere: interactions [q, q + width(B)). `flatten` inlines the model into the block: left
@@ -198,7 +198,7 @@ template <class B, PairModel Model, class T, int C>
 [[gnu::flatten]] inline void pair_block(const Model& model, const Particles<T>& p,
                                         const Box<T>& box, Interactions<T>& list,
                                         InteractionForces<T, C>& out, T dt, std::size_t q) {
-  const Gathered<B> b{simd::load<index_of<B>>(list.b.data() + q)};
+  const Gathered<B> b{simd::load_index<index_of<B>>(list.b.data() + q)};
   with_side_a<B>(list, q, [&](const auto& a) {
     Vec3<B> r = read3(a, p.x, p.y, p.z) - read3(b, p.x, p.y, p.z);
     B* comp[3] = {&r.x, &r.y, &r.z};
@@ -238,7 +238,7 @@ template <class B, PairModel Model, class T, int C>
 [[gnu::flatten]] inline void plane_block(const Model& model, const Particles<T>& p,
                                          const PlaneArrays<T>& w, Interactions<T>& list,
                                          InteractionForces<T, C>& out, T dt, std::size_t q) {
-  const Gathered<B> b{simd::load<index_of<B>>(list.b.data() + q)};
+  const Gathered<B> b{simd::load_index<index_of<B>>(list.b.data() + q)};
   with_side_a<B>(list, q, [&](const auto& a) {
     const Vec3<B> nrm = read3(b, w.nx, w.ny, w.nz);
     const Vec3<B> r = read3(a, p.x, p.y, p.z) - read3(b, w.px, w.py, w.pz);

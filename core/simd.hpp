@@ -111,6 +111,27 @@ inline B load(const S* p) {
   else
     return B::load_unaligned(p);
 }
+// Interaction lists store their indices in 32 bits: half the bytes of the 64-bit lanes that
+// double gathers take. A load widens them to the lanes of I.
+using list_index = std::int32_t;
+template <class I>
+inline I load_index(const list_index* p) {
+  if constexpr (std::is_arithmetic_v<I>) {
+    return I(*p);
+  } else if constexpr (std::is_same_v<typename I::value_type, list_index>) {
+    return I::load_unaligned(p);
+  } else {
+#if defined(__AVX512F__)
+    if constexpr (I::size == 8)
+      return I(_mm512_cvtepi32_epi64(_mm256_loadu_si256(reinterpret_cast<const __m256i*>(p))));
+#endif
+#if defined(__AVX2__)
+    if constexpr (I::size == 4)
+      return I(_mm256_cvtepi32_epi64(_mm_loadu_si128(reinterpret_cast<const __m128i*>(p))));
+#endif
+    return I::load_unaligned(p); // xsimd's converting load
+  }
+}
 template <class B, class S>
 inline void store(S* p, const B& v) {
   if constexpr (std::is_arithmetic_v<B>)
