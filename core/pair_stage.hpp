@@ -315,7 +315,8 @@ void evaluate_planes(const Model& model, const Particles<T>& p, const PlaneArray
 // The force and torque on particle k (radius r_k) from every interaction it is in, in list order (a
 // fixed order: the sums are the same for any thread count). `rotation`: sum the torques too, from
 // each interaction's moment and the half gaps `pair_half_gap` and `plane_half_gap` (those of F
-// and W, or of the damping terms for the implicit solve's forces).
+// and W, or of the damping terms for the implicit solve's forces). Always inlined into the
+// per-particle loop: GCC had called it out of line there (perf: a call per particle).
 template <bool rotation, class T, int C>
 [[gnu::always_inline]] inline void
 sum_on_particle(std::size_t k, T r_k, const NeighborList<T>& nl, const InteractionForces<T, C>& F,
