@@ -262,22 +262,32 @@ private:
     }
   }
 
-  // One chunk: the entries touching their plane, then the others.
+  // One chunk: the entries touching their plane, then the others (one scan into two buffers, as
+  // build_pairs does per chunk).
   void build_planes(const Particles<T>& p, std::span<const Plane<T>> walls) {
+    std::array<std::vector<std::pair<index, index>>, 2> part; // near, far
+    for (std::size_t k = 0; k < p.size(); ++k)
+      for (std::size_t w = 0; w < walls.size(); ++w) {
+        const auto& pl = walls[w];
+        const T d = (p.x[k] - pl.point[0]) * pl.normal[0] + (p.y[k] - pl.point[1]) * pl.normal[1] +
+                    (p.z[k] - pl.point[2]) * pl.normal[2];
+        if (d < p.radius[k] + gap_range_ + skin_)
+          part[d < p.radius[k] ? 0 : 1].emplace_back(index(k), index(w));
+      }
     planes.clear();
-    for (int s = 0; s < 2; ++s)
-      for (std::size_t k = 0; k < p.size(); ++k)
-        for (std::size_t w = 0; w < walls.size(); ++w) {
-          const auto& pl = walls[w];
-          const T d = (p.x[k] - pl.point[0]) * pl.normal[0] +
-                      (p.y[k] - pl.point[1]) * pl.normal[1] + (p.z[k] - pl.point[2]) * pl.normal[2];
-          if (!(d < p.radius[k] + gap_range_ + skin_) || (d < p.radius[k]) != (s == 0)) continue;
-          planes.push(index(k), index(w));
-          planes.key.push_back(pair_key(p.id[k], -static_cast<std::int64_t>(w) - 1));
-          planes.a_is_low.push_back(1);
-          planes.type.push_back(p.material[k] * n_materials_ + index(pl.material));
-        }
+    for (const auto& entries : part)
+      for (auto [k, w] : entries)
+        planes.push(k, w);
     planes.finish(p.size(), false);
+    planes.key.resize(planes.size());
+    planes.type.resize(planes.size());
+    planes.a_is_low.assign(planes.size(), 1);
+    for (std::size_t q = 0; q < planes.size(); ++q) {
+      const auto k = static_cast<std::size_t>(planes.a[q]),
+                 w = static_cast<std::size_t>(planes.b[q]);
+      planes.key[q] = pair_key(p.id[k], -static_cast<std::int64_t>(w) - 1);
+      planes.type[q] = p.material[k] * n_materials_ + index(walls[w].material);
+    }
   }
 
   CellList<T> cells_;
