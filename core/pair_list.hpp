@@ -251,14 +251,22 @@ private:
     for (auto& t : part)
       pairs.append(t);
     pairs.finish(p.size(), true);
-    pairs.key.resize(pairs.size());
-    pairs.type.resize(pairs.size());
-    pairs.a_is_low.resize(pairs.size());
-    for (std::size_t q = 0; q < pairs.size(); ++q) {
-      const auto i = static_cast<std::size_t>(pairs.a[q]), j = static_cast<std::size_t>(pairs.b[q]);
-      pairs.key[q] = pair_key(p.id[i], p.id[j]);
-      pairs.a_is_low[q] = p.id[i] < p.id[j];
-      pairs.type[q] = p.material[i] * n_materials_ + p.material[j];
+    label(pairs, p, [&](std::size_t j) { return std::pair{p.id[j], p.material[j]}; });
+  }
+
+  // Each entry's key, orientation and material-pair type; partner(b) gives side b's id code
+  // (a plane's is -(k+1), as in pair_key) and material.
+  template <class Partner>
+  void label(Interactions<T>& list, const Particles<T>& p, Partner partner) const {
+    list.key.resize(list.size());
+    list.type.resize(list.size());
+    list.a_is_low.resize(list.size());
+    for (std::size_t q = 0; q < list.size(); ++q) {
+      const auto i = static_cast<std::size_t>(list.a[q]);
+      const auto [b_id, b_material] = partner(static_cast<std::size_t>(list.b[q]));
+      list.key[q] = pair_key(p.id[i], b_id);
+      list.a_is_low[q] = b_id < 0 || p.id[i] < b_id;
+      list.type[q] = p.material[i] * n_materials_ + b_material;
     }
   }
 
@@ -279,15 +287,9 @@ private:
       for (auto [k, w] : entries)
         planes.push(k, w);
     planes.finish(p.size(), false);
-    planes.key.resize(planes.size());
-    planes.type.resize(planes.size());
-    planes.a_is_low.assign(planes.size(), 1);
-    for (std::size_t q = 0; q < planes.size(); ++q) {
-      const auto k = static_cast<std::size_t>(planes.a[q]),
-                 w = static_cast<std::size_t>(planes.b[q]);
-      planes.key[q] = pair_key(p.id[k], -static_cast<std::int64_t>(w) - 1);
-      planes.type[q] = p.material[k] * n_materials_ + index(walls[w].material);
-    }
+    label(planes, p, [&](std::size_t w) {
+      return std::pair{-static_cast<std::int64_t>(w) - 1, index(walls[w].material)};
+    });
   }
 
   CellList<T> cells_;
