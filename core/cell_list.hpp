@@ -6,6 +6,7 @@
 #include "core/particles.hpp"
 #include <algorithm>
 #include <array>
+#include <utility>
 #include <vector>
 
 namespace dem {
@@ -66,31 +67,50 @@ public:
   index begin(int c) const { return start_[static_cast<std::size_t>(c)]; }
   index end(int c) const { return start_[static_cast<std::size_t>(c) + 1]; }
 
-  // The distinct cells adjacent to c (itself included), in increasing order. With 2 cells on a
-  // periodic axis the -1 and +1 neighbours coincide and appear once.
-  int stencil(int c, std::array<int, 27>& out) const {
-    const int cx = c % n_[0], cy = (c / n_[0]) % n_[1], cz = c / (n_[0] * n_[1]);
-    int count = 0;
-    for (int dz = -1; dz <= 1; ++dz)
-      for (int dy = -1; dy <= 1; ++dy)
-        for (int dx = -1; dx <= 1; ++dx) {
-          int k[3] = {cx + dx, cy + dy, cz + dz};
-          bool inside = true;
-          for (int a = 0; a < 3; ++a) {
-            if (k[a] < 0 || k[a] >= n_[a]) {
-              if (!periodic_[a])
-                inside = false;
-              else
-                k[a] = (k[a] + n_[a]) % n_[a];
-            }
-          }
-          if (inside) out[static_cast<std::size_t>(count++)] = k[0] + n_[0] * (k[1] + n_[1] * k[2]);
+  // A run of consecutive sorted slots: [first, second).
+  using Run = std::pair<index, index>;
+  static constexpr std::size_t max_runs = 27;
+
+  // The slots of the distinct cells adjacent to c (itself included) as runs of consecutive
+  // slots, in increasing order: a row of three cells along x is one run (x is fastest). With 2
+  // cells on a periodic axis the -1 and +1 neighbours coincide and appear once. Returns the count.
+  std::size_t neighbour_runs(int c, std::array<Run, max_runs>& out) const {
+    const int k[3] = {c % n_[0], (c / n_[0]) % n_[1], c / (n_[0] * n_[1])};
+    int near[3][3], count[3];
+    for (int a = 0; a < 3; ++a)
+      count[a] = neighbours_along(a, k[a], near[a]);
+    std::size_t runs = 0;
+    for (int iz = 0; iz < count[2]; ++iz)
+      for (int iy = 0; iy < count[1]; ++iy) {
+        const int row = n_[0] * (near[1][iy] + n_[1] * near[2][iz]);
+        for (int ix = 0; ix < count[0]; ++ix) {
+          const int cell = row + near[0][ix];
+          if (runs && out[runs - 1].second == begin(cell))
+            out[runs - 1].second = end(cell); // adjacent slots (empty cells between are empty)
+          else
+            out[runs++] = {begin(cell), end(cell)};
         }
-    std::sort(out.begin(), out.begin() + count);
-    return static_cast<int>(std::unique(out.begin(), out.begin() + count) - out.begin());
+      }
+    return runs;
   }
 
 private:
+  // The distinct cell coordinates k-1, k, k+1 along axis a (wrapped on a periodic axis, dropped
+  // outside a bounded one), in increasing order; returns their count.
+  int neighbours_along(int a, int k, int (&out)[3]) const {
+    int m = 0;
+    for (int d = -1; d <= 1; ++d) {
+      int q = k + d;
+      if (q < 0 || q >= n_[a]) {
+        if (!periodic_[a]) continue;
+        q = (q + n_[a]) % n_[a];
+      }
+      out[m++] = q;
+    }
+    std::sort(out, out + m);
+    return int(std::unique(out, out + m) - out);
+  }
+
   std::array<int, 3> n_{1, 1, 1};
   std::array<T, 3> inv_size_{1, 1, 1}, lower_{0, 0, 0};
   std::array<bool, 3> periodic_{false, false, false};

@@ -3,6 +3,7 @@
 // Each entry carries a 3-component history (the tangential spring) keyed by stable ids, so the
 // history survives every rebuild and every re-ordering of the particles by cell.
 #include "core/cell_list.hpp"
+#include "core/pair_search.hpp"
 #include "core/plane.hpp"
 #include <algorithm>
 #include <array>
@@ -190,11 +191,13 @@ public:
     cells_.setup(box, cell_range(r_max, gap_range_, skin_));
     p.permute(cells_.sort(p));
 
-    Interactions<T> old_pairs = std::move(pairs), old_planes = std::move(planes);
+    // The lists of the last build stay as the spare lists: their storage is reused, not freed
+    // and allocated afresh (which cost page faults and zeroing at every rebuild: perf, ~15%).
+    std::swap(pairs, previous_pairs_), std::swap(planes, previous_planes_);
     build_pairs(p, box);
     build_planes(p, walls);
-    pairs.carry_history_from(old_pairs);
-    planes.carry_history_from(old_planes);
+    pairs.carry_history_from(previous_pairs_);
+    planes.carry_history_from(previous_planes_);
 
     x0_ = p.x, y0_ = p.y, z0_ = p.z;
     ++rebuilds_;
@@ -210,37 +213,28 @@ private:
     const int cells_per_chunk =
         std::max(1, int(128 * std::size_t(n_cells) / std::max<std::size_t>(p.size(), 1)));
     const int n_chunks = (n_cells + cells_per_chunk - 1) / cells_per_chunk;
-    std::vector<Interactions<T>> part(static_cast<std::size_t>(threads));
-    // Locals, not reads through `p` and `box`: the pushes below store to memory, after which the
-    // compiler would reload every array's address and recompute 1/L per candidate.
-    const Box<T> image = box;
-    const T *x = p.x.data(), *y = p.y.data(), *z = p.z.data(), *radius = p.radius.data();
-    const index* body = p.body.data();
+    auto& part = thread_parts_;
+    part.resize(static_cast<std::size_t>(threads));
 #pragma omp parallel num_threads(threads)
     {
+      // Per thread (a local, not a shared variable): the pushes below store to memory, after which
+      // the compiler would reload every array address and 1/L of anything it cannot prove private.
+      const PairSearch<T> search(p, box, gap_range_ + skin_);
       auto& mine = part[static_cast<std::size_t>(omp_get_thread_num())];
-      std::array<std::vector<std::pair<index, index>>, 2> chunk; // near, far
-      std::array<int, 27> st{};
+      mine.clear();
+      std::array<typename PairSearch<T>::Entries, 2> chunk; // near, far
+      std::array<typename CellList<T>::Run, CellList<T>::max_runs> runs{};
 #pragma omp for schedule(static)
       for (int m = 0; m < n_chunks; ++m) {
         chunk[0].clear(), chunk[1].clear();
         for (int c = m * cells_per_chunk; c < std::min(n_cells, (m + 1) * cells_per_chunk); ++c) {
-          const int ns = cells_.stencil(c, st);
-          for (index i = cells_.begin(c); i < cells_.end(c); ++i) {
-            const auto ui = static_cast<std::size_t>(i);
-            for (int s = 0; s < ns; ++s)
-              for (index j = std::max<index>(cells_.begin(st[static_cast<std::size_t>(s)]), i + 1);
-                   j < cells_.end(st[static_cast<std::size_t>(s)]); ++j) {
-                const auto uj = static_cast<std::size_t>(j);
-                if (body[ui] != free_body && body[ui] == body[uj]) continue;
-                const T dx = image.minimum_image(x[ui] - x[uj], 0);
-                const T dy = image.minimum_image(y[ui] - y[uj], 1);
-                const T dz = image.minimum_image(z[ui] - z[uj], 2);
-                const T d2 = dx * dx + dy * dy + dz * dz, contact = radius[ui] + radius[uj];
-                const T reach = contact + gap_range_ + skin_;
-                if (d2 < reach * reach) chunk[d2 < contact * contact ? 0 : 1].emplace_back(i, j);
-              }
-          }
+          const std::size_t nr = cells_.neighbour_runs(c, runs);
+          // Each pair once, as (i, j > i); runs wholly before i are skipped.
+          for (index i = cells_.begin(c); i < cells_.end(c); ++i)
+            for (std::size_t r = 0; r < nr; ++r)
+              if (runs[r].second > i + 1)
+                search.scan(i, std::max<index>(runs[r].first, i + 1), runs[r].second, chunk[0],
+                            chunk[1]);
         }
         for (const auto& entries : chunk)
           for (auto [i, j] : entries)
@@ -261,6 +255,7 @@ private:
     list.key.resize(list.size());
     list.type.resize(list.size());
     list.a_is_low.resize(list.size());
+#pragma omp parallel for schedule(static)
     for (std::size_t q = 0; q < list.size(); ++q) {
       const auto i = static_cast<std::size_t>(list.a[q]);
       const auto [b_id, b_material] = partner(static_cast<std::size_t>(list.b[q]));
@@ -297,6 +292,8 @@ private:
   int n_materials_ = 1;
   std::int64_t rebuilds_ = 0;
   std::vector<T> x0_, y0_, z0_;
+  Interactions<T> previous_pairs_, previous_planes_; // spare storage (rebuild)
+  std::vector<Interactions<T>> thread_parts_;        // per-thread entries of build_pairs
 };
 
 } // namespace dem

@@ -227,6 +227,7 @@ struct RunState {
   std::vector<std::pair<double, std::string>> snapshots;
   // Wall time of the run so far: what earlier processes spent (from the checkpoint) plus this one.
   double wall_before_s = 0;
+  std::int64_t rebuilds_before = 0; // list rebuilds of earlier processes (from the checkpoint)
   std::chrono::steady_clock::time_point wall_start = std::chrono::steady_clock::now();
   double wall_s() const {
     return wall_before_s +
@@ -268,7 +269,8 @@ void write_checkpoint(const fs::path& dir, const Params& prm, E& e, const RunSta
                 {"h_start", st.h_start},
                 {"shear_step", st.shear_step},
                 {"snapshots", st.snapshots},
-                {"wall_s", st.wall_s()}};
+                {"wall_s", st.wall_s()},
+                {"list_rebuilds", st.rebuilds_before + e.neighbors.rebuild_count()}};
   w.save(dir / "checkpoint.bin", h);
 }
 
@@ -295,6 +297,7 @@ void read_checkpoint(io::CheckpointReader& r, E& e, RunState& st) {
   st.h_start = s["h_start"], st.shear_step = s["shear_step"];
   st.snapshots = s["snapshots"].get<std::vector<std::pair<double, std::string>>>();
   st.wall_before_s = s.value("wall_s", 0.0);
+  st.rebuilds_before = s.value("list_rebuilds", std::int64_t(0));
 }
 
 void write_sample(std::ostream& ts, const Sample& smp) {
@@ -701,6 +704,7 @@ int run(const Params& prm, Model model, const fs::path& dir, const std::string& 
   summary["steady_from_strain"] = samples.empty() ? 0.0 : cols[1][from];
   summary["samples_averaged"] = samples.size() - from;
   summary["steps"] = e.step_count;
+  summary["list_rebuilds"] = st.rebuilds_before + e.neighbors.rebuild_count(); // restarts included
   summary["dt"] = double(e.dt);
   summary["wall_time_s"] = st.wall_s(); // all processes of the run, restarts included
   summary["parameters"] = prm.to_json();

@@ -19,6 +19,8 @@
    it has to the same contact law; the agreement check below says whether that is close enough).
 4. Agreement check before any ratio: the same N, contacts per free particle within 10%, and
    h and phi (same definition for all, from the final positions) within 2%.
+The repetitions run in rounds, every code once per round, so a slow spell of a shared host slows
+all codes alike; the ratio to each peer is the median of the rounds' ratios.
 Prints particle-steps/s of each (median of the reps) and our ratio to each peer, and writes
 side_by_side.json in --out.
 """
@@ -156,30 +158,30 @@ def main():
     sets = [f"{k}={v}" for k, v in p.items()] + [
         "particles=6400", f"dt={args.dt}", f"skin={skin}", "shear_strain=1e-9",
         "transient_strain=0", "plots=false", "checkpoint_strain=100", "snapshot_strain=100"]
-    exe = os.path.join(args.build, "drivers", "shear_cell")
-    cmd = [exe, "--out", prep_dir]
+    ours_exe = os.path.join(args.build, "drivers", "shear_cell")
+    cmd = [ours_exe, "--out", prep_dir]
     for s in sets:
         cmd += ["--set", s]
     print("side_by_side: building and compressing the scene with shear_cell ...", flush=True)
     run(cmd, env)
-    # Each repetition is a new shear run from the compressed state (shear_cell --from).
-    ours, summary = [], None
-    for k in range(args.reps):
+    # A first shear run from the compressed state (shear_cell --from) gives the step count and the
+    # scene the peers start from; the timed repetitions follow, interleaved with the peers'.
+    def run_ours(k):
         ours_dir = os.path.join(args.out, f"ours_{k}")
         shutil.rmtree(ours_dir, ignore_errors=True)
-        log = run([exe, "--from", prep_dir, "--out", ours_dir, "--set", f"shear_strain={strain}",
+        log = run([ours_exe, "--from", prep_dir, "--out", ours_dir, "--set", f"shear_strain={strain}",
                    "--set", f"sample_strain={strain / 4}"], env)
-        ours.append(float(re.findall(r"(\d+) steps/s", log)[-1]))
-        if k == 0:
-            first_step = int(re.search(r"new run from the state at step (\d+)", log).group(1))
-            summary = json.load(open(os.path.join(ours_dir, "summary.json")))
-            ours_dir0 = ours_dir
+        return ours_dir, log, float(re.findall(r"(\d+) steps/s", log)[-1])
+
+    ours_dir0, log, _ = run_ours(0)
+    first_step = int(re.search(r"new run from the state at step (\d+)", log).group(1))
+    summary = json.load(open(os.path.join(ours_dir0, "summary.json")))
     steps = summary["steps"] - first_step
     lx, ly = summary["parameters"]["length_x"], summary["parameters"]["length_y"]
     final = read_vtu(os.path.join(ours_dir0, summary["final"]["snapshot"]))
     scenes = {"ours": scene_measures(final["Points"], final["radius"], final["body"],
                                      final["contacts"], lx * ly)}
-    rates = {"ours": ours}
+    rates = {"ours": []}
 
     start = read_vtu(os.path.join(ours_dir0, "snapshots", "state_000000.vtu"))
     xyz, radius, body, vel = start["Points"], start["radius"], start["body"], start["velocity"]
@@ -188,7 +190,7 @@ def main():
     zlo, zhi = xyz[:, 2].min() - 0.01, xyz[:, 2].max() + 0.01
     f_atom = p["normal_stress"] * lx * ly / int((body == 0).sum())
     for q in peers:
-        exe, _, template, atoms_header = PEERS[q]
+        template, atoms_header = PEERS[q][2:]
         peer_dir = os.path.join(args.out, q)
         os.makedirs(peer_dir, exist_ok=True)
         with open(os.path.join(peer_dir, "scene.data"), "w") as f:
@@ -208,10 +210,19 @@ def main():
                                     mu9=" ".join([str(p["friction"])] * 9),
                                     u_h=p["wall_speed"], f_atom=f_atom, dt=args.dt, steps=steps))
         rates[q] = []
-        for _ in range(args.reps):
-            out = run([exe, "-in", "in.shear", "-log", "log." + q], env, cwd=peer_dir)
+
+    # The repetitions in rounds, each code once per round in turn: a slow spell of a shared host
+    # then slows every code alike instead of whichever ran during it. The ratio is reported as
+    # the median of the per-round ratios, beside the median rates.
+    for k in range(args.reps):
+        rates["ours"].append(run_ours(k)[2])
+        for q in peers:
+            peer_dir = os.path.join(args.out, q)
+            out = run([PEERS[q][0], "-in", "in.shear", "-log", "log." + q], env, cwd=peer_dir)
             m = re.search(r"Loop time of ([\d.eE+-]+) on (\d+) procs.* for (\d+) steps", out)
             rates[q].append(int(m.group(3)) / float(m.group(1)))
+    for q in peers:
+        peer_dir = os.path.join(args.out, q)
         last_frame = open(os.path.join(peer_dir, "final.dump")).read().split("ITEM: ATOMS")[-1]
         dump = np.loadtxt(last_frame.splitlines()[1:])
         peer_body = np.where(dump[:, 1] == 1, -1, np.where(dump[:, 1] == 2, 0, 1))
@@ -226,7 +237,8 @@ def main():
         "steps": steps, "dt": args.dt, "threads": args.threads, "particles_total": n,
         "steps_per_s": rates, "particle_steps_per_s": {k: v * n for k, v in median.items()},
         "scene": scenes, "scenes_agree": agree,
-        "ratio": {q: median["ours"] / median[q] for q in peers if agree[q]},
+        "ratio": {q: statistics.median(a / b for a, b in zip(rates["ours"], rates[q]))
+                  for q in peers if agree[q]},
     }
     with open(os.path.join(args.out, "side_by_side.json"), "w") as f:
         json.dump(result, f, indent=2)
@@ -235,7 +247,8 @@ def main():
               f"(median of {args.reps}); scene after {steps} steps: {scenes[k]}")
     for q in peers:
         if agree[q]:
-            print(f"ratio ours/{q}: {result['ratio'][q]:.2f} on {args.threads} thread(s)")
+            print(f"ratio ours/{q}: {result['ratio'][q]:.2f} on {args.threads} thread(s) (median "
+                  f"of {args.reps} rounds' ratios)")
         else:
             print(f"side_by_side: the scenes of ours and {q} do not agree; no ratio reported")
     if not all(agree.values()):
