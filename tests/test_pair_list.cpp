@@ -1,6 +1,7 @@
 // Scene: random polydisperse spheres (d in 1-1.5 mm), dense and dilute, several seeds, many of
 // them straddling the periodic boundaries. Claim: the Verlet list holds exactly the pairs a
-// brute-force O(N^2) search over minimum images finds within R_i + R_j + gap + skin.
+// brute-force O(N^2) search over minimum images finds within R_i + R_j + gap + skin, less the
+// pairs of one rigid body (seed 2 glues a third of the spheres to each of two bodies).
 #include "scenes.hpp"
 #include <algorithm>
 #include <doctest/doctest.h>
@@ -14,6 +15,7 @@ std::set<std::pair<std::int64_t, std::int64_t>> brute_force(const Particles<T>& 
   std::set<std::pair<std::int64_t, std::int64_t>> s;
   for (std::size_t i = 0; i < p.size(); ++i)
     for (std::size_t j = i + 1; j < p.size(); ++j) {
+      if (p.body[i] != free_body && p.body[i] == p.body[j]) continue;
       const T dx = box.minimum_image(p.x[i] - p.x[j], 0),
               dy = box.minimum_image(p.y[i] - p.y[j], 1),
               dz = box.minimum_image(p.z[i] - p.z[j], 2);
@@ -30,6 +32,9 @@ TEST_CASE_TEMPLATE("pair list equals brute-force enumeration with periodic image
       Particles<T> p;
       Box<T> box;
       test::random_spheres(p, box, 400, phi, seed);
+      if (seed == 2)
+        for (std::size_t k = 0; k < p.size(); ++k)
+          p.body[k] = index_t<T>(k % 3) - 1; // free, body 0, body 1 in turn
       const T skin = T(2e-4), gap = T(seed == 3 ? 1.25e-3 : 0.0);
       NeighborList<T> nl;
       nl.configure(gap, skin, 1);
