@@ -93,18 +93,19 @@ public:
       for (int a = 0; a < 3; ++a)
         b.displacement[a] += dt * b.velocity[a];
     const bool kick_here = !implicit_damping();
+    // Glued particles take their body's velocity of this half-step: the drift moves them with it
+    // (kick_and_drift scales their kick by 0).
+    sync_body_particles();
+    const T kick_h = kick_here ? h : T(0);
     T moved2 = 0; // largest squared displacement since the last rebuild
-    const bool built = neighbors.built_for(p);
-#pragma omp parallel for schedule(static) reduction(max : moved2)
-    for (std::size_t k = 0; k < p.size(); ++k) {
-      if (p.body[k] == free_body) {
-        if (kick_here) kick_particle(k, h);
-        p.x[k] += dt * p.vx[k], p.y[k] += dt * p.vy[k], p.z[k] += dt * p.vz[k];
-      } else {
-        const auto& v = bodies[static_cast<std::size_t>(p.body[k])].velocity;
-        p.x[k] += dt * v[0], p.y[k] += dt * v[1], p.z[k] += dt * v[2];
-      }
-      if (built) moved2 = std::max(moved2, neighbors.displacement2(p, k));
+    const std::array<const T*, 3> reference = neighbors.reference_positions(p);
+    const bool built = reference[0] != nullptr;
+#pragma omp parallel reduction(max : moved2)
+    {
+      const auto threads = std::size_t(omp_get_num_threads()),
+                 t = std::size_t(omp_get_thread_num());
+      moved2 = kick_and_drift(p, reference, kick_h, dt, p.size() * t / threads,
+                              p.size() * (t + 1) / threads);
     }
     if (!built || neighbors.exceeds_skin(moved2)) {
       neighbors.rebuild(p, box, planes);
@@ -196,6 +197,41 @@ private:
     for (std::size_t b = 0; b < bodies.size(); ++b)
       for (int a = 0; a < 3; ++a)
         bodies[b].force[a] = T(sum[3 * b + std::size_t(a)]);
+  }
+
+  // The first half-kick (by kick_h, 0 for glued particles) and the drift of particles
+  // [begin, end); returns their largest squared displacement from `reference` (the positions of
+  // the last rebuild; 0 if null). A plain loop over restrict pointers, which GCC vectorises: the
+  // loop through `p` with a branch per particle ran scalar (perf, 7% of the shear run).
+  static T kick_and_drift(Particles<T>& p, const std::array<const T*, 3>& reference, T kick_h, T dt,
+                          std::size_t begin, std::size_t end) {
+    T* __restrict x = p.x.data(), * __restrict y = p.y.data(), * __restrict z = p.z.data();
+    T* __restrict vx = p.vx.data(), * __restrict vy = p.vy.data(), * __restrict vz = p.vz.data();
+    T* __restrict wx = p.wx.data(), * __restrict wy = p.wy.data(), * __restrict wz = p.wz.data();
+    const T* __restrict fx = p.fx.data(), * __restrict fy = p.fy.data(), * __restrict fz = p.fz.data();
+    const T* __restrict tx = p.tx.data(), * __restrict ty = p.ty.data(), * __restrict tz = p.tz.data();
+    const T* __restrict inv_mass = p.inv_mass.data(), * __restrict inv_inertia =
+                                                          p.inv_inertia.data();
+    const auto* __restrict body = p.body.data();
+    const T* __restrict x0 = reference[0], * __restrict y0 = reference[1], * __restrict z0 = reference[2];
+    T moved2 = 0;
+    for (std::size_t k = begin; k < end; ++k) {
+      const T on = body[k] == free_body ? T(1) : T(0);
+      const T a = kick_h * inv_mass[k] * on; // kick_particle's arithmetic (x 1 is exact)
+      vx[k] += a * fx[k], vy[k] += a * fy[k], vz[k] += a * fz[k];
+      if constexpr (Model::needs_rotation) {
+        const T b = kick_h * inv_inertia[k] * on;
+        wx[k] += b * tx[k], wy[k] += b * ty[k], wz[k] += b * tz[k];
+      }
+      x[k] += dt * vx[k], y[k] += dt * vy[k], z[k] += dt * vz[k];
+    }
+    if (x0)
+#pragma omp simd reduction(max : moved2)
+      for (std::size_t k = begin; k < end; ++k) {
+        const T dx = x[k] - x0[k], dy = y[k] - y0[k], dz = z[k] - z0[k];
+        moved2 = std::max(moved2, dx * dx + dy * dy + dz * dz);
+      }
+    return moved2;
   }
 
   // Half-kick of a free particle (translation and rotation).

@@ -176,6 +176,11 @@ public:
     return dx * dx + dy * dy + dz * dz;
   }
   bool built_for(const Particles<T>& p) const { return x0_.size() == p.size(); }
+  // The positions at the last rebuild (null if the list was not built for these particles).
+  std::array<const T*, 3> reference_positions(const Particles<T>& p) const {
+    if (!built_for(p)) return {nullptr, nullptr, nullptr};
+    return {x0_.data(), y0_.data(), z0_.data()};
+  }
   bool exceeds_skin(T max_displacement2) const { return max_displacement2 > skin_ * skin_ / 4; }
   bool needs_rebuild(const Particles<T>& p) const {
     return !built_for(p) || exceeds_skin(max_displacement2(p));
