@@ -93,9 +93,6 @@ public:
       for (int a = 0; a < 3; ++a)
         b.displacement[a] += dt * b.velocity[a];
     const bool kick_here = !implicit_damping();
-    // Glued particles take their body's velocity of this half-step: the drift moves them with it
-    // (kick_and_drift scales their kick by 0).
-    sync_body_particles();
     const T kick_h = kick_here ? h : T(0);
     T moved2 = 0; // largest squared displacement since the last rebuild
     const std::array<const T*, 3> reference = neighbors.reference_positions(p);
@@ -104,7 +101,7 @@ public:
     {
       const auto threads = std::size_t(omp_get_num_threads()),
                  t = std::size_t(omp_get_thread_num());
-      moved2 = kick_and_drift(p, reference, kick_h, dt, p.size() * t / threads,
+      moved2 = kick_and_drift(p, bodies, reference, kick_h, dt, p.size() * t / threads,
                               p.size() * (t + 1) / threads);
     }
     if (!built || neighbors.exceeds_skin(moved2)) {
@@ -199,11 +196,14 @@ private:
         bodies[b].force[a] = T(sum[3 * b + std::size_t(a)]);
   }
 
-  // The first half-kick (by kick_h, 0 for glued particles) and the drift of particles
-  // [begin, end); returns their largest squared displacement from `reference` (the positions of
-  // the last rebuild; 0 if null). A plain loop over restrict pointers, which GCC vectorises: the
-  // loop through `p` with a branch per particle ran scalar (perf, 7% of the shear run).
-  static T kick_and_drift(Particles<T>& p, const std::array<const T*, 3>& reference, T kick_h, T dt,
+  // The first half-kick (by kick_h) and the drift of the particles [begin, end), free ones with
+  // their velocity, glued ones with their body's; returns their largest squared displacement from
+  // `reference` (the positions of the last rebuild; 0 if null). The free particles' pass is
+  // branch-free over restrict pointers (a glued particle's kick and drift scaled by 0, which
+  // changes nothing), so GCC vectorises it: with a branch per particle it ran scalar (perf, 7% of
+  // the shear run). The arithmetic is kick_particle's and the drift's, operation for operation.
+  static T kick_and_drift(Particles<T>& p, const Bodies<T>& bodies,
+                          const std::array<const T*, 3>& reference, T kick_h, T dt,
                           std::size_t begin, std::size_t end) {
     T* __restrict x = p.x.data(), * __restrict y = p.y.data(), * __restrict z = p.z.data();
     T* __restrict vx = p.vx.data(), * __restrict vy = p.vy.data(), * __restrict vz = p.vz.data();
@@ -213,19 +213,24 @@ private:
     const T* __restrict inv_mass = p.inv_mass.data(), * __restrict inv_inertia =
                                                           p.inv_inertia.data();
     const auto* __restrict body = p.body.data();
-    const T* __restrict x0 = reference[0], * __restrict y0 = reference[1], * __restrict z0 = reference[2];
-    T moved2 = 0;
     for (std::size_t k = begin; k < end; ++k) {
       const T on = body[k] == free_body ? T(1) : T(0);
-      const T a = kick_h * inv_mass[k] * on; // kick_particle's arithmetic (x 1 is exact)
+      const T a = kick_h * inv_mass[k] * on, step = dt * on; // x 1 is exact
       vx[k] += a * fx[k], vy[k] += a * fy[k], vz[k] += a * fz[k];
       if constexpr (Model::needs_rotation) {
         const T b = kick_h * inv_inertia[k] * on;
         wx[k] += b * tx[k], wy[k] += b * ty[k], wz[k] += b * tz[k];
       }
-      x[k] += dt * vx[k], y[k] += dt * vy[k], z[k] += dt * vz[k];
+      x[k] += step * vx[k], y[k] += step * vy[k], z[k] += step * vz[k];
     }
-    if (x0)
+    for (std::size_t k = begin; k < end; ++k)
+      if (body[k] != free_body) {
+        const auto& v = bodies[static_cast<std::size_t>(body[k])].velocity;
+        x[k] += dt * v[0], y[k] += dt * v[1], z[k] += dt * v[2];
+      }
+    T moved2 = 0;
+    if (const T* __restrict x0 = reference[0], * __restrict y0 = reference[1], * __restrict z0 = reference[2];
+        x0)
 #pragma omp simd reduction(max : moved2)
       for (std::size_t k = begin; k < end; ++k) {
         const T dx = x[k] - x0[k], dy = y[k] - y0[k], dz = z[k] - z0[k];
