@@ -64,9 +64,9 @@ public:
     plane_arrays_ = PlaneArrays<T>(planes);
     find_body_particles();
     if (restored) {
-      // The restored lists are not the ones the (empty or earlier) stored forces describe.
+      // The restored lists are not the ones the (empty or earlier) stored forces describe: a new
+      // generation, so the pair stage's idle flags start afresh (InteractionForces::track_idle).
       neighbors.pairs.changed(), neighbors.planes.changed();
-      pair_forces.forget_idle(), plane_forces.forget_idle();
       // The next half-kick solves with the checkpoint's damping terms: they must be there.
       if (implicit_damping() && (pair_forces.damping.cn.size() != neighbors.pairs.size() ||
                                  plane_forces.damping.cn.size() != neighbors.planes.size()))
