@@ -1,5 +1,6 @@
 #pragma once
 // The simulation box: periodic (minimum image) in the axes that say so, bounded in the others.
+#include "core/simd.hpp"
 #include <array>
 #include <cmath>
 #include <concepts>
@@ -12,12 +13,10 @@ struct Box {
   std::array<bool, 3> periodic{true, true, false};
 
   T length(int a) const { return upper[a] - lower[a]; }
-  // Shortest periodic image of a separation component along axis a. A multiply by 1/L (as in
-  // the pair stage), which a loop over many separations computes once.
+  // Shortest periodic image of a separation component along axis a (simd::nearest_image).
   T minimum_image(T d, int a) const {
     if (!periodic[a]) return d;
-    const T L = length(a);
-    return d - L * std::nearbyint(d * (T(1) / L));
+    return simd::nearest_image(d, length(a), T(1) / length(a));
   }
   // Maps a coordinate into [lower, upper) along a periodic axis.
   T wrap(T c, int a) const {

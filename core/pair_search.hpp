@@ -67,8 +67,7 @@ private:
   // The minimum image of a separation component (Box::minimum_image, with 1/L kept).
   template <class V>
   V image(V d, int a) const {
-    if (!periodic_[a]) return d;
-    return d - V(length_[a]) * simd::round_nearest(d * V(inv_length_[a]));
+    return periodic_[a] ? simd::nearest_image(d, length_[a], inv_length_[a]) : d;
   }
   // Lane k of a comparison as bit k.
   template <class C>

@@ -205,7 +205,7 @@ template <class B, PairModel Model, class T, int C>
     for (int ax = 0; ax < 3; ++ax)
       if (box.periodic[ax]) {
         const T L = box.length(ax);
-        *comp[ax] -= B(L) * simd::round_nearest(*comp[ax] * B(T(1) / L));
+        *comp[ax] = simd::nearest_image(*comp[ax], L, T(1) / L);
       }
     const B dist = simd::sqrt(norm2(r));
     const B ra = a(p.radius), rb = b(p.radius);

@@ -103,6 +103,13 @@ inline bool all(const xsimd::batch_bool<T, A>& c) {
   return xsimd::all(c);
 }
 
+// The shortest periodic image of a separation d along an axis of length L (inv_L = 1/L, kept by
+// callers that use it for many separations: a multiply instead of a division each).
+template <class V, std::floating_point T>
+inline V nearest_image(const V& d, T L, T inv_L) {
+  return d - V(L) * round_nearest(d * V(inv_L));
+}
+
 // Loads: contiguous (pair arrays) and indexed (particle arrays gathered through pair indices).
 template <class B, class S>
 inline B load(const S* p) {
