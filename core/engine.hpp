@@ -95,14 +95,14 @@ public:
     const bool kick_here = !implicit_damping();
     const T kick_h = kick_here ? h : T(0);
     T moved2 = 0; // largest squared displacement since the last rebuild
-    const std::array<const T*, 3> reference = neighbors.reference_positions(p);
-    const bool built = reference[0] != nullptr;
+    const bool built = neighbors.built_for(p);
 #pragma omp parallel reduction(max : moved2)
     {
       const auto threads = std::size_t(omp_get_num_threads()),
                  t = std::size_t(omp_get_thread_num());
-      moved2 = kick_and_drift(p, bodies, reference, kick_h, dt, p.size() * t / threads,
-                              p.size() * (t + 1) / threads);
+      const std::size_t begin = p.size() * t / threads, end = p.size() * (t + 1) / threads;
+      kick_and_drift(p, bodies, kick_h, dt, begin, end);
+      moved2 = neighbors.max_displacement2(p, begin, end);
     }
     if (!built || neighbors.exceeds_skin(moved2)) {
       neighbors.rebuild(p, box, planes);
@@ -197,14 +197,12 @@ private:
   }
 
   // The first half-kick (by kick_h) and the drift of the particles [begin, end), free ones with
-  // their velocity, glued ones with their body's; returns their largest squared displacement from
-  // `reference` (the positions of the last rebuild; 0 if null). The free particles' pass is
+  // their velocity, glued ones with their body's. The free particles' pass is
   // branch-free over restrict pointers (a glued particle's kick and drift scaled by 0, which
   // changes nothing), so GCC vectorises it: with a branch per particle it ran scalar (perf, 7% of
   // the shear run). The arithmetic is kick_particle's and the drift's, operation for operation.
-  static T kick_and_drift(Particles<T>& p, const Bodies<T>& bodies,
-                          const std::array<const T*, 3>& reference, T kick_h, T dt,
-                          std::size_t begin, std::size_t end) {
+  static void kick_and_drift(Particles<T>& p, const Bodies<T>& bodies, T kick_h, T dt,
+                             std::size_t begin, std::size_t end) {
     T* __restrict x = p.x.data(), * __restrict y = p.y.data(), * __restrict z = p.z.data();
     T* __restrict vx = p.vx.data(), * __restrict vy = p.vy.data(), * __restrict vz = p.vz.data();
     T* __restrict wx = p.wx.data(), * __restrict wy = p.wy.data(), * __restrict wz = p.wz.data();
@@ -228,15 +226,6 @@ private:
         const auto& v = bodies[static_cast<std::size_t>(body[k])].velocity;
         x[k] += dt * v[0], y[k] += dt * v[1], z[k] += dt * v[2];
       }
-    T moved2 = 0;
-    if (const T* __restrict x0 = reference[0], * __restrict y0 = reference[1], * __restrict z0 = reference[2];
-        x0)
-#pragma omp simd reduction(max : moved2)
-      for (std::size_t k = begin; k < end; ++k) {
-        const T dx = x[k] - x0[k], dy = y[k] - y0[k], dz = z[k] - z0[k];
-        moved2 = std::max(moved2, dx * dx + dy * dy + dz * dz);
-      }
-    return moved2;
   }
 
   // Half-kick of a free particle (translation and rotation).

@@ -162,28 +162,25 @@ public:
   // Cell width: the longest centre distance a listed pair can have.
   static T cell_range(T r_max, T gap_range, T skin) { return 2 * r_max + gap_range + skin; }
 
-  // Largest squared displacement since the last rebuild: above (skin/2)^2 a pair may have
-  // come within range unseen.
-  T max_displacement2(const Particles<T>& p) const {
+  // Largest squared displacement of particles [begin, end) since the last rebuild (0 if the list
+  // was not built for these particles): above (skin/2)^2 a pair may have come within range
+  // unseen. Over restrict pointers, which GCC vectorises.
+  T max_displacement2(const Particles<T>& p, std::size_t begin, std::size_t end) const {
+    if (!built_for(p)) return 0;
+    const T* __restrict x = p.x.data(), * __restrict y = p.y.data(), * __restrict z = p.z.data();
+    const T* __restrict x0 = x0_.data(), * __restrict y0 = y0_.data(), * __restrict z0 = z0_.data();
     T m = 0;
-#pragma omp parallel for schedule(static) reduction(max : m)
-    for (std::size_t k = 0; k < p.size(); ++k)
-      m = std::max(m, displacement2(p, k));
+#pragma omp simd reduction(max : m)
+    for (std::size_t k = begin; k < end; ++k) {
+      const T dx = x[k] - x0[k], dy = y[k] - y0[k], dz = z[k] - z0[k];
+      m = std::max(m, dx * dx + dy * dy + dz * dz);
+    }
     return m;
   }
-  T displacement2(const Particles<T>& p, std::size_t k) const {
-    const T dx = p.x[k] - x0_[k], dy = p.y[k] - y0_[k], dz = p.z[k] - z0_[k];
-    return dx * dx + dy * dy + dz * dz;
-  }
   bool built_for(const Particles<T>& p) const { return x0_.size() == p.size(); }
-  // The positions at the last rebuild (null if the list was not built for these particles).
-  std::array<const T*, 3> reference_positions(const Particles<T>& p) const {
-    if (!built_for(p)) return {nullptr, nullptr, nullptr};
-    return {x0_.data(), y0_.data(), z0_.data()};
-  }
   bool exceeds_skin(T max_displacement2) const { return max_displacement2 > skin_ * skin_ / 4; }
   bool needs_rebuild(const Particles<T>& p) const {
-    return !built_for(p) || exceeds_skin(max_displacement2(p));
+    return !built_for(p) || exceeds_skin(max_displacement2(p, 0, p.size()));
   }
 
   // Wraps positions into the box, sorts particles by cell, rebuilds both lists and carries the
