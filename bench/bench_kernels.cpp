@@ -54,7 +54,7 @@ void BM_Pairs(benchmark::State& state) {
   const auto& e = bench::relaxed<T, M>(n_particles);
   omp_set_num_threads(int(state.range(0)));
   Interactions<T> list = e.neighbors.pairs;
-  InteractionForces<T, M::channels> out;
+  InteractionForces<T, M::channels, M::needs_rotation> out;
   // Sizes `out`, warms caches and sets the idle flags as a running engine has them; each call
   // then starts from the history this call left (zero in every idle block, as the flags claim).
   evaluate_pairs<P>(e.model, e.particles, e.box, list, out, e.dt);
@@ -66,7 +66,7 @@ void BM_Pairs(benchmark::State& state) {
     std::copy(hz.begin(), hz.end(), list.hz.begin());
     state.ResumeTiming();
     evaluate_pairs<P>(e.model, e.particles, e.box, list, out, e.dt);
-    benchmark::DoNotOptimize(out.fx[0].data());
+    benchmark::DoNotOptimize(out.record.data());
     benchmark::ClobberMemory();
   }
   set_rate_counters(state, double(list.size()), "pairs/s", "ns/pair");
@@ -82,11 +82,11 @@ void BM_Planes(benchmark::State& state) {
   omp_set_num_threads(int(state.range(0)));
   Interactions<T> list = e.neighbors.planes;
   const PlaneArrays<T> walls(e.planes);
-  InteractionForces<T, M::channels> out;
+  InteractionForces<T, M::channels, M::needs_rotation> out;
   evaluate_planes<P>(e.model, e.particles, walls, list, out, e.dt);
   for (auto _ : state) {
     evaluate_planes<P>(e.model, e.particles, walls, list, out, e.dt);
-    benchmark::DoNotOptimize(out.fx[0].data());
+    benchmark::DoNotOptimize(out.record.data());
     benchmark::ClobberMemory();
   }
   set_rate_counters(state, double(list.size()), "pairs/s", "ns/pair");

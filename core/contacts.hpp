@@ -28,7 +28,7 @@ void for_each_interaction(const Engine& e, F&& visit) {
   using T = typename Engine::real;
   const auto& p = e.particles;
   auto emit = [&](const auto& list, const auto& forces, bool plane) {
-    if (forces.fx[0].size() != list.size()) return; // no force evaluation since the last rebuild
+    if (forces.size() != list.size()) return; // no force evaluation since the last rebuild
     for (std::size_t q = 0; q < list.size(); ++q) {
       const auto a = std::size_t(list.a[q]), b = std::size_t(list.b[q]);
       Vec3<T> n;
@@ -47,7 +47,7 @@ void for_each_interaction(const Engine& e, F&& visit) {
         overlap = p.radius[a] + p.radius[b] - d;
       }
       for (int c = 0; c < Engine::channels; ++c) {
-        const Vec3<T> f{forces.fx[c][q], forces.fy[c][q], forces.fz[c][q]};
+        const Vec3<T> f = forces.force(c, q);
         // Overlapping pairs are reported even when the clipped force is zero (a contact unloading
         // faster than it relaxes): a contact is geometric.
         if (f.x == 0 && f.y == 0 && f.z == 0 && !(overlap > 0)) continue;

@@ -32,7 +32,8 @@ public:
   ImplicitDamping<T, Model::needs_rotation> implicit; // its tolerance; the last solve's counts
 
   NeighborList<T> neighbors;
-  InteractionForces<T, channels> pair_forces, plane_forces;
+  using Forces = InteractionForces<T, channels, Model::needs_rotation>;
+  Forces pair_forces, plane_forces;
 
   explicit Engine(Model m) : model(std::move(m)) {}
 
@@ -132,8 +133,7 @@ public:
 #pragma omp parallel for schedule(static)
     for (std::size_t k = 0; k < p.size(); ++k) {
       T f[3], t[3];
-      sum_on_particle<Model::needs_rotation>(k, p.radius[k], neighbors, pair_forces, plane_forces,
-                                             pair_forces.half_gap, plane_forces.half_gap, f, t);
+      sum_on_particle(k, p.radius[k], neighbors, pair_forces, plane_forces, f, t);
       const bool free = p.body[k] == free_body;
       if (free)
         for (int a = 0; a < 3; ++a)
@@ -154,8 +154,7 @@ public:
   }
 
 private:
-  void evaluate_pairs_on(Path which, Interactions<T>& list, InteractionForces<T, channels>& out,
-                         bool sphere_pairs) {
+  void evaluate_pairs_on(Path which, Interactions<T>& list, Forces& out, bool sphere_pairs) {
     if (sphere_pairs) {
       if (which == Path::simd)
         evaluate_pairs<Path::simd>(model, particles, box, list, out, dt);
@@ -264,13 +263,19 @@ private:
       implicit.forces_of(p, neighbors, pair_forces.damping, plane_forces.damping, implicit.dv,
                          correction_);
       constexpr int c = Model::damping_channel;
-      auto add = [](InteractionForces<T, channels>& to, const InteractionForces<T, 1>& from) {
-        const std::size_t m = from.fx[0].size();
+      // The damping forces of the kick join the damping channel and the records' total force;
+      // their moments add to the records' (the same half gaps).
+      auto add = [](Forces& to, const InteractionForces<T, 1, Model::needs_rotation>& from) {
+        constexpr std::size_t R = Forces::record_width, added = Model::needs_rotation ? 6 : 3;
+        const std::size_t m = from.size();
 #pragma omp parallel for schedule(static)
         for (std::size_t q = 0; q < m; ++q) {
-          to.fx[c][q] += from.fx[0][q], to.fy[c][q] += from.fy[0][q], to.fz[c][q] += from.fz[0][q];
-          if constexpr (Model::needs_rotation) // the same half gaps: the moments add
-            to.mx[q] += from.mx[q], to.my[q] += from.my[q], to.mz[q] += from.mz[q];
+          for (std::size_t i = 0; i < added; ++i)
+            to.record[R * q + i] += from.record[R * q + i];
+          if constexpr (channels > 1) {
+            const Vec3<T> f = from.force(0, q);
+            to.fx[c][q] += f.x, to.fy[c][q] += f.y, to.fz[c][q] += f.z;
+          }
         }
       };
       add(pair_forces, implicit.pair_forces());

@@ -43,6 +43,7 @@ struct Twist {
 template <std::floating_point T, bool rotation>
 class ImplicitDamping {
 public:
+  using Forces = InteractionForces<T, 1, rotation>; // the damping forces of a velocity
   // Relative tolerance on the preconditioned residual, sqrt(r.P^-1 r / b.P^-1 b), and the
   // iteration cap beyond which the solve is declared failed (the run stops: reduce dt).
   T tolerance = std::is_same_v<T, float> ? T(1e-4) : T(1e-6);
@@ -55,8 +56,9 @@ public:
 
   // Solves (M + h C) dv = h F for the free particles (body particles keep dv = 0).
   template <int C>
-  void solve(const Particles<T>& p, const NeighborList<T>& nl, const InteractionForces<T, C>& pairs,
-             const InteractionForces<T, C>& planes, T h) {
+  void solve(const Particles<T>& p, const NeighborList<T>& nl,
+             const InteractionForces<T, C, rotation>& pairs,
+             const InteractionForces<T, C, rotation>& planes, T h) {
     const std::size_t n = p.size();
     // Zeros everywhere first: body particles (whose storage slots move at every re-sort) keep them.
     for (auto* v : {&dv, &r_, &z_, &s_, &as_})
@@ -108,8 +110,8 @@ public:
   // New damping terms (a force evaluation): the preconditioner is computed again at the next solve.
   void terms_changed() { preconditioned_for_ = T(-1); }
 
-  // The damping forces of the velocities `x`: per interaction into `pf` and `wf` (channel 0 and
-  // the moments, as the pair stage stores them), and their sum per particle into `sum`.
+  // The damping forces of the velocities `x`: per interaction into `pf` and `wf` (records, as the
+  // pair stage stores them), and their sum per particle into `sum`.
   void forces_of(const Particles<T>& p, const NeighborList<T>& nl, const DampingTerms<T>& dp,
                  const DampingTerms<T>& dw, const Twist<T>& x, Twist<T>& sum) {
     if (sum.c[0].size() != p.size()) sum.reset(p.size()); // every entry is written below
@@ -118,13 +120,13 @@ public:
 #pragma omp parallel for schedule(static)
     for (std::size_t k = 0; k < p.size(); ++k) {
       T f[3], t[3];
-      sum_on_particle<rotation>(k, p.radius[k], nl, pf_, wf_, dp.half_gap, dw.half_gap, f, t);
+      sum_on_particle(k, p.radius[k], nl, pf_, wf_, f, t);
       for (int a = 0; a < 3; ++a)
         sum.c[a][k] = f[a], sum.c[3 + a][k] = t[a];
     }
   }
-  const InteractionForces<T, 1>& pair_forces() const { return pf_; }
-  const InteractionForces<T, 1>& plane_forces() const { return wf_; }
+  const Forces& pair_forces() const { return pf_; }
+  const Forces& plane_forces() const { return wf_; }
 
 private:
   static constexpr int dofs = rotation ? 6 : 3;
@@ -187,8 +189,8 @@ private:
   // Written once for B = T (the scalar reference) and B = xsimd::batch<T>, like the pair stage.
   template <class B>
   static void damping_block(const Particles<T>& p, const Interactions<T>& list,
-                            const DampingTerms<T>& d, const Twist<T>& x,
-                            InteractionForces<T, 1>& out, bool plane, std::size_t q) {
+                            const DampingTerms<T>& d, const Twist<T>& x, Forces& out, bool plane,
+                            std::size_t q) {
     using I = index_of<B>;
     const auto& X = x.c;
     auto at = [q](const std::vector<T>& v) { return simd::load<B>(v.data() + q); };
@@ -208,17 +210,11 @@ private:
     const B un = dot(u, n);
     const Vec3<B> ft = -ct * (u - un * n);
     const Vec3<B> f = (-at(d.cn) * un) * n + ft;
-    simd::store(out.fx[0].data() + q, f.x), simd::store(out.fy[0].data() + q, f.y),
-        simd::store(out.fz[0].data() + q, f.z);
-    if constexpr (rotation) {
-      const Vec3<B> m = cross(n, ft);
-      simd::store(out.mx.data() + q, m.x), simd::store(out.my.data() + q, m.y),
-          simd::store(out.mz.data() + q, m.z);
-    }
+    detail::store_record(out, q, f, cross(n, ft), half_gap);
   }
 
   void interaction_forces(const Particles<T>& p, const Interactions<T>& list,
-                          const DampingTerms<T>& d, const Twist<T>& x, InteractionForces<T, 1>& out,
+                          const DampingTerms<T>& d, const Twist<T>& x, Forces& out,
                           bool plane) const {
     auto block = [&]<class B>(B, std::size_t q) { damping_block<B>(p, list, d, x, out, plane, q); };
     if (path == Path::simd)
@@ -230,7 +226,7 @@ private:
   std::array<std::vector<T>, 2> inv_diag_; // translation, rotation
   T preconditioned_for_ = T(-1);           // the h of inv_diag_; -1: terms changed since
   Twist<T> r_, z_, s_, as_;
-  InteractionForces<T, 1> pf_, wf_;
+  Forces pf_, wf_;
 };
 
 } // namespace dem

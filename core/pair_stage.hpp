@@ -1,13 +1,15 @@
 #pragma once
 // The pair loop, written once. For a block of W interactions it gathers the state of both sides,
-// forms the kinematics, calls the model and stores the force of each channel and the torques
-// contiguously per interaction. Instantiated with B = T it is the scalar reference path, with
+// forms the kinematics, calls the model and stores one record per interaction (force, moment,
+// half gap) for the per-particle sum. Instantiated with B = T it is the scalar reference path, with
 // B = xsimd::batch<T> the SIMD path; the particle stage then sums per particle in a fixed order.
 #include "core/box.hpp"
 #include "core/model.hpp"
 #include "core/pair_list.hpp"
 #include "core/particles.hpp"
-#include <bit>
+#include <algorithm>
+#include <cmath>
+#include <memory>
 #include <vector>
 
 namespace dem {
@@ -25,14 +27,20 @@ struct DampingTerms {
   }
 };
 
-template <std::floating_point T, int C>
+// What the pair stage leaves per interaction for the per-particle sum and the measurements.
+// `moments`: the model has tangential forces, so the sum forms torques (Model::needs_rotation).
+template <std::floating_point T, int C, bool moments = true>
 struct InteractionForces {
-  std::array<std::vector<T>, C> fx, fy, fz; // force on side a, per channel (N)
-  // The torques, as the moment n x F_t of the total tangential force on side a (N) and half the
-  // gap (m): the tangential force acts at the contact point, the middle of the gap, so the torque
-  // on either side k is -(r_k + half_gap) n x F_t (sum_on_particle). Four arrays per interaction
-  // instead of two torques' six: the step streams these arrays, written once and read back.
-  std::vector<T> mx, my, mz, half_gap;
+  // One record per interaction, read whole by the per-particle sum (one vector load; in double
+  // with moments one cache line): the force on side a summed over the channels (N), then with
+  // moments the moment n x F_t of the total tangential force on side a (N) and half the gap (m).
+  // The tangential force acts at the contact point, the middle of the gap, so the torque on either
+  // side k is -(r_k + half_gap) n x F_t (sum_on_particle).
+  static constexpr std::size_t record_width = moments ? 8 : 4;
+  std::vector<T, xsimd::aligned_allocator<T, 64>> record;
+  // With several channels the force of each on side a (N), for the stress of each channel.
+  static constexpr int split_channels = C > 1 ? C : 0;
+  std::array<std::vector<T>, split_channels> fx, fy, fz;
   bool keep_damping = false; // fill `damping` (models with LinearDamping)
   DampingTerms<T> damping;
   // Blocks (of idle_width entries) that held no entry in the model's range at the last
@@ -42,12 +50,24 @@ struct InteractionForces {
   std::uint64_t idle_generation = 0;
   std::size_t idle_width = 0;
 
+  std::size_t size() const { return record.size() / record_width; }
   void resize(std::size_t n) {
-    for (int c = 0; c < C; ++c)
+    record.resize(n * record_width);
+    for (int c = 0; c < split_channels; ++c)
       fx[c].resize(n), fy[c].resize(n), fz[c].resize(n);
-    for (auto* v : {&mx, &my, &mz, &half_gap})
-      v->resize(n);
     if (keep_damping) damping.for_each_array([n](auto& v) { v.resize(n); });
+  }
+  // The force of channel c on side a of interaction q (N).
+  Vec3<T> force(int c, std::size_t q) const {
+    if constexpr (split_channels > 0) return {fx[c][q], fy[c][q], fz[c][q]};
+    const T* r = record.data() + q * record_width;
+    return {r[0], r[1], r[2]};
+  }
+  // The moment n x F_t of interaction q (N), zero without moments.
+  Vec3<T> moment(std::size_t q) const {
+    if constexpr (!moments) return Vec3<T>::zero();
+    const T* r = record.data() + q * record_width;
+    return {r[3], r[4], r[5]};
   }
   // Keeps the idle flags if they describe this list (its generation) in blocks of `width`, else
   // starts them afresh; a list without a generation (0) is not tracked.
@@ -114,17 +134,31 @@ inline void with_side_a(const Interactions<T>& list, std::size_t q, F&& f) {
 
 // The idle flag of the block starting at q, if its width is the one tracked (the SIMD path's
 // scalar tail is not).
-template <class B, class T, int C>
-inline std::uint8_t* idle_flag(InteractionForces<T, C>& out, std::size_t q) {
+template <class B, class T, int C, bool M>
+inline std::uint8_t* idle_flag(InteractionForces<T, C, M>& out, std::size_t q) {
   constexpr std::size_t W = lanes<B>::width;
   return W == out.idle_width && q / W < out.idle.size() ? &out.idle[q / W] : nullptr;
 }
 
+// The records of the interactions [q, q + width(B)) (InteractionForces::record): force on side a,
+// and with moments the moment n x F_t and the half gap.
+template <class B, class T, int C, bool M>
+inline void store_record(InteractionForces<T, C, M>& out, std::size_t q, const Vec3<B>& f,
+                         const Vec3<B>& m, B half_gap) {
+  constexpr std::size_t R = InteractionForces<T, C, M>::record_width;
+  T* dst = out.record.data() + q * R;
+  if constexpr (M)
+    simd::store_transposed<R>(dst, std::array<B, R>{f.x, f.y, f.z, m.x, m.y, m.z, half_gap, B(0)});
+  else
+    simd::store_transposed<R>(dst, std::array<B, R>{f.x, f.y, f.z, B(0)});
+}
+
 // Evaluates the model on kinematics `kin` and stores the result for interaction q.
-template <class B, PairModel Model, class T, int C>
+template <class B, PairModel Model, class T, int C, bool M>
 inline void evaluate_and_store(const Model& model, PairKinematics<B>& kin, const Vec3<B>& w_a,
                                const Vec3<B>& w_b, B lever_a, B lever_b, B half_gap,
-                               Interactions<T>& list, InteractionForces<T, C>& out, std::size_t q) {
+                               Interactions<T>& list, InteractionForces<T, C, M>& out,
+                               std::size_t q) {
   if (std::uint8_t* idle = idle_flag<B>(out, q)) *idle = 0;
   if constexpr (Model::needs_rotation) kin.v_t -= cross(lever_a * w_a + lever_b * w_b, kin.n);
   Vec3<B> hist = Vec3<B>::zero();
@@ -142,21 +176,15 @@ inline void evaluate_and_store(const Model& model, PairKinematics<B>& kin, const
     }
   ChannelForce<B> ch[C];
   model.evaluate(kin, hist, ch);
-  Vec3<B> ft_total = Vec3<B>::zero();
+  Vec3<B> f_total = Vec3<B>::zero(), ft_total = Vec3<B>::zero();
   for (int c = 0; c < C; ++c) {
     const Vec3<B> f = ch[c].normal * kin.n + ch[c].tangential;
-    simd::store(out.fx[c].data() + q, f.x), simd::store(out.fy[c].data() + q, f.y),
-        simd::store(out.fz[c].data() + q, f.z);
-    ft_total += ch[c].tangential;
+    if constexpr (C > 1)
+      simd::store(out.fx[c].data() + q, f.x), simd::store(out.fy[c].data() + q, f.y),
+          simd::store(out.fz[c].data() + q, f.z);
+    f_total += f, ft_total += ch[c].tangential;
   }
-  if constexpr (Model::needs_rotation) {
-    // The tangential force acts at the contact point, -lever_a n from a and +lever_b n from b;
-    // the sum forms each side's torque from the moment and the half gap (InteractionForces).
-    const Vec3<B> m = cross(kin.n, ft_total);
-    simd::store(out.mx.data() + q, m.x), simd::store(out.my.data() + q, m.y),
-        simd::store(out.mz.data() + q, m.z);
-    simd::store(out.half_gap.data() + q, half_gap);
-  }
+  store_record(out, q, f_total, cross(kin.n, ft_total), half_gap);
   if constexpr (Model::has_history) {
     simd::store(list.hx.data() + q, hist.x), simd::store(list.hy.data() + q, hist.y),
         simd::store(list.hz.data() + q, hist.z);
@@ -166,18 +194,16 @@ inline void evaluate_and_store(const Model& model, PairKinematics<B>& kin, const
 // A block with no entry within the model's range: its forces are zero and its history reset
 // (core/model.hpp, PairModel), stored without gathering velocities or evaluating the model; if it
 // was idle at the last evaluation too, they are stored already.
-template <class B, PairModel Model, class T, int C>
-inline void store_idle(Interactions<T>& list, InteractionForces<T, C>& out, std::size_t q) {
+template <class B, PairModel Model, class T, int C, bool M>
+inline void store_idle(Interactions<T>& list, InteractionForces<T, C, M>& out, std::size_t q) {
   std::uint8_t* idle = idle_flag<B>(out, q);
   if (idle && *idle) return;
   if (idle) *idle = 1;
   const B zero(0);
   const auto put = [&](std::vector<T>& v) { simd::store(v.data() + q, zero); };
-  for (int c = 0; c < C; ++c)
+  for (int c = 0; c < out.split_channels; ++c)
     put(out.fx[c]), put(out.fy[c]), put(out.fz[c]);
-  if constexpr (Model::needs_rotation)
-    for (auto* v : {&out.mx, &out.my, &out.mz, &out.half_gap})
-      put(*v);
+  store_record(out, q, Vec3<B>::zero(), Vec3<B>::zero(), zero);
   if constexpr (Model::has_history) put(list.hx), put(list.hy), put(list.hz);
   if constexpr (LinearDamping<Model>)
     if (out.keep_damping) out.damping.for_each_array(put);
@@ -194,10 +220,10 @@ inline index_of<B> pair_type(const Model& model, const Interactions<T>& list, st
 // Sphere-sphere: interactions [q, q + width(B)). `flatten` inlines the model into the block: left
 // to itself GCC calls HertzMindlin::evaluate out of line in some translation units (perf: ~15% of
 // the step in bench_step), passing the kinematics through memory.
-template <class B, PairModel Model, class T, int C>
+template <class B, PairModel Model, class T, int C, bool M>
 [[gnu::flatten]] inline void pair_block(const Model& model, const Particles<T>& p,
                                         const Box<T>& box, Interactions<T>& list,
-                                        InteractionForces<T, C>& out, T dt, std::size_t q) {
+                                        InteractionForces<T, C, M>& out, T dt, std::size_t q) {
   const Gathered<B> b{simd::load_index<index_of<B>>(list.b.data() + q)};
   with_side_a<B>(list, q, [&](const auto& a) {
     Vec3<B> r = read3(a, p.x, p.y, p.z) - read3(b, p.x, p.y, p.z);
@@ -234,10 +260,10 @@ template <class B, PairModel Model, class T, int C>
 }
 
 // Sphere-plane: the plane is fixed, has R* = R and m* = m (PHYSICS.md, sphere-plane).
-template <class B, PairModel Model, class T, int C>
+template <class B, PairModel Model, class T, int C, bool M>
 [[gnu::flatten]] inline void plane_block(const Model& model, const Particles<T>& p,
                                          const PlaneArrays<T>& w, Interactions<T>& list,
-                                         InteractionForces<T, C>& out, T dt, std::size_t q) {
+                                         InteractionForces<T, C, M>& out, T dt, std::size_t q) {
   const Gathered<B> b{simd::load_index<index_of<B>>(list.b.data() + q)};
   with_side_a<B>(list, q, [&](const auto& a) {
     const Vec3<B> nrm = read3(b, w.nx, w.ny, w.nz);
@@ -274,8 +300,8 @@ constexpr std::size_t block_width = path == Path::simd ? xsimd::batch<T>::size :
 
 // Evaluates every interaction of `list`. Blocks of W are split among threads; the last partial
 // block takes the scalar path, so results do not depend on the thread count.
-template <Path path, class T, int C, class Block>
-void evaluate_all(const Interactions<T>& list, InteractionForces<T, C>& out, Block&& block) {
+template <Path path, class T, int C, bool M, class Block>
+void evaluate_all(const Interactions<T>& list, InteractionForces<T, C, M>& out, Block&& block) {
   using Batch = xsimd::batch<T>;
   const std::size_t n = list.size();
   out.resize(n);
@@ -294,18 +320,18 @@ void evaluate_all(const Interactions<T>& list, InteractionForces<T, C>& out, Blo
     block(T{}, q);
 }
 
-template <Path path = Path::simd, PairModel Model, class T, int C>
+template <Path path = Path::simd, PairModel Model, class T, int C, bool M>
 void evaluate_pairs(const Model& model, const Particles<T>& p, const Box<T>& box,
-                    Interactions<T>& list, InteractionForces<T, C>& out, T dt) {
+                    Interactions<T>& list, InteractionForces<T, C, M>& out, T dt) {
   out.track_idle(list, block_width<path, T>);
   evaluate_all<path>(list, out, [&]<class B>(B, std::size_t q) {
     detail::pair_block<B>(model, p, box, list, out, dt, q);
   });
 }
 
-template <Path path = Path::simd, PairModel Model, class T, int C>
+template <Path path = Path::simd, PairModel Model, class T, int C, bool M>
 void evaluate_planes(const Model& model, const Particles<T>& p, const PlaneArrays<T>& w,
-                     Interactions<T>& list, InteractionForces<T, C>& out, T dt) {
+                     Interactions<T>& list, InteractionForces<T, C, M>& out, T dt) {
   out.track_idle(list, block_width<path, T>);
   evaluate_all<path>(list, out, [&]<class B>(B, std::size_t q) {
     detail::plane_block<B>(model, p, w, list, out, dt, q);
@@ -313,40 +339,52 @@ void evaluate_planes(const Model& model, const Particles<T>& p, const PlaneArray
 }
 
 // The force and torque on particle k (radius r_k) from every interaction it is in, in list order (a
-// fixed order: the sums are the same for any thread count). `rotation`: sum the torques too, from
-// each interaction's moment and the half gaps `pair_half_gap` and `plane_half_gap` (those of F
-// and W, or of the damping terms for the implicit solve's forces). Always inlined into the
-// per-particle loop: GCC had called it out of line there (perf: a call per particle).
-template <bool rotation, class T, int C>
-[[gnu::always_inline]] inline void
-sum_on_particle(std::size_t k, T r_k, const NeighborList<T>& nl, const InteractionForces<T, C>& F,
-                const InteractionForces<T, C>& W, const std::vector<T>& pair_half_gap,
-                const std::vector<T>& plane_half_gap, T (&f)[3], T (&t)[3]) {
-  // Accumulated in locals (registers): sums written through f and t inside the loops could alias
-  // the force arrays, and the compiler would reload every array's address per entry.
-  T fx = 0, fy = 0, fz = 0, tx = 0, ty = 0, tz = 0;
-  // The force on side b is minus that on a; either side's torque is -(r_k + half gap) n x F_t
-  // (InteractionForces). The sign is the term's sign bit flipped, without a branch (the sides
-  // alternate unpredictably) and off the sums' latency chains (a multiply-add on the sum would
-  // lengthen them).
-  using Bits = std::conditional_t<sizeof(T) == 4, std::uint32_t, std::uint64_t>;
-  const auto add = [&](const InteractionForces<T, C>& from, const std::vector<T>& half_gap,
-                       std::size_t q, bool on_side_b) {
-    const Bits flip = Bits(on_side_b) << (8 * sizeof(T) - 1);
-    const auto signed_term = [flip](T v) {
-      return std::bit_cast<T>(Bits(std::bit_cast<Bits>(v) ^ flip));
-    };
-    for (int c = 0; c < C; ++c)
-      fx += signed_term(from.fx[c][q]), fy += signed_term(from.fy[c][q]),
-          fz += signed_term(from.fz[c][q]);
-    if constexpr (rotation) {
-      const T lever = r_k + half_gap[q];
-      tx += -lever * from.mx[q], ty += -lever * from.my[q], tz += -lever * from.mz[q];
+// fixed order: the sums are the same for any thread count), from the records of the pairs F and
+// the planes W. Always inlined into the per-particle loops: GCC had called it out of line there
+// (perf: a call per particle).
+template <class T, int C, bool M>
+[[gnu::always_inline]] inline void sum_on_particle(std::size_t k, T r_k, const NeighborList<T>& nl,
+                                                   const InteractionForces<T, C, M>& F,
+                                                   const InteractionForces<T, C, M>& W, T (&f)[3],
+                                                   T (&t)[3]) {
+  constexpr std::size_t R = InteractionForces<T, C, M>::record_width;
+  // One accumulator as wide as a record: acc += coef * record per entry, one vector multiply-add.
+  // coef is +-1 on the force (side b takes minus the force on a) and -(r_k + half gap) on the
+  // moment (InteractionForces): the same roundings as separate scalar sums (a product with +-1 is
+  // exact), with the sign taken without a branch (the sides alternate unpredictably).
+  // The accumulator is one register where the target has a vector of R values (V), else an array.
+  using V = xsimd::make_sized_batch_t<T, R>;
+  using Acc = std::conditional_t<std::is_void_v<V>, std::array<T, R>, V>;
+  Acc acc{};
+  const auto add = [&](const InteractionForces<T, C, M>& from, std::size_t q, bool on_side_b) {
+    const T* rec = std::assume_aligned<R * sizeof(T)>(from.record.data() + q * R);
+    // The sign read from a table: a conditional became a branch (mispredicted half the time).
+    constexpr T signs[2] = {1, -1};
+    const T sign = signs[on_side_b], neg_r = -r_k;
+    T half_gap = 0;
+    if constexpr (M) half_gap = rec[6];
+    if constexpr (std::is_void_v<V>) {
+      for (std::size_t i = 0; i < R; ++i)
+        acc[i] = std::fma(i < 3 ? sign : neg_r - half_gap, rec[i], acc[i]); // -(r_k + half gap)
+    } else {
+      // Slots 6 and 7 accumulate products with the half gap and zero: never read.
+      constexpr T slot[8] = {0, 1, 2, 3, 4, 5, 6, 7};
+      const auto is_force = V::load_unaligned(slot) < V(T(3));
+      const V coef = xsimd::select(is_force, V(sign), V(neg_r) - V(half_gap));
+      acc = xsimd::fma(coef, V::load_aligned(rec), acc);
     }
   };
-  nl.pairs.for_each_of(k, [&](std::size_t q, bool b) { add(F, pair_half_gap, q, b); });
-  nl.planes.for_each_of(k, [&](std::size_t q, bool b) { add(W, plane_half_gap, q, b); });
-  f[0] = fx, f[1] = fy, f[2] = fz, t[0] = tx, t[1] = ty, t[2] = tz;
+  nl.pairs.for_each_of(k, [&](std::size_t q, bool b) { add(F, q, b); });
+  nl.planes.for_each_of(k, [&](std::size_t q, bool b) { add(W, q, b); });
+  alignas(64) T sum[R];
+  if constexpr (std::is_void_v<V>)
+    std::copy(acc.begin(), acc.end(), sum);
+  else
+    acc.store_aligned(sum);
+  for (int a = 0; a < 3; ++a) {
+    f[a] = sum[a], t[a] = 0;
+    if constexpr (M) t[a] = sum[3 + a];
+  }
 }
 
 } // namespace dem

@@ -2,6 +2,7 @@
 // One vocabulary for scalar and SIMD arithmetic, so each kernel is written once as a template on
 // its value type B: B = float/double is the scalar reference path, B = xsimd::batch<T> the SIMD
 // one.
+#include <array>
 #include <cmath>
 #include <concepts>
 #include <cstdint>
@@ -145,6 +146,41 @@ inline void store(S* p, const B& v) {
     *p = v;
   else
     v.store_unaligned(p);
+}
+// Rows to records: dst[l * R + i] = rows[i][l] for every lane l, so a reader of one lane finds
+// its R values side by side (one vector load) instead of in R arrays. AVX-512 double with R = 8
+// is an 8x8 transpose in registers (24 shuffles, 8 full-line stores); other widths go through a
+// buffer. B = T: one record.
+template <std::size_t R, class B, class S>
+inline void store_transposed(S* dst, const std::array<B, R>& rows) {
+  if constexpr (std::is_arithmetic_v<B>) {
+    for (std::size_t i = 0; i < R; ++i)
+      dst[i] = rows[i];
+  } else {
+#if defined(__AVX512F__)
+    if constexpr (std::is_same_v<S, double> && B::size == 8 && R == 8) {
+      __m512d t[8], u[8];
+      for (int i = 0; i < 8; i += 2) // pairs of rows interleaved within 128-bit lanes
+        t[i] = _mm512_unpacklo_pd(rows[i], rows[i + 1]),
+        t[i + 1] = _mm512_unpackhi_pd(rows[i], rows[i + 1]);
+      for (int i = 0; i < 8; i += 4) // 128-bit lanes 0, 2 and 1, 3 of row pairs (i, i + 2)
+        for (int h = 0; h < 2; ++h)
+          u[i + h] = _mm512_shuffle_f64x2(t[i + h], t[i + h + 2], 0x88),
+                u[i + h + 2] = _mm512_shuffle_f64x2(t[i + h], t[i + h + 2], 0xdd);
+      for (int l = 0; l < 4; ++l) { // records l and l + 4 from row quads 0-3 and 4-7
+        _mm512_storeu_pd(dst + 8 * l, _mm512_shuffle_f64x2(u[l], u[l + 4], 0x88));
+        _mm512_storeu_pd(dst + 8 * (l + 4), _mm512_shuffle_f64x2(u[l], u[l + 4], 0xdd));
+      }
+      return;
+    }
+#endif
+    alignas(64) S buf[R][B::size];
+    for (std::size_t i = 0; i < R; ++i)
+      rows[i].store_aligned(buf[i]);
+    for (std::size_t l = 0; l < B::size; ++l)
+      for (std::size_t i = 0; i < R; ++i)
+        dst[l * R + i] = buf[i][l];
+  }
 }
 template <class B, class S, class I>
 inline B gather(const S* base, const I& idx) {

@@ -56,8 +56,8 @@ TEST_CASE_TEMPLATE("momentum and angular momentum are conserved by frictional lu
   e.run(steps);
   const auto [after, scale_after] = totals();
   std::size_t contacts = 0;
-  for (auto f : e.pair_forces.fx[0])
-    contacts += f != 0;
+  for (std::size_t q = 0; q < e.pair_forces.size(); ++q)
+    contacts += e.pair_forces.force(0, q).x != 0;
   CHECK(contacts > 100);
   const double eps = std::numeric_limits<T>::epsilon();
   for (int a = 0; a < 6; ++a) {

@@ -181,8 +181,8 @@ TEST_CASE_TEMPLATE("the frictionless model (no history, no rotation) = HertzMind
   Engine<T, DryFrictionless<T>> frictionless(DryFrictionless<T>(HertzMindlin<T, false>({m}, {})));
   fill(frictional), fill(frictionless);
   std::size_t touching = 0;
-  for (auto f : frictional.pair_forces.fx[0])
-    touching += f != 0;
+  for (std::size_t q = 0; q < frictional.pair_forces.size(); ++q)
+    touching += frictional.pair_forces.force(0, q).x != 0;
   CHECK(touching > 50); // the scene is dense enough to test something
   CHECK(frictional.neighbors.rebuild_count() > 1);
   const auto &p = frictional.particles, &q = frictionless.particles;

@@ -257,16 +257,16 @@ TEST_CASE(
   Twist<double> sum;
   auto& solver = e.implicit;
   solver.forces_of(p, e.neighbors, e.pair_forces.damping, e.plane_forces.damping, state, sum);
-  auto check_same = [](const InteractionForces<double, 1>& got,
-                       const InteractionForces<double, 1>& want) {
+  auto check_same = [](const auto& got, const auto& want) {
     double scale = 0;
-    for (double f : want.fx[0])
-      scale = std::max(scale, std::abs(f));
-    REQUIRE(got.fx[0].size() == want.fx[0].size());
-    for (std::size_t q = 0; q < want.fx[0].size(); ++q) {
-      CHECK(std::abs(got.fx[0][q] - want.fx[0][q]) <= 1e-12 * scale);
-      CHECK(std::abs(got.fz[0][q] - want.fz[0][q]) <= 1e-12 * scale);
-      CHECK(std::abs(got.my[q] - want.my[q]) <= 1e-12 * scale); // the moment n x F_t (N)
+    for (std::size_t q = 0; q < want.size(); ++q)
+      scale = std::max(scale, std::abs(want.force(0, q).x));
+    REQUIRE(got.size() == want.size());
+    for (std::size_t q = 0; q < want.size(); ++q) {
+      CHECK(std::abs(got.force(0, q).x - want.force(0, q).x) <= 1e-12 * scale);
+      CHECK(std::abs(got.force(0, q).z - want.force(0, q).z) <= 1e-12 * scale);
+      // the moment n x F_t (N)
+      CHECK(std::abs(got.moment(q).y - want.moment(q).y) <= 1e-12 * scale);
     }
   };
   check_same(solver.pair_forces(), e.pair_forces);

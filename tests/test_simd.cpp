@@ -62,21 +62,29 @@ TEST_CASE_TEMPLATE("SIMD pair and plane kernels equal the scalar reference to a 
     const double g = gap < 0 ? -gap : std::max(gap, 1.25e-4);
     return 1 + std::max(dist, 1e-3) / g;
   };
-  auto compare = [&](const InteractionForces<T, 2>& a, const InteractionForces<T, 2>& b,
-                     const Interactions<T>& list, bool plane) {
+  auto compare = [&](const auto& a, const auto& b, const Interactions<T>& list, bool plane) {
     std::size_t contacts = 0;
     for (std::size_t q = 0; q < list.size(); ++q) {
       const double tol = 32 * eps * amplification(list, q, plane);
-      for (int c = 0; c < 2; ++c) {
-        const double mag = std::hypot(a.fx[c][q], a.fy[c][q], a.fz[c][q]);
-        if (mag > 0) ++contacts;
-        CHECK(std::abs(double(a.fx[c][q]) - b.fx[c][q]) <= tol * mag);
-        CHECK(std::abs(double(a.fy[c][q]) - b.fy[c][q]) <= tol * mag);
-        CHECK(std::abs(double(a.fz[c][q]) - b.fz[c][q]) <= tol * mag);
-      }
-      const double tm = std::hypot(a.mx[q], a.my[q], a.mz[q]);
-      CHECK(std::abs(double(a.mx[q]) - b.mx[q]) <= tol * tm);
-      CHECK(std::abs(double(a.mz[q]) - b.mz[q]) <= tol * tm);
+      // Each channel, then the record the sum reads: the channels' total, the moment, half the gap.
+      const auto close = [&](const Vec3<T>& u, const Vec3<T>& v) {
+        const double mag = std::hypot(u.x, u.y, u.z);
+        CHECK(std::abs(double(u.x) - v.x) <= tol * mag);
+        CHECK(std::abs(double(u.y) - v.y) <= tol * mag);
+        CHECK(std::abs(double(u.z) - v.z) <= tol * mag);
+        return mag > 0;
+      };
+      Vec3<T> total = Vec3<T>::zero();
+      for (int c = 0; c < 2; ++c)
+        contacts += close(a.force(c, q), b.force(c, q)), total += a.force(c, q);
+      const T* rec = a.record.data() + q * a.record_width;
+      close(Vec3<T>{rec[0], rec[1], rec[2]}, total);
+      close(a.moment(q), b.moment(q));
+      // Half the gap |r| - R_i - R_j where the pair is in range (out of range either path may
+      // store zero: its lever multiplies a zero moment): its rounding is a few ulp of |r|, and |r|
+      // of a listed pair is below 1 cm here (diameters of millimetres, gap_max 1.25 mm).
+      if (total.x != 0 || total.y != 0 || total.z != 0)
+        CHECK(std::abs(double(rec[6]) - b.record[q * b.record_width + 6]) <= 32 * eps * 1e-2);
     }
     return contacts;
   };
@@ -86,4 +94,29 @@ TEST_CASE_TEMPLATE("SIMD pair and plane kernels equal the scalar reference to a 
     const double hm = std::hypot(pl.hx[q], pl.hy[q], pl.hz[q]);
     CHECK(std::abs(double(pl.hx[q]) - hist.hx[q]) <= 32 * eps * amplification(pl, q, false) * hm);
   }
+}
+
+// Claim: simd::store_transposed lays rows out as records, dst[l * R + i] = rows[i][l], for each
+// SIMD width and record width the pair stage uses (the in-register AVX-512 transpose and the
+// buffered one). Exact: it only moves values.
+TEST_CASE_TEMPLATE("store_transposed writes lane l of row i to record l, slot i", T, float,
+                   double) {
+  using B = xsimd::batch<T>;
+  constexpr std::size_t W = B::size;
+  const auto check = [&]<std::size_t R>(std::integral_constant<std::size_t, R>) {
+    std::array<B, R> rows;
+    for (std::size_t i = 0; i < R; ++i) {
+      alignas(64) T v[W];
+      for (std::size_t l = 0; l < W; ++l)
+        v[l] = T(100 * i + l);
+      rows[i] = B::load_aligned(v);
+    }
+    alignas(64) T dst[R * W];
+    simd::store_transposed<R>(dst, rows);
+    for (std::size_t l = 0; l < W; ++l)
+      for (std::size_t i = 0; i < R; ++i)
+        CHECK(dst[l * R + i] == T(100 * i + l));
+  };
+  check(std::integral_constant<std::size_t, 8>{});
+  check(std::integral_constant<std::size_t, 4>{});
 }
