@@ -414,7 +414,7 @@ template <class T, int C, bool M>
   const auto add = [&](const InteractionForces<T, C, M>& from, std::size_t q, bool on_side_b) {
     const T* rec = std::assume_aligned<R * sizeof(T)>(from.record.data() + q * R);
     // The sign read from a table: a conditional became a branch (mispredicted half the time).
-    constexpr T signs[2] = {1, -1};
+    static constexpr T signs[2] = {1, -1};
     const T sign = signs[on_side_b], neg_r = -r_k;
     T half_gap = 0;
     if constexpr (M) half_gap = rec[6];
@@ -423,7 +423,7 @@ template <class T, int C, bool M>
         acc[i] = std::fma(i < 3 ? sign : neg_r - half_gap, rec[i], acc[i]); // -(r_k + half gap)
     } else {
       // Slots 6 and 7 accumulate products with the half gap and zero: never read.
-      constexpr T slot[8] = {0, 1, 2, 3, 4, 5, 6, 7};
+      static constexpr T slot[8] = {0, 1, 2, 3, 4, 5, 6, 7};
       const auto is_force = V::load_unaligned(slot) < V(T(3));
       const V coef = xsimd::select(is_force, V(sign), V(neg_r) - V(half_gap));
       acc = xsimd::fma(coef, V::load_aligned(rec), acc);
