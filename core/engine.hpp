@@ -78,7 +78,7 @@ public:
     sync_body_particles();
     neighbors.rebuild(particles, box, planes);
     find_body_particles();
-    compute_forces(0, 0);
+    compute_forces();
   }
 
   // One velocity-Verlet step. Under the explicit scheme the first half-kick, the drift and the
@@ -108,9 +108,8 @@ public:
     if (!built || neighbors.exceeds_skin(moved2)) {
       neighbors.rebuild(p, box, planes);
       find_body_particles();
-      moved2 = 0;
     }
-    compute_forces(kick_here ? h : T(0), std::sqrt(moved2));
+    compute_forces(kick_here ? h : T(0));
     if (implicit_damping()) implicit_kick(h);
     kick_bodies(h);
     if (implicit_damping()) store_damping_of_kick();
@@ -126,10 +125,9 @@ public:
 
   // Forces and torques on every particle and the summed force on every body; with kick_h > 0
   // each free particle is then half-kicked by kick_h (explicit scheme, the step's second kick).
-  // `moved`: no particle has moved more than this (m) since the lists were built, if known.
-  void compute_forces(T kick_h = 0, T moved = std::numeric_limits<T>::infinity()) {
+  void compute_forces(T kick_h = 0) {
     auto& p = particles;
-    evaluate_pairs_on(path, neighbors.pairs, pair_forces, true, moved);
+    evaluate_pairs_on(path, neighbors.pairs, pair_forces, true);
     evaluate_pairs_on(path, neighbors.planes, plane_forces, false);
     implicit.terms_changed();
 #pragma omp parallel for schedule(static)
@@ -156,13 +154,12 @@ public:
   }
 
 private:
-  void evaluate_pairs_on(Path which, Interactions<T>& list, Forces& out, bool sphere_pairs,
-                         T moved = std::numeric_limits<T>::infinity()) {
+  void evaluate_pairs_on(Path which, Interactions<T>& list, Forces& out, bool sphere_pairs) {
     if (sphere_pairs) {
       if (which == Path::simd)
-        evaluate_pairs<Path::simd>(model, particles, box, list, out, dt, moved);
+        evaluate_pairs<Path::simd>(model, particles, box, list, out, dt);
       else
-        evaluate_pairs<Path::scalar>(model, particles, box, list, out, dt, moved);
+        evaluate_pairs<Path::scalar>(model, particles, box, list, out, dt);
     } else {
       if (which == Path::simd)
         evaluate_planes<Path::simd>(model, particles, plane_arrays_, list, out, dt);

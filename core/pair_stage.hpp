@@ -9,7 +9,6 @@
 #include "core/particles.hpp"
 #include <algorithm>
 #include <cmath>
-#include <limits>
 #include <memory>
 #include <vector>
 
@@ -50,12 +49,6 @@ struct InteractionForces {
   std::vector<std::uint8_t> idle;
   std::uint64_t idle_generation = 0;
   std::size_t idle_width = 0;
-  // Per tracked block, its smallest gap (m) at the generation's first evaluation, when no particle
-  // had moved more than moved_at_gaps (m) since the list was built. While no particle has moved
-  // more than `moved` since then, no gap has closed by more than 2 (moved + moved_at_gaps): a block
-  // idle by that margin is idle still, and the pair stage passes it without reading a particle.
-  std::vector<T> block_gap;
-  T moved_at_gaps = std::numeric_limits<T>::infinity();
 
   std::size_t size() const { return record.size() / record_width; }
   void resize(std::size_t n) {
@@ -82,20 +75,10 @@ struct InteractionForces {
     const std::size_t blocks = list.generation ? list.size() / width : 0;
     if (list.generation == idle_generation && width == idle_width && idle.size() == blocks) return;
     idle.assign(blocks, 0);
-    block_gap.assign(blocks, -std::numeric_limits<T>::infinity());
-    moved_at_gaps = std::numeric_limits<T>::infinity();
     idle_generation = list.generation, idle_width = width;
   }
-  // The gap a block's smallest recorded gap must exceed for the block to be surely idle, when no
-  // particle has moved more than `moved` (m) since the list was built and the model's range is
-  // max_gap (m); the factor 2.001 leaves room for the rounding of the displacements (that of the
-  // gaps is taken off the recorded ones).
-  T quiet_gap(T max_gap, T moved) const { return max_gap + T(2.001) * (moved + moved_at_gaps); }
   // The stored forces no longer hold what the flags say (a checkpoint was restored).
-  void forget_idle() {
-    idle.clear(), block_gap.clear(), idle_width = 0;
-    moved_at_gaps = std::numeric_limits<T>::infinity();
-  }
+  void forget_idle() { idle.clear(), idle_width = 0; }
 };
 
 // Plane data as arrays so the SIMD path can gather them by plane index.
@@ -170,31 +153,6 @@ inline void store_record(InteractionForces<T, C, M>& out, std::size_t q, const V
     simd::store_transposed<R>(dst, std::array<B, R>{f.x, f.y, f.z, B(0)});
 }
 
-// Which blocks the pair stage may pass without a look (InteractionForces::block_gap): those whose
-// recorded smallest gap exceeds `threshold`; `record`: this evaluation records the gaps instead.
-template <class T>
-struct QuietBlocks {
-  T threshold = std::numeric_limits<T>::infinity();
-  bool record = false;
-};
-
-// Whether block q is idle by the displacement margin (its stored zeros stand).
-template <class B, class T, int C, bool M>
-inline bool passes_quietly(InteractionForces<T, C, M>& out, std::size_t q, QuietBlocks<T> quiet) {
-  const std::uint8_t* idle = idle_flag<B>(out, q);
-  return idle && *idle && out.block_gap[q / lanes<B>::width] > quiet.threshold;
-}
-// Records the block's smallest gap less its rounding (gap = dist - r_a - r_b is within a few ulp
-// of dist of the exact one, here and at every later evaluation), so a block passed by the margin
-// would also have been computed idle.
-template <class B, class T, int C, bool M>
-inline void record_gap(InteractionForces<T, C, M>& out, std::size_t q, QuietBlocks<T> quiet,
-                       const B& gap, const B& dist) {
-  constexpr T rounding = 16 * std::numeric_limits<T>::epsilon();
-  if (quiet.record && idle_flag<B>(out, q))
-    out.block_gap[q / lanes<B>::width] = simd::min_lane(gap - B(rounding) * dist);
-}
-
 // Evaluates the model on kinematics `kin` and stores the result for interaction q.
 template <class B, PairModel Model, class T, int C, bool M>
 inline void evaluate_and_store(const Model& model, PairKinematics<B>& kin, const Vec3<B>& w_a,
@@ -263,10 +221,9 @@ inline index_of<B> pair_type(const Model& model, const Interactions<T>& list, st
 // to itself GCC calls HertzMindlin::evaluate out of line in some translation units (perf: ~15% of
 // the step in bench_step), passing the kinematics through memory.
 template <class B, PairModel Model, class T, int C, bool M>
-[[gnu::flatten]] inline void
-pair_block(const Model& model, const Particles<T>& p, const Box<T>& box, Interactions<T>& list,
-           InteractionForces<T, C, M>& out, T dt, std::size_t q, QuietBlocks<T> quiet) {
-  if (passes_quietly<B>(out, q, quiet)) return;
+[[gnu::flatten]] inline void pair_block(const Model& model, const Particles<T>& p,
+                                        const Box<T>& box, Interactions<T>& list,
+                                        InteractionForces<T, C, M>& out, T dt, std::size_t q) {
   const Gathered<B> b{simd::load_index<index_of<B>>(list.b.data() + q)};
   with_side_a<B>(list, q, [&](const auto& a) {
     Vec3<B> r = read3(a, p.x, p.y, p.z) - read3(b, p.x, p.y, p.z);
@@ -280,7 +237,6 @@ pair_block(const Model& model, const Particles<T>& p, const Box<T>& box, Interac
     const B ra = a(p.radius), rb = b(p.radius);
     PairKinematics<B> kin;
     kin.gap = dist - ra - rb;
-    record_gap(out, q, quiet, kin.gap, dist);
     if (!simd::any(kin.gap < B(model.max_gap()))) return store_idle<B, Model>(list, out, q);
     const B ma = a(p.mass), mb = b(p.mass);
     kin.n = (B(1) / dist) * r;
@@ -364,23 +320,12 @@ void evaluate_all(const Interactions<T>& list, InteractionForces<T, C, M>& out, 
     block(T{}, q);
 }
 
-// `moved`: no particle has moved more than this (m) since the list was built (a bound, e.g. the
-// skin check's); infinite if unknown. With it, blocks idle by a margin are passed without a look
-// (InteractionForces::block_gap); the results are the same.
 template <Path path = Path::simd, PairModel Model, class T, int C, bool M>
 void evaluate_pairs(const Model& model, const Particles<T>& p, const Box<T>& box,
-                    Interactions<T>& list, InteractionForces<T, C, M>& out, T dt,
-                    T moved = std::numeric_limits<T>::infinity()) {
+                    Interactions<T>& list, InteractionForces<T, C, M>& out, T dt) {
   out.track_idle(list, block_width<path, T>);
-  detail::QuietBlocks<T> quiet;
-  if (std::isfinite(moved)) {
-    if (std::isinf(out.moved_at_gaps))
-      quiet.record = true, out.moved_at_gaps = moved;
-    else
-      quiet.threshold = out.quiet_gap(model.max_gap(), moved);
-  }
   evaluate_all<path>(list, out, [&]<class B>(B, std::size_t q) {
-    detail::pair_block<B>(model, p, box, list, out, dt, q, quiet);
+    detail::pair_block<B>(model, p, box, list, out, dt, q);
   });
 }
 

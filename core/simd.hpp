@@ -104,21 +104,6 @@ inline bool all(const xsimd::batch_bool<T, A>& c) {
   return xsimd::all(c);
 }
 
-// The smallest lane.
-template <std::floating_point T>
-inline T min_lane(T x) {
-  return x;
-}
-template <class T, class A>
-inline T min_lane(const xsimd::batch<T, A>& x) {
-  alignas(64) T v[xsimd::batch<T, A>::size];
-  x.store_aligned(v);
-  T m = v[0];
-  for (auto e : v)
-    m = e < m ? e : m;
-  return m;
-}
-
 // The shortest periodic image of a separation d along an axis of length L (inv_L = 1/L, kept by
 // callers that use it for many separations: a multiply instead of a division each).
 template <class V, std::floating_point T>

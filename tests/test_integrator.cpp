@@ -102,8 +102,7 @@ TEST_CASE_TEMPLATE("two-body elastic collision: momentum to round-off, energy er
 struct DenseRun {
   bool idle_flags = true;         // false: the pair stage forgets its idle flags every step
   std::size_t idle_to_active = 0; // blocks seen idle at one step (flag kept) and active at the next
-  std::size_t idle_block_steps = 0;  // sum over steps of the blocks flagged idle
-  std::size_t quiet_block_steps = 0; // sum over steps of the blocks passed without a look
+  std::size_t idle_block_steps = 0; // sum over steps of the blocks flagged idle
 };
 
 template <class T>
@@ -125,7 +124,6 @@ Particles<T> dense_run(int threads, DenseRun* run = nullptr) {
     if (run && !run->idle_flags) e.pair_forces.forget_idle(), e.plane_forces.forget_idle();
     const auto before = e.pair_forces.idle;
     const auto generation = e.neighbors.pairs.generation;
-    const bool gaps_recorded = std::isfinite(e.pair_forces.moved_at_gaps);
     e.step();
     if (!run) continue;
     const auto& now = e.pair_forces.idle;
@@ -133,12 +131,6 @@ Particles<T> dense_run(int threads, DenseRun* run = nullptr) {
       for (std::size_t b = 0; b < now.size(); ++b)
         run->idle_to_active += before[b] && !now[b];
     run->idle_block_steps += std::size_t(std::count(now.begin(), now.end(), 1));
-    const auto& p = e.particles;
-    const T threshold = e.pair_forces.quiet_gap(
-        e.model.max_gap(), std::sqrt(e.neighbors.max_displacement2(p, 0, p.size())));
-    if (gaps_recorded && generation == e.neighbors.pairs.generation)
-      for (std::size_t b = 0; b < now.size(); ++b)
-        run->quiet_block_steps += now[b] && e.pair_forces.block_gap[b] > threshold;
   }
   omp_set_num_threads(2);
   return e.particles;
@@ -156,18 +148,14 @@ TEST_CASE_TEMPLATE("1 and 2 threads give bit-identical positions after 1000 step
 }
 
 // The same scene with and without the pair stage's idle flags (a block out of range at two
-// evaluations in a row of one list stores nothing the second time) and its quiet blocks (idle by
-// a margin of twice the largest displacement: passed without reading a particle). Claim: skipping
-// those stores and evaluations changes nothing, bit for bit. Power: blocks were skipped and
-// passed, and some went from skipped to in contact within one list (the flag must then be
-// cleared and the block evaluated; a quiet margin too small lets such a block pass: tried).
+// evaluations in a row of one list stores nothing the second time). Claim: skipping those stores
+// changes nothing, bit for bit. Power: blocks were skipped, and some went from skipped to in
+// contact within one list (the flag must then be cleared and the block evaluated).
 TEST_CASE_TEMPLATE("the idle-block skip gives bit-identical trajectories", T, float, double) {
   DenseRun with, without;
   without.idle_flags = false;
   const auto a = dense_run<T>(1, &with), b = dense_run<T>(1, &without);
   CHECK(with.idle_block_steps > 1000);
-  CHECK(with.quiet_block_steps > 1000);
-  CHECK(without.quiet_block_steps == 0);
   CHECK(with.idle_to_active > 10);
   CHECK(without.idle_to_active == 0);
   CHECK(a.x == b.x);
