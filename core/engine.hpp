@@ -263,23 +263,9 @@ private:
       implicit.forces_of(p, neighbors, pair_forces.damping, plane_forces.damping, implicit.dv,
                          correction_);
       constexpr int c = Model::damping_channel;
-      // The damping forces of the kick join the damping channel and the records' total force;
-      // their moments add to the records' (the same half gaps).
-      auto add = [](Forces& to, const InteractionForces<T, 1, Model::needs_rotation>& from) {
-        constexpr std::size_t R = Forces::record_width, added = Model::needs_rotation ? 6 : 3;
-        const std::size_t m = from.size();
-#pragma omp parallel for schedule(static)
-        for (std::size_t q = 0; q < m; ++q) {
-          for (std::size_t i = 0; i < added; ++i)
-            to.record[R * q + i] += from.record[R * q + i];
-          if constexpr (channels > 1) {
-            const Vec3<T> f = from.force(0, q);
-            to.fx[c][q] += f.x, to.fy[c][q] += f.y, to.fz[c][q] += f.z;
-          }
-        }
-      };
-      add(pair_forces, implicit.pair_forces());
-      add(plane_forces, implicit.plane_forces());
+      // The kick's damping forces join the damping channel (InteractionForces::add).
+      pair_forces.add(c, implicit.pair_forces());
+      plane_forces.add(c, implicit.plane_forces());
       add_twist(correction_, {&p.fx, &p.fy, &p.fz, &p.tx, &p.ty, &p.tz});
       sum_body_forces();
     }

@@ -37,6 +37,7 @@ struct InteractionForces {
   // The tangential force acts at the contact point, the middle of the gap, so the torque on either
   // side k is -(r_k + half_gap) n x F_t (sum_on_particle).
   static constexpr std::size_t record_width = moments ? 8 : 4;
+  static constexpr std::size_t moment_slot = 3, half_gap_slot = 6; // force at slots 0-2
   std::vector<T, xsimd::aligned_allocator<T, 64>> record;
   // With several channels the force of each on side a (N), for the stress of each channel.
   static constexpr int split_channels = C > 1 ? C : 0;
@@ -57,17 +58,40 @@ struct InteractionForces {
       fx[c].resize(n), fy[c].resize(n), fz[c].resize(n);
     if (keep_damping) damping.for_each_array([n](auto& v) { v.resize(n); });
   }
+  // The force on side a of interaction q summed over the channels (N).
+  Vec3<T> total_force(std::size_t q) const {
+    const T* r = record.data() + q * record_width;
+    return {r[0], r[1], r[2]};
+  }
   // The force of channel c on side a of interaction q (N).
   Vec3<T> force(int c, std::size_t q) const {
     if constexpr (split_channels > 0) return {fx[c][q], fy[c][q], fz[c][q]};
-    const T* r = record.data() + q * record_width;
-    return {r[0], r[1], r[2]};
+    return total_force(q);
   }
   // The moment n x F_t of interaction q (N), zero without moments.
   Vec3<T> moment(std::size_t q) const {
     if constexpr (!moments) return Vec3<T>::zero();
-    const T* r = record.data() + q * record_width;
-    return {r[3], r[4], r[5]};
+    const T* r = record.data() + q * record_width + moment_slot;
+    return {r[0], r[1], r[2]};
+  }
+  // Half the gap of interaction q (m), as stored with the moment.
+  T half_gap(std::size_t q) const requires moments {
+    return record[q * record_width + half_gap_slot];
+  }
+  // Adds the forces of one channel (`from`: a velocity's damping forces, on the same list and
+  // with the same half gaps) to channel c, to the records' total force and to their moments.
+  void add(int c, const InteractionForces<T, 1, moments>& from) {
+    constexpr std::size_t added = moments ? moment_slot + 3 : 3;
+    const std::size_t m = from.size();
+#pragma omp parallel for schedule(static)
+    for (std::size_t q = 0; q < m; ++q) {
+      for (std::size_t i = 0; i < added; ++i)
+        record[record_width * q + i] += from.record[record_width * q + i];
+      if constexpr (split_channels > 0) {
+        const Vec3<T> f = from.force(0, q);
+        fx[c][q] += f.x, fy[c][q] += f.y, fz[c][q] += f.z;
+      }
+    }
   }
   // Keeps the idle flags if they describe this list (its generation) in blocks of `width`, else
   // starts them afresh; a list without a generation (0) is not tracked.
@@ -347,7 +371,8 @@ template <class T, int C, bool M>
                                                    const InteractionForces<T, C, M>& F,
                                                    const InteractionForces<T, C, M>& W, T (&f)[3],
                                                    T (&t)[3]) {
-  constexpr std::size_t R = InteractionForces<T, C, M>::record_width;
+  using Forces = InteractionForces<T, C, M>;
+  constexpr std::size_t R = Forces::record_width;
   // One accumulator as wide as a record: acc += coef * record per entry, one vector multiply-add.
   // coef is +-1 on the force (side b takes minus the force on a) and -(r_k + half gap) on the
   // moment (InteractionForces): the same roundings as separate scalar sums (a product with +-1 is
@@ -362,14 +387,14 @@ template <class T, int C, bool M>
     static constexpr T signs[2] = {1, -1};
     const T sign = signs[on_side_b], neg_r = -r_k;
     T half_gap = 0;
-    if constexpr (M) half_gap = rec[6];
+    if constexpr (M) half_gap = rec[Forces::half_gap_slot];
     if constexpr (std::is_void_v<V>) {
       for (std::size_t i = 0; i < R; ++i)
-        acc[i] = std::fma(i < 3 ? sign : neg_r - half_gap, rec[i], acc[i]); // -(r_k + half gap)
+        acc[i] = std::fma(i < Forces::moment_slot ? sign : neg_r - half_gap, rec[i], acc[i]);
     } else {
       // Slots 6 and 7 accumulate products with the half gap and zero: never read.
       static constexpr T slot[8] = {0, 1, 2, 3, 4, 5, 6, 7};
-      const auto is_force = V::load_unaligned(slot) < V(T(3));
+      const auto is_force = V::load_unaligned(slot) < V(T(Forces::moment_slot));
       const V coef = xsimd::select(is_force, V(sign), V(neg_r) - V(half_gap));
       acc = xsimd::fma(coef, V::load_aligned(rec), acc);
     }

@@ -77,14 +77,13 @@ TEST_CASE_TEMPLATE("SIMD pair and plane kernels equal the scalar reference to a 
       Vec3<T> total = Vec3<T>::zero();
       for (int c = 0; c < 2; ++c)
         contacts += close(a.force(c, q), b.force(c, q)), total += a.force(c, q);
-      const T* rec = a.record.data() + q * a.record_width;
-      close(Vec3<T>{rec[0], rec[1], rec[2]}, total);
+      close(a.total_force(q), total);
       close(a.moment(q), b.moment(q));
       // Half the gap |r| - R_i - R_j where the pair is in range (out of range either path may
       // store zero: its lever multiplies a zero moment): its rounding is a few ulp of |r|, and |r|
       // of a listed pair is below 1 cm here (diameters of millimetres, gap_max 1.25 mm).
       if (total.x != 0 || total.y != 0 || total.z != 0)
-        CHECK(std::abs(double(rec[6]) - b.record[q * b.record_width + 6]) <= 32 * eps * 1e-2);
+        CHECK(std::abs(double(a.half_gap(q)) - b.half_gap(q)) <= 32 * eps * 1e-2);
     }
     return contacts;
   };
