@@ -210,7 +210,7 @@ private:
     const B un = dot(u, n);
     const Vec3<B> ft = -ct * (u - un * n);
     const Vec3<B> f = (-at(d.cn) * un) * n + ft;
-    detail::store_record(out, q, f, cross(n, ft), half_gap);
+    detail::store_record(out, detail::Run<B>{q}, f, cross(n, ft), half_gap);
   }
 
   void interaction_forces(const Particles<T>& p, const Interactions<T>& list,

@@ -1,13 +1,17 @@
 #pragma once
-// The pair loop, written once. For a block of W interactions it gathers the state of both sides,
-// forms the kinematics, calls the model and stores one record per interaction (force, moment,
-// half gap) for the per-particle sum. Instantiated with B = T it is the scalar reference path, with
-// B = xsimd::batch<T> the SIMD path; the particle stage then sums per particle in a fixed order.
+// The pair loop, written once. For a block of W interactions it gathers the positions of both
+// sides and screens the gaps; entries out of the model's range get zeros (stored once, then
+// skipped), the rest get the kinematics, the model and one record per interaction (force, moment,
+// half gap) for the per-particle sum. A block with few entries in range queues them, and full
+// batches of queued entries are evaluated together. Instantiated with B = T it is the scalar
+// reference path, with B = xsimd::batch<T> the SIMD path; the particle stage then sums per
+// particle in a fixed order.
 #include "core/box.hpp"
 #include "core/model.hpp"
 #include "core/pair_list.hpp"
 #include "core/particles.hpp"
 #include <algorithm>
+#include <bit>
 #include <cmath>
 #include <memory>
 #include <vector>
@@ -44,12 +48,17 @@ struct InteractionForces {
   std::array<std::vector<T>, split_channels> fx, fy, fz;
   bool keep_damping = false; // fill `damping` (models with LinearDamping)
   DampingTerms<T> damping;
-  // Blocks (of idle_width entries) that held no entry in the model's range at the last
-  // evaluation of the list generation idle_generation: their zeros are stored, and while they
-  // stay out of range the pair stage stores nothing for them (most of a dry list's far part).
-  std::vector<std::uint8_t> idle;
-  std::uint64_t idle_generation = 0;
-  std::size_t idle_width = 0;
+  // Per block of zero_width entries, the lanes (bit l: entry zero_width b + l) whose stored
+  // force, moment and history are zeros from an earlier evaluation of the list generation
+  // zero_generation: while such an entry stays out of the model's range the pair stage stores
+  // nothing for it (most of a dry list's entries).
+  std::vector<std::uint32_t> zero_lanes;
+  std::uint64_t zero_generation = 0;
+  std::size_t zero_width = 0;
+
+  // The in-range entries of sparse blocks are evaluated in full batches of picked entries
+  // (detail::Pending); false: every block with an entry in range is evaluated whole.
+  bool pick_sparse = true;
 
   std::size_t size() const { return record.size() / record_width; }
   void resize(std::size_t n) {
@@ -93,16 +102,17 @@ struct InteractionForces {
       }
     }
   }
-  // Keeps the idle flags if they describe this list (its generation) in blocks of `width`, else
+  // Keeps the zero lanes if they describe this list (its generation) in blocks of `width`, else
   // starts them afresh; a list without a generation (0) is not tracked.
-  void track_idle(const Interactions<T>& list, std::size_t width) {
+  void track_zeros(const Interactions<T>& list, std::size_t width) {
     const std::size_t blocks = list.generation ? list.size() / width : 0;
-    if (list.generation == idle_generation && width == idle_width && idle.size() == blocks) return;
-    idle.assign(blocks, 0);
-    idle_generation = list.generation, idle_width = width;
+    if (list.generation == zero_generation && width == zero_width && zero_lanes.size() == blocks)
+      return;
+    zero_lanes.assign(blocks, 0);
+    zero_generation = list.generation, zero_width = width;
   }
-  // The stored forces no longer hold what the flags say (a checkpoint was restored).
-  void forget_idle() { idle.clear(), idle_width = 0; }
+  // The stored forces no longer hold what the zero lanes say (a checkpoint was restored).
+  void forget_zeros() { zero_lanes.clear(), zero_width = 0; }
 };
 
 // Plane data as arrays so the SIMD path can gather them by plane index.
@@ -156,47 +166,89 @@ inline void with_side_a(const Interactions<T>& list, std::size_t q, F&& f) {
     f(Gathered<B>{idx});
 }
 
-// The idle flag of the block starting at q, if its width is the one tracked (the SIMD path's
+// The zero lanes of the block starting at q, if its width is the one tracked (the SIMD path's
 // scalar tail is not).
 template <class B, class T, int C, bool M>
-inline std::uint8_t* idle_flag(InteractionForces<T, C, M>& out, std::size_t q) {
+inline std::uint32_t* zero_lanes_of(InteractionForces<T, C, M>& out, std::size_t q) {
   constexpr std::size_t W = lanes<B>::width;
-  return W == out.idle_width && q / W < out.idle.size() ? &out.idle[q / W] : nullptr;
+  static_assert(W <= 32, "zero_lanes holds 32 lanes");
+  return W == out.zero_width && q / W < out.zero_lanes.size() ? &out.zero_lanes[q / W] : nullptr;
 }
+template <class B>
+constexpr std::uint32_t all_lanes = std::uint32_t((std::uint64_t(1) << lanes<B>::width) - 1);
 
-// The records of the interactions [q, q + width(B)) (InteractionForces::record): force on side a,
-// and with moments the moment n x F_t and the half gap.
-template <class B, class T, int C, bool M>
-inline void store_record(InteractionForces<T, C, M>& out, std::size_t q, const Vec3<B>& f,
+// The interactions of one batch of the pair stage: the run [q, q + W) of the list, or W entries
+// anywhere in it (Picked: the in-range entries of sparse blocks, gathered into a full batch).
+// Per-entry arrays are read and written through them, so one kernel serves both.
+template <class B>
+struct Run {
+  std::size_t q;
+  template <class T>
+  B load(const std::vector<T>& v) const {
+    return simd::load<B>(v.data() + q);
+  }
+  index_of<B> load_index(const std::vector<simd::list_index>& v) const {
+    return simd::load_index<index_of<B>>(v.data() + q);
+  }
+  template <class T>
+  void store(std::vector<T>& v, const B& x) const {
+    simd::store(v.data() + q, x);
+  }
+  std::size_t entry(std::size_t lane) const { return q + lane; }
+};
+template <class B>
+struct Picked {
+  using I = index_of<B>;
+  alignas(64) index_t<scalar_of<B>> q[lanes<B>::width];
+  I lanes_q() const { return I::load_aligned(q); }
+  template <class T>
+  B load(const std::vector<T>& v) const {
+    return simd::gather<B>(v.data(), lanes_q());
+  }
+  I load_index(const std::vector<simd::list_index>& v) const {
+    alignas(64) index_t<scalar_of<B>> at[lanes<B>::width];
+    for (std::size_t l = 0; l < lanes<B>::width; ++l)
+      at[l] = v[std::size_t(q[l])];
+    return I::load_aligned(at);
+  }
+  template <class T>
+  void store(std::vector<T>& v, const B& x) const {
+    simd::scatter(v.data(), lanes_q(), x);
+  }
+  std::size_t entry(std::size_t lane) const { return std::size_t(q[lane]); }
+};
+
+// The records of a batch's interactions (InteractionForces::record): force on side a, and with
+// moments the moment n x F_t and the half gap.
+template <class B, class E, class T, int C, bool M>
+inline void store_record(InteractionForces<T, C, M>& out, const E& entries, const Vec3<B>& f,
                          const Vec3<B>& m, B half_gap) {
   constexpr std::size_t R = InteractionForces<T, C, M>::record_width;
-  T* dst = out.record.data() + q * R;
+  T* base = out.record.data();
+  const auto at = [&](std::size_t lane) { return base + entries.entry(lane) * R; };
   if constexpr (M)
-    simd::store_transposed<R>(dst, std::array<B, R>{f.x, f.y, f.z, m.x, m.y, m.z, half_gap, B(0)});
+    simd::store_records<R>(at, std::array<B, R>{f.x, f.y, f.z, m.x, m.y, m.z, half_gap, B(0)});
   else
-    simd::store_transposed<R>(dst, std::array<B, R>{f.x, f.y, f.z, B(0)});
+    simd::store_records<R>(at, std::array<B, R>{f.x, f.y, f.z, B(0)});
 }
 
-// Evaluates the model on kinematics `kin` and stores the result for interaction q.
-template <class B, PairModel Model, class T, int C, bool M>
+// Evaluates the model on kinematics `kin` and stores the result for the batch's interactions.
+template <class B, PairModel Model, class T, int C, bool M, class E>
 inline void evaluate_and_store(const Model& model, PairKinematics<B>& kin, const Vec3<B>& w_a,
                                const Vec3<B>& w_b, B lever_a, B lever_b, B half_gap,
                                Interactions<T>& list, InteractionForces<T, C, M>& out,
-                               std::size_t q) {
-  if (std::uint8_t* idle = idle_flag<B>(out, q)) *idle = 0;
+                               const E& entries) {
   if constexpr (Model::needs_rotation) kin.v_t -= cross(lever_a * w_a + lever_b * w_b, kin.n);
   Vec3<B> hist = Vec3<B>::zero();
   if constexpr (Model::has_history)
-    hist = {simd::load<B>(list.hx.data() + q), simd::load<B>(list.hy.data() + q),
-            simd::load<B>(list.hz.data() + q)};
+    hist = {entries.load(list.hx), entries.load(list.hy), entries.load(list.hz)};
   if constexpr (LinearDamping<Model>)
     if (out.keep_damping) {
       auto& d = out.damping;
       const Damping<B> c = model.damping(kin);
-      simd::store(d.cn.data() + q, c.normal), simd::store(d.ct.data() + q, c.tangential);
-      simd::store(d.nx.data() + q, kin.n.x), simd::store(d.ny.data() + q, kin.n.y),
-          simd::store(d.nz.data() + q, kin.n.z);
-      simd::store(d.half_gap.data() + q, half_gap);
+      entries.store(d.cn, c.normal), entries.store(d.ct, c.tangential);
+      entries.store(d.nx, kin.n.x), entries.store(d.ny, kin.n.y), entries.store(d.nz, kin.n.z);
+      entries.store(d.half_gap, half_gap);
     }
   ChannelForce<B> ch[C];
   model.evaluate(kin, hist, ch);
@@ -204,82 +256,165 @@ inline void evaluate_and_store(const Model& model, PairKinematics<B>& kin, const
   for (int c = 0; c < C; ++c) {
     const Vec3<B> f = ch[c].normal * kin.n + ch[c].tangential;
     if constexpr (C > 1)
-      simd::store(out.fx[c].data() + q, f.x), simd::store(out.fy[c].data() + q, f.y),
-          simd::store(out.fz[c].data() + q, f.z);
+      entries.store(out.fx[c], f.x), entries.store(out.fy[c], f.y), entries.store(out.fz[c], f.z);
     f_total += f, ft_total += ch[c].tangential;
   }
-  store_record(out, q, f_total, cross(kin.n, ft_total), half_gap);
-  if constexpr (Model::has_history) {
-    simd::store(list.hx.data() + q, hist.x), simd::store(list.hy.data() + q, hist.y),
-        simd::store(list.hz.data() + q, hist.z);
-  }
+  store_record(out, entries, f_total, cross(kin.n, ft_total), half_gap);
+  if constexpr (Model::has_history)
+    entries.store(list.hx, hist.x), entries.store(list.hy, hist.y), entries.store(list.hz, hist.z);
 }
 
-// A block with no entry within the model's range: its forces are zero and its history reset
-// (core/model.hpp, PairModel), stored without gathering velocities or evaluating the model; if it
-// was idle at the last evaluation too, they are stored already.
+// Zeros for the lanes `which` of the block [q, q + W): entries out of the model's range
+// (core/model.hpp, PairModel: no force, history reset), stored without gathering velocities or
+// evaluating the model. Few lanes change at a time: those are stored one by one.
 template <class B, PairModel Model, class T, int C, bool M>
-inline void store_idle(Interactions<T>& list, InteractionForces<T, C, M>& out, std::size_t q) {
-  std::uint8_t* idle = idle_flag<B>(out, q);
-  if (idle && *idle) return;
-  if (idle) *idle = 1;
-  const B zero(0);
-  const auto put = [&](std::vector<T>& v) { simd::store(v.data() + q, zero); };
+inline void store_zeros(Interactions<T>& list, InteractionForces<T, C, M>& out, std::size_t q,
+                        std::uint32_t which) {
+  if (which == 0) return;
+  constexpr std::size_t R = InteractionForces<T, C, M>::record_width;
+  const auto put = [&](std::vector<T>& v) {
+    if (which == all_lanes<B>)
+      simd::store(v.data() + q, B(0));
+    else
+      for (std::uint32_t l = which; l; l &= l - 1)
+        v[q + std::size_t(std::countr_zero(l))] = 0;
+  };
   for (int c = 0; c < out.split_channels; ++c)
     put(out.fx[c]), put(out.fy[c]), put(out.fz[c]);
-  store_record(out, q, Vec3<B>::zero(), Vec3<B>::zero(), zero);
+  if (which == all_lanes<B>)
+    store_record(out, Run<B>{q}, Vec3<B>::zero(), Vec3<B>::zero(), B(0));
+  else
+    for (std::uint32_t l = which; l; l &= l - 1)
+      std::fill_n(out.record.data() + (q + std::size_t(std::countr_zero(l))) * R, R, T(0));
   if constexpr (Model::has_history) put(list.hx), put(list.hy), put(list.hz);
   if constexpr (LinearDamping<Model>)
     if (out.keep_damping) out.damping.for_each_array(put);
 }
 
+// The lanes of the block [q, q + W) out of range (`in_range`: bits of those in range) get zeros,
+// stored where they are not zeros already; returns whether any lane is in range.
+template <class B, PairModel Model, class T, int C, bool M>
+inline bool settle_out_of_range(Interactions<T>& list, InteractionForces<T, C, M>& out,
+                                std::size_t q, std::uint32_t in_range) {
+  std::uint32_t* zero = zero_lanes_of<B>(out, q);
+  const std::uint32_t out_of_range = ~in_range & all_lanes<B>;
+  store_zeros<B, Model>(list, out, q, out_of_range & ~(zero ? *zero : 0u));
+  if (zero) *zero = out_of_range;
+  return in_range != 0;
+}
+
 // The material-pair index of each lane; a one-material model has type 0 throughout and reads
 // none (8 bytes per pair less to move).
-template <class B, PairModel Model, class T>
-inline index_of<B> pair_type(const Model& model, const Interactions<T>& list, std::size_t q) {
-  using I = index_of<B>;
-  return model.material_count() > 1 ? simd::load_index<I>(list.type.data() + q) : I(0);
+template <class B, PairModel Model, class T, class E>
+inline index_of<B> pair_type(const Model& model, const Interactions<T>& list, const E& entries) {
+  return model.material_count() > 1 ? entries.load_index(list.type) : index_of<B>(0);
+}
+
+// Separation of side a from side b (nearest periodic image), distance, radii and gap.
+template <class B>
+struct PairGeometry {
+  Vec3<B> r;
+  B dist, ra, rb, gap;
+};
+template <class B, class T, class SideA, class SideB>
+inline PairGeometry<B> pair_geometry(const Particles<T>& p, const Box<T>& box, const SideA& a,
+                                     const SideB& b) {
+  PairGeometry<B> g;
+  g.r = read3(a, p.x, p.y, p.z) - read3(b, p.x, p.y, p.z);
+  B* comp[3] = {&g.r.x, &g.r.y, &g.r.z};
+  for (int ax = 0; ax < 3; ++ax)
+    if (box.periodic[ax]) {
+      const T L = box.length(ax);
+      *comp[ax] = simd::nearest_image(*comp[ax], L, T(1) / L);
+    }
+  g.dist = simd::sqrt(norm2(g.r));
+  g.ra = a(p.radius), g.rb = b(p.radius);
+  g.gap = g.dist - g.ra - g.rb;
+  return g;
+}
+
+// Sphere-sphere kinematics of a batch whose geometry is known, then the model and the stores.
+template <class B, PairModel Model, class T, int C, bool M, class E, class SideA, class SideB>
+inline void pair_evaluate(const Model& model, const Particles<T>& p, Interactions<T>& list,
+                          InteractionForces<T, C, M>& out, T dt, const E& entries, const SideA& a,
+                          const SideB& b, const PairGeometry<B>& g) {
+  PairKinematics<B> kin;
+  kin.gap = g.gap;
+  const B ma = a(p.mass), mb = b(p.mass);
+  kin.n = (B(1) / g.dist) * g.r;
+  // R* = ra rb/(ra + rb) and m* = ma mb/(ma + mb) from one division.
+  const B r_sum = g.ra + g.rb, m_sum = ma + mb, inv = B(1) / (r_sum * m_sum);
+  kin.r_eff = g.ra * g.rb * m_sum * inv;
+  kin.m_eff = ma * mb * r_sum * inv;
+  const Vec3<B> v = read3(a, p.vx, p.vy, p.vz) - read3(b, p.vx, p.vy, p.vz);
+  kin.v_n = dot(v, kin.n);
+  kin.v_t = v - kin.v_n * kin.n;
+  kin.type = pair_type<B>(model, list, entries);
+  kin.dt = B(dt);
+  // Lever arms to the contact point, the middle of the gap or overlap (Hertz: R - delta/2).
+  // Then lever_a + lever_b = |r_ij|, and every pair conserves angular momentum exactly.
+  const B half_gap = kin.gap * B(0.5);
+  Vec3<B> wa = Vec3<B>::zero(), wb = Vec3<B>::zero();
+  if constexpr (Model::needs_rotation)
+    wa = read3(a, p.wx, p.wy, p.wz), wb = read3(b, p.wx, p.wy, p.wz);
+  evaluate_and_store(model, kin, wa, wb, g.ra + half_gap, g.rb + half_gap, half_gap, list, out,
+                     entries);
+}
+
+// The in-range entries of sparse blocks that wait for a full batch, one queue per thread. Most
+// blocks of a dry list hold one or two contacts among W entries (contacts form and break between
+// rebuilds, so they spread over the list): evaluating the model on full batches of picked entries
+// instead of on every lane of those blocks saves most of the model's work. Every lane's arithmetic
+// is its own, so an entry's force is the same bits in either batch, for any thread count.
+template <class B>
+struct Pending {
+  static constexpr std::size_t W = lanes<B>::width;
+  // A block with fewer entries in range than this queues them
+  // (bench_step, dry N = 6400: BENCHMARKS.md session 8).
+  static constexpr unsigned sparse_below = W / 2;
+  index_t<scalar_of<B>> q[2 * W];
+  std::size_t n = 0;
+};
+
+// Evaluates the first W queued entries, or all of them when fewer, padded with copies of the
+// first (a copy computes and stores the same values again). Out of line (and the model inlined
+// here): pair_block, flattened, would otherwise hold a second copy of the model's code.
+template <class B, PairModel Model, class T, int C, bool M>
+[[gnu::noinline, gnu::flatten]] void evaluate_pending(const Model& model, const Particles<T>& p,
+                                                      const Box<T>& box, Interactions<T>& list,
+                                                      InteractionForces<T, C, M>& out, T dt,
+                                                      Pending<B>& pending) {
+  constexpr std::size_t W = Pending<B>::W;
+  Picked<B> e;
+  const std::size_t taken = std::min(pending.n, W);
+  for (std::size_t l = 0; l < W; ++l)
+    e.q[l] = pending.q[l < taken ? l : 0];
+  std::copy(pending.q + taken, pending.q + pending.n, pending.q);
+  pending.n -= taken;
+  const Gathered<B> a{e.load_index(list.a)}, b{e.load_index(list.b)};
+  pair_evaluate(model, p, list, out, dt, e, a, b, pair_geometry<B>(p, box, a, b));
 }
 
 // Sphere-sphere: interactions [q, q + width(B)). `flatten` inlines the model into the block: left
 // to itself GCC calls HertzMindlin::evaluate out of line in some translation units (perf: ~15% of
 // the step in bench_step), passing the kinematics through memory.
-template <class B, PairModel Model, class T, int C, bool M>
-[[gnu::flatten]] inline void pair_block(const Model& model, const Particles<T>& p,
-                                        const Box<T>& box, Interactions<T>& list,
-                                        InteractionForces<T, C, M>& out, T dt, std::size_t q) {
+template <class B, PairModel Model, class T, int C, bool M, class P>
+[[gnu::flatten]] inline void
+pair_block(const Model& model, const Particles<T>& p, const Box<T>& box, Interactions<T>& list,
+           InteractionForces<T, C, M>& out, T dt, std::size_t q, Pending<P>& pending) {
   const Gathered<B> b{simd::load_index<index_of<B>>(list.b.data() + q)};
   with_side_a<B>(list, q, [&](const auto& a) {
-    Vec3<B> r = read3(a, p.x, p.y, p.z) - read3(b, p.x, p.y, p.z);
-    B* comp[3] = {&r.x, &r.y, &r.z};
-    for (int ax = 0; ax < 3; ++ax)
-      if (box.periodic[ax]) {
-        const T L = box.length(ax);
-        *comp[ax] = simd::nearest_image(*comp[ax], L, T(1) / L);
+    const PairGeometry<B> g = pair_geometry<B>(p, box, a, b);
+    const std::uint32_t in_range = simd::lane_bits(g.gap < B(model.max_gap()));
+    if (!settle_out_of_range<B, Model>(list, out, q, in_range)) return;
+    if constexpr (std::is_same_v<B, P>)
+      if (out.pick_sparse && unsigned(std::popcount(in_range)) < Pending<P>::sparse_below) {
+        for (std::size_t l = 0; l < Pending<P>::W; ++l) // branch-free append of the lanes in range
+          pending.q[pending.n] = index_t<T>(q + l), pending.n += (in_range >> l) & 1u;
+        if (pending.n >= Pending<P>::W) evaluate_pending(model, p, box, list, out, dt, pending);
+        return;
       }
-    const B dist = simd::sqrt(norm2(r));
-    const B ra = a(p.radius), rb = b(p.radius);
-    PairKinematics<B> kin;
-    kin.gap = dist - ra - rb;
-    if (!simd::any(kin.gap < B(model.max_gap()))) return store_idle<B, Model>(list, out, q);
-    const B ma = a(p.mass), mb = b(p.mass);
-    kin.n = (B(1) / dist) * r;
-    // R* = ra rb/(ra + rb) and m* = ma mb/(ma + mb) from one division.
-    const B r_sum = ra + rb, m_sum = ma + mb, inv = B(1) / (r_sum * m_sum);
-    kin.r_eff = ra * rb * m_sum * inv;
-    kin.m_eff = ma * mb * r_sum * inv;
-    const Vec3<B> v = read3(a, p.vx, p.vy, p.vz) - read3(b, p.vx, p.vy, p.vz);
-    kin.v_n = dot(v, kin.n);
-    kin.v_t = v - kin.v_n * kin.n;
-    kin.type = pair_type<B>(model, list, q);
-    kin.dt = B(dt);
-    // Lever arms to the contact point, the middle of the gap or overlap (Hertz: R - delta/2).
-    // Then lever_a + lever_b = |r_ij|, and every pair conserves angular momentum exactly.
-    const B half_gap = kin.gap * B(0.5);
-    Vec3<B> wa = Vec3<B>::zero(), wb = Vec3<B>::zero();
-    if constexpr (Model::needs_rotation)
-      wa = read3(a, p.wx, p.wy, p.wz), wb = read3(b, p.wx, p.wy, p.wz);
-    evaluate_and_store(model, kin, wa, wb, ra + half_gap, rb + half_gap, half_gap, list, out, q);
+    pair_evaluate(model, p, list, out, dt, Run<B>{q}, a, b, g);
   });
 }
 
@@ -297,19 +432,20 @@ template <class B, PairModel Model, class T, int C, bool M>
     PairKinematics<B> kin;
     kin.n = nrm;
     kin.gap = dist - ra;
-    if (!simd::any(kin.gap < B(model.max_gap()))) return store_idle<B, Model>(list, out, q);
+    if (!settle_out_of_range<B, Model>(list, out, q, simd::lane_bits(kin.gap < B(model.max_gap()))))
+      return;
     kin.r_eff = ra;
     kin.m_eff = a(p.mass);
     const Vec3<B> v = read3(a, p.vx, p.vy, p.vz);
     kin.v_n = dot(v, kin.n);
     kin.v_t = v - kin.v_n * kin.n;
-    kin.type = pair_type<B>(model, list, q);
+    kin.type = pair_type<B>(model, list, Run<B>{q});
     kin.dt = B(dt);
     Vec3<B> wa = Vec3<B>::zero();
     if constexpr (Model::needs_rotation) wa = read3(a, p.wx, p.wy, p.wz);
     const B half_gap = kin.gap * B(0.5);
     evaluate_and_store(model, kin, wa, Vec3<B>::zero(), ra + half_gap, B(0), half_gap, list, out,
-                       q);
+                       Run<B>{q});
   });
 }
 
@@ -322,10 +458,12 @@ enum class Path { simd, scalar };
 template <Path path, class T>
 constexpr std::size_t block_width = path == Path::simd ? xsimd::batch<T>::size : 1;
 
-// Evaluates every interaction of `list`. Blocks of W are split among threads; the last partial
-// block takes the scalar path, so results do not depend on the thread count.
-template <Path path, class T, int C, bool M, class Block>
-void evaluate_all(const Interactions<T>& list, InteractionForces<T, C, M>& out, Block&& block) {
+// Evaluates every interaction of `list`: block(B, q, pending) for the blocks of W, split among
+// threads, then finish(pending) on each thread (the entries it queued); the last partial block
+// takes the scalar path, so results do not depend on the thread count.
+template <Path path, class T, int C, bool M, class Block, class Finish>
+void evaluate_all(const Interactions<T>& list, InteractionForces<T, C, M>& out, Block&& block,
+                  Finish&& finish) {
   using Batch = xsimd::batch<T>;
   const std::size_t n = list.size();
   out.resize(n);
@@ -333,30 +471,48 @@ void evaluate_all(const Interactions<T>& list, InteractionForces<T, C, M>& out, 
   const std::size_t full = n / W;
   // A short list (the plane entries: a few hundred) costs less than waking the other threads.
   constexpr std::size_t min_parallel_blocks = 256;
-#pragma omp parallel for schedule(static) if (full >= min_parallel_blocks)
-  for (std::size_t blk = 0; blk < full; ++blk) {
-    if constexpr (path == Path::simd)
-      block(Batch{}, blk * W);
-    else
-      block(T{}, blk * W);
+#pragma omp parallel if (full >= min_parallel_blocks)
+  {
+    detail::Pending<Batch> pending;
+#pragma omp for schedule(static) nowait
+    for (std::size_t blk = 0; blk < full; ++blk) {
+      if constexpr (path == Path::simd)
+        block(Batch{}, blk * W, pending);
+      else
+        block(T{}, blk * W, pending);
+    }
+    finish(pending);
   }
+  detail::Pending<Batch> none;
   for (std::size_t q = full * W; q < n; ++q)
-    block(T{}, q);
+    block(T{}, q, none);
+}
+// The same without queued entries.
+template <Path path, class T, int C, bool M, class Block>
+void evaluate_all(const Interactions<T>& list, InteractionForces<T, C, M>& out, Block&& block) {
+  evaluate_all<path>(
+      list, out, [&]<class B>(B, std::size_t q, auto&) { block(B{}, q); }, [](auto&) {});
 }
 
 template <Path path = Path::simd, PairModel Model, class T, int C, bool M>
 void evaluate_pairs(const Model& model, const Particles<T>& p, const Box<T>& box,
                     Interactions<T>& list, InteractionForces<T, C, M>& out, T dt) {
-  out.track_idle(list, block_width<path, T>);
-  evaluate_all<path>(list, out, [&]<class B>(B, std::size_t q) {
-    detail::pair_block<B>(model, p, box, list, out, dt, q);
-  });
+  out.track_zeros(list, block_width<path, T>);
+  evaluate_all<path>(
+      list, out,
+      [&]<class B>(B, std::size_t q, auto& pending) {
+        detail::pair_block<B>(model, p, box, list, out, dt, q, pending);
+      },
+      [&](auto& pending) {
+        while (pending.n > 0)
+          detail::evaluate_pending(model, p, box, list, out, dt, pending);
+      });
 }
 
 template <Path path = Path::simd, PairModel Model, class T, int C, bool M>
 void evaluate_planes(const Model& model, const Particles<T>& p, const PlaneArrays<T>& w,
                      Interactions<T>& list, InteractionForces<T, C, M>& out, T dt) {
-  out.track_idle(list, block_width<path, T>);
+  out.track_zeros(list, block_width<path, T>);
   evaluate_all<path>(list, out, [&]<class B>(B, std::size_t q) {
     detail::plane_block<B>(model, p, w, list, out, dt, q);
   });

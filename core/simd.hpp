@@ -111,6 +111,24 @@ inline V nearest_image(const V& d, T L, T inv_L) {
   return d - V(L) * round_nearest(d * V(inv_L));
 }
 
+// The lanes of a comparison as bits (lane l: bit l); a scalar comparison is lane 0.
+inline std::uint32_t lane_bits(bool c) { return c; }
+template <class T, class A>
+inline std::uint32_t lane_bits(const xsimd::batch_bool<T, A>& c) {
+  using Reg = typename xsimd::batch_bool<T, A>::register_type;
+  if constexpr (std::is_integral_v<Reg>) { // AVX-512: the comparison is a mask register
+    return std::uint32_t(Reg(c));
+  } else {
+    constexpr std::size_t W = xsimd::batch_bool<T, A>::size;
+    alignas(64) bool lane[W];
+    c.store_aligned(lane);
+    std::uint32_t bits = 0;
+    for (std::size_t l = 0; l < W; ++l)
+      bits |= std::uint32_t(lane[l]) << l;
+    return bits;
+  }
+}
+
 // Loads: contiguous (pair arrays) and indexed (particle arrays gathered through pair indices).
 template <class B, class S>
 inline B load(const S* p) {
@@ -147,13 +165,35 @@ inline void store(S* p, const B& v) {
   else
     v.store_unaligned(p);
 }
-// Rows to records: dst[l * R + i] = rows[i][l] for every lane l, so a reader of one lane finds
-// its R values side by side (one vector load) instead of in R arrays. AVX-512 double with R = 8
-// is an 8x8 transpose in registers (24 shuffles, 8 full-line stores); other widths go through a
-// buffer. B = T: one record.
-template <std::size_t R, class B, class S>
-inline void store_transposed(S* dst, const std::array<B, R>& rows) {
+// base[idx[l]] = v[l] for every lane l (lanes with the same index store the same value here).
+template <class B, class S, class I>
+inline void scatter(S* base, const I& idx, const B& v) {
   if constexpr (std::is_arithmetic_v<B>) {
+    base[idx] = v;
+  } else {
+#if defined(__AVX512F__)
+    if constexpr (std::is_same_v<S, float> && B::size == 16)
+      return _mm512_i32scatter_ps(base, idx, v, sizeof(float));
+    if constexpr (std::is_same_v<S, double> && B::size == 8)
+      return _mm512_i64scatter_pd(base, idx, v, sizeof(double));
+#endif
+    alignas(64) S value[B::size];
+    alignas(64) typename I::value_type at[B::size];
+    v.store_aligned(value), idx.store_aligned(at);
+    for (std::size_t l = 0; l < B::size; ++l)
+      base[at[l]] = value[l];
+  }
+}
+// Rows to records, store_records: record(l)[i] = rows[i][l] for every lane l, so a reader of one
+// lane finds its R values side by side (one vector load) instead of in R arrays; record(l) is where
+// lane l's record starts (consecutive records, or records anywhere). AVX-512 double with R = 8 is
+// an 8x8 transpose in registers (24 shuffles, 8 full-line stores); other widths go through a
+// buffer. B = T: one record.
+template <std::size_t R, class B, class Where>
+inline void store_records(Where&& record, const std::array<B, R>& rows) {
+  using S = std::remove_pointer_t<decltype(record(std::size_t(0)))>;
+  if constexpr (std::is_arithmetic_v<B>) {
+    S* dst = record(0);
     for (std::size_t i = 0; i < R; ++i)
       dst[i] = rows[i];
   } else {
@@ -167,9 +207,9 @@ inline void store_transposed(S* dst, const std::array<B, R>& rows) {
         for (int h = 0; h < 2; ++h)
           u[i + h] = _mm512_shuffle_f64x2(t[i + h], t[i + h + 2], 0x88),
                 u[i + h + 2] = _mm512_shuffle_f64x2(t[i + h], t[i + h + 2], 0xdd);
-      for (int l = 0; l < 4; ++l) { // records l and l + 4 from row quads 0-3 and 4-7
-        _mm512_storeu_pd(dst + 8 * l, _mm512_shuffle_f64x2(u[l], u[l + 4], 0x88));
-        _mm512_storeu_pd(dst + 8 * (l + 4), _mm512_shuffle_f64x2(u[l], u[l + 4], 0xdd));
+      for (std::size_t l = 0; l < 4; ++l) { // records l and l + 4 from row quads 0-3 and 4-7
+        _mm512_storeu_pd(record(l), _mm512_shuffle_f64x2(u[l], u[l + 4], 0x88));
+        _mm512_storeu_pd(record(l + 4), _mm512_shuffle_f64x2(u[l], u[l + 4], 0xdd));
       }
       return;
     }
@@ -177,10 +217,17 @@ inline void store_transposed(S* dst, const std::array<B, R>& rows) {
     alignas(64) S buf[R][B::size];
     for (std::size_t i = 0; i < R; ++i)
       rows[i].store_aligned(buf[i]);
-    for (std::size_t l = 0; l < B::size; ++l)
+    for (std::size_t l = 0; l < B::size; ++l) {
+      S* dst = record(l);
       for (std::size_t i = 0; i < R; ++i)
-        dst[l * R + i] = buf[i][l];
+        dst[i] = buf[i][l];
+    }
   }
+}
+// store_transposed: consecutive records from dst, record l at dst + l * R.
+template <std::size_t R, class B, class S>
+inline void store_transposed(S* dst, const std::array<B, R>& rows) {
+  store_records<R>([dst](std::size_t l) { return dst + l * R; }, rows);
 }
 template <class B, class S, class I>
 inline B gather(const S* base, const I& idx) {

@@ -2,6 +2,7 @@
 #include "models/linear_spring.hpp"
 #include "scenes.hpp"
 #include <algorithm>
+#include <bit>
 #include <doctest/doctest.h>
 #include <omp.h>
 
@@ -100,9 +101,12 @@ TEST_CASE_TEMPLATE("two-body elastic collision: momentum to round-off, energy er
 // springs with damping, walls of glued particles absent. Claim: 1 and 2 threads give bit-identical
 // positions after 1000 steps (fixed-order reductions, no atomics).
 struct DenseRun {
-  bool idle_flags = true;         // false: the pair stage forgets its idle flags every step
-  std::size_t idle_to_active = 0; // blocks seen idle at one step (flag kept) and active at the next
-  std::size_t idle_block_steps = 0; // sum over steps of the blocks flagged idle
+  bool zero_lanes = true;          // false: the pair stage forgets its zero lanes every step
+  bool pick_sparse = true;         // false: every block with an entry in range is evaluated whole
+  std::size_t zero_to_active = 0;  // entries known zero at one step (kept) and in range at the next
+  std::size_t zero_lane_steps = 0; // sum over steps of the entries known zero
+  std::size_t sparse_block_steps =
+      0; // sum over steps of the blocks picked from (1..W/2-1 in range)
 };
 
 template <class T>
@@ -119,18 +123,24 @@ Particles<T> dense_run(int threads, DenseRun* run = nullptr) {
   }
   e.planes = {Plane<T>{{0, 0, 0}, {0, 0, 1}, 0}, Plane<T>{{0, 0, e.box.upper[2]}, {0, 0, -1}, 0}};
   e.dt = T(2e-5);
+  if (run) e.pair_forces.pick_sparse = e.plane_forces.pick_sparse = run->pick_sparse;
   e.setup();
+  constexpr unsigned W = unsigned(xsimd::batch<T>::size);
   for (int s = 0; s < 1000; ++s) {
-    if (run && !run->idle_flags) e.pair_forces.forget_idle(), e.plane_forces.forget_idle();
-    const auto before = e.pair_forces.idle;
+    if (run && !run->zero_lanes) e.pair_forces.forget_zeros(), e.plane_forces.forget_zeros();
+    const auto before = e.pair_forces.zero_lanes;
     const auto generation = e.neighbors.pairs.generation;
     e.step();
     if (!run) continue;
-    const auto& now = e.pair_forces.idle;
+    const auto& now = e.pair_forces.zero_lanes;
     if (generation == e.neighbors.pairs.generation && before.size() == now.size())
       for (std::size_t b = 0; b < now.size(); ++b)
-        run->idle_to_active += before[b] && !now[b];
-    run->idle_block_steps += std::size_t(std::count(now.begin(), now.end(), 1));
+        run->zero_to_active += std::size_t(std::popcount(before[b] & ~now[b]));
+    for (const auto zero : now) {
+      const auto in_range = W - unsigned(std::popcount(zero));
+      run->zero_lane_steps += W - in_range;
+      run->sparse_block_steps += in_range > 0 && in_range < W / 2;
+    }
   }
   omp_set_num_threads(2);
   return e.particles;
@@ -147,17 +157,32 @@ TEST_CASE_TEMPLATE("1 and 2 threads give bit-identical positions after 1000 step
   CHECK(one.wz == two.wz);
 }
 
-// The same scene with and without the pair stage's idle flags (a block out of range at two
+// The same scene with and without the pair stage's zero lanes (an entry out of range at two
 // evaluations in a row of one list stores nothing the second time). Claim: skipping those stores
-// changes nothing, bit for bit. Power: blocks were skipped, and some went from skipped to in
-// contact within one list (the flag must then be cleared and the block evaluated).
-TEST_CASE_TEMPLATE("the idle-block skip gives bit-identical trajectories", T, float, double) {
+// changes nothing, bit for bit. Power: entries were skipped, and some went from skipped to in
+// range within one list (the lane must then be cleared and the entry evaluated).
+TEST_CASE_TEMPLATE("the zero-lane skip gives bit-identical trajectories", T, float, double) {
   DenseRun with, without;
-  without.idle_flags = false;
+  without.zero_lanes = false;
   const auto a = dense_run<T>(1, &with), b = dense_run<T>(1, &without);
-  CHECK(with.idle_block_steps > 1000);
-  CHECK(with.idle_to_active > 10);
-  CHECK(without.idle_to_active == 0);
+  CHECK(with.zero_lane_steps > 100000);
+  CHECK(with.zero_to_active > 100);
+  CHECK(without.zero_to_active == 0);
+  CHECK(a.x == b.x);
+  CHECK(a.y == b.y);
+  CHECK(a.z == b.z);
+  CHECK(a.vx == b.vx);
+  CHECK(a.wz == b.wz);
+}
+
+// The same scene with the in-range entries of sparse blocks evaluated in picked batches and with
+// every such block evaluated whole. Claim: each lane's arithmetic is its own, so the batch an
+// entry is evaluated in changes nothing, bit for bit. Power: sparse blocks occurred.
+TEST_CASE_TEMPLATE("picked batches give bit-identical trajectories", T, float, double) {
+  DenseRun picked, whole;
+  whole.pick_sparse = false;
+  const auto a = dense_run<T>(1, &picked), b = dense_run<T>(1, &whole);
+  CHECK(picked.sparse_block_steps > 10000);
   CHECK(a.x == b.x);
   CHECK(a.y == b.y);
   CHECK(a.z == b.z);

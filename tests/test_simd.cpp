@@ -119,3 +119,47 @@ TEST_CASE_TEMPLATE("store_transposed writes lane l of row i to record l, slot i"
   check(std::integral_constant<std::size_t, 8>{});
   check(std::integral_constant<std::size_t, 4>{});
 }
+
+// Claim: simd::store_records puts lane l's record wherever record(l) points (the picked batches
+// of the pair stage write records of entries anywhere in the list), simd::scatter writes lane l
+// to base[idx[l]], and simd::lane_bits sets bit l for each true lane. Exact: they only move values.
+TEST_CASE_TEMPLATE("store_records, scatter and lane_bits address lane by lane", T, float, double) {
+  using B = xsimd::batch<T>;
+  using I = index_of<B>;
+  constexpr std::size_t W = B::size, R = 8;
+  // Lane l goes to slot (5 l + 3) mod 2W: W distinct slots
+  // among 2W (5 is coprime with 2W = 16, 32), out of order.
+  std::array<std::size_t, W> slot;
+  for (std::size_t l = 0; l < W; ++l)
+    slot[l] = (5 * l + 3) % (2 * W);
+  std::array<B, R> rows;
+  alignas(64) T v[W];
+  for (std::size_t i = 0; i < R; ++i) {
+    for (std::size_t l = 0; l < W; ++l)
+      v[l] = T(100 * i + l);
+    rows[i] = B::load_aligned(v);
+  }
+  std::vector<T, xsimd::aligned_allocator<T, 64>> records(2 * W * R, T(-1));
+  simd::store_records<R>([&](std::size_t l) { return records.data() + slot[l] * R; }, rows);
+  std::vector<T> scattered(2 * W, T(-1));
+  alignas(64) typename I::value_type at[W];
+  for (std::size_t l = 0; l < W; ++l)
+    at[l] = typename I::value_type(slot[l]);
+  simd::scatter(scattered.data(), I::load_aligned(at), rows[1]);
+  std::size_t written = 0;
+  for (std::size_t s = 0; s < 2 * W; ++s) {
+    const auto l = std::size_t(std::find(slot.begin(), slot.end(), s) - slot.begin());
+    for (std::size_t i = 0; i < R; ++i)
+      CHECK(records[s * R + i] == (l < W ? T(100 * i + l) : T(-1)));
+    CHECK(scattered[s] == (l < W ? T(100 + l) : T(-1)));
+    written += l < W;
+  }
+  CHECK(written == W);
+  for (std::size_t l = 0; l < W; ++l)
+    v[l] = T(l % 3 == 0 ? 1 : 0);
+  std::uint32_t expected = 0;
+  for (std::size_t l = 0; l < W; ++l)
+    expected |= std::uint32_t(l % 3 == 0) << l;
+  CHECK(simd::lane_bits(B::load_aligned(v) > B(0)) == expected);
+  CHECK(simd::lane_bits(T(1) > T(0)) == 1u);
+}
