@@ -1,6 +1,8 @@
 // Micro-benchmarks of the force kernels and of the list rebuild, on the shared scene of
 // bench_scene.hpp at N = 6400 (a dense, relaxed, agitated packing; see that file).
 //   pairs/<model>/<real>/<path>   evaluate_pairs on the Verlet list of the model's range
+//   pairs/dry/<real>/simd_whole_blocks  the same with every block that has an entry in range
+//                                 evaluated whole (InteractionForces::pick_sparse = false)
 //   planes/dry/<real>/<path>      evaluate_planes on the particle-wall list
 //   rebuild/<model>/<real>        NeighborList::rebuild (wrap, cell sort, permute, both lists,
 //                                 history carry-over, per-particle incidence)
@@ -49,14 +51,15 @@ void pair_mix_counters(benchmark::State& state, const Engine<T, M>& e) {
     state.counters["in_range_frac"] = double(lubricated) / double(l.size());
 }
 
-template <class T, class M, Path P>
+template <class T, class M, Path P, bool pick_sparse = true>
 void BM_Pairs(benchmark::State& state) {
   const auto& e = bench::relaxed<T, M>(n_particles);
   omp_set_num_threads(int(state.range(0)));
   Interactions<T> list = e.neighbors.pairs;
   InteractionForces<T, M::channels, M::needs_rotation> out;
-  // Sizes `out`, warms caches and sets the idle flags as a running engine has them; each call
-  // then starts from the history this call left (zero in every idle block, as the flags claim).
+  out.pick_sparse = pick_sparse;
+  // Sizes `out`, warms caches and sets the zero lanes as a running engine has them; each call
+  // then starts from the history this call left (zero in every zero lane, as the lanes claim).
   evaluate_pairs<P>(e.model, e.particles, e.box, list, out, e.dt);
   const std::vector<T> hx = list.hx, hy = list.hy, hz = list.hz;
   for (auto _ : state) {
@@ -187,6 +190,7 @@ void register_real() {
   const std::string r = real_name<T>();
   reg("pairs/dry/" + r + "/scalar", BM_Pairs<T, Dry<T>, Path::scalar>)->Arg(1);
   auto* dry_simd = reg("pairs/dry/" + r + "/simd", BM_Pairs<T, Dry<T>, Path::simd>)->Arg(1);
+  reg("pairs/dry/" + r + "/simd_whole_blocks", BM_Pairs<T, Dry<T>, Path::simd, false>)->Arg(1);
   if constexpr (sizeof(T) == 8) dry_simd->Arg(2);
   reg("pairs/lubricated/" + r + "/scalar", BM_Pairs<T, Lubricated<T>, Path::scalar>)->Arg(1);
   reg("pairs/lubricated/" + r + "/simd", BM_Pairs<T, Lubricated<T>, Path::simd>)->Arg(1);

@@ -66,7 +66,7 @@ public:
     find_body_particles();
     if (restored) {
       // The restored lists are not the ones the (empty or earlier) stored forces describe: a new
-      // generation, so the pair stage's idle flags start afresh (InteractionForces::track_zeros).
+      // generation, so the pair stage's zero lanes start afresh (InteractionForces::track_zeros).
       neighbors.pairs.changed(), neighbors.planes.changed();
       // The next half-kick solves with the checkpoint's damping terms: they must be there.
       if (implicit_damping() && (pair_forces.damping.cn.size() != neighbors.pairs.size() ||

@@ -43,7 +43,7 @@ struct Interactions {
   // particle, such as a separate b-side range, costs another).
   std::vector<index> first, incident;
   // Which build this is: a new value at every finish() and restore (changed()), so data kept per
-  // entry elsewhere (the pair stage's idle flags) can tell whether it still applies; 0: none.
+  // entry elsewhere (the pair stage's zero lanes) can tell whether it still applies; 0: none.
   std::uint64_t generation = 0;
 
   std::size_t size() const { return a.size(); }
