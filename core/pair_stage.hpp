@@ -56,8 +56,8 @@ struct InteractionForces {
   std::uint64_t zero_generation = 0;
   std::size_t zero_width = 0;
 
-  // The in-range entries of sparse blocks are evaluated in full batches of picked entries
-  // (detail::Pending); false: every block with an entry in range is evaluated whole.
+  // Sphere pairs: the in-range entries of sparse blocks are evaluated in full batches of picked
+  // entries (detail::Pending); false: every block with an entry in range is evaluated whole.
   bool pick_sparse = true;
 
   std::size_t size() const { return record.size() / record_width; }
@@ -369,8 +369,8 @@ inline void pair_evaluate(const Model& model, const Particles<T>& p, Interaction
 template <class B>
 struct Pending {
   static constexpr std::size_t W = lanes<B>::width;
-  // A block with fewer entries in range than this queues them
-  // (bench_step, dry N = 6400: BENCHMARKS.md session 8).
+  // A block with fewer entries in range than this queues them (dry pair stage at N = 8000:
+  // within 3% for 4, 6 and 8 of 8 lanes, 9% slower for 2; BENCHMARKS.md session 8).
   static constexpr unsigned sparse_below = W / 2;
   index_t<scalar_of<B>> q[2 * W];
   std::size_t n = 0;

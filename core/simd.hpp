@@ -236,11 +236,14 @@ inline B gather(const S* base, const I& idx) {
   } else {
 #if defined(__AVX512F__)
     // xsimd 8.1 routes these gathers to a lane-by-lane fallback (measured: the float SIMD kernel
-    // ran slower than scalar); the hardware gather returns the same values.
+    // ran slower than scalar); the hardware gather returns the same values. The masked form with
+    // a zeroed source: GCC 12 warns of the unmasked form's undefined source register.
     if constexpr (std::is_same_v<S, float> && B::size == 16)
-      return B(_mm512_i32gather_ps(idx, base, sizeof(float)));
+      return B(_mm512_mask_i32gather_ps(_mm512_setzero_ps(), __mmask16(0xffff), idx, base,
+                                        sizeof(float)));
     if constexpr (std::is_same_v<S, double> && B::size == 8)
-      return B(_mm512_i64gather_pd(idx, base, sizeof(double)));
+      return B(
+          _mm512_mask_i64gather_pd(_mm512_setzero_pd(), __mmask8(0xff), idx, base, sizeof(double)));
 #endif
 #if defined(__AVX2__)
     if constexpr (std::is_same_v<S, float> && B::size == 8)

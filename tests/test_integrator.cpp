@@ -146,15 +146,22 @@ Particles<T> dense_run(int threads, DenseRun* run = nullptr) {
   return e.particles;
 }
 
+// The same particles in the same slots with the same positions, x velocities and z spins, bit
+// for bit.
+template <class T>
+void check_bit_identical(const Particles<T>& a, const Particles<T>& b) {
+  REQUIRE(a.size() == b.size());
+  CHECK(a.id == b.id);
+  CHECK(a.x == b.x);
+  CHECK(a.y == b.y);
+  CHECK(a.z == b.z);
+  CHECK(a.vx == b.vx);
+  CHECK(a.wz == b.wz);
+}
+
 TEST_CASE_TEMPLATE("1 and 2 threads give bit-identical positions after 1000 steps", T, float,
                    double) {
-  const auto one = dense_run<T>(1), two = dense_run<T>(2);
-  REQUIRE(one.size() == two.size());
-  CHECK(one.id == two.id);
-  CHECK(one.x == two.x);
-  CHECK(one.y == two.y);
-  CHECK(one.z == two.z);
-  CHECK(one.wz == two.wz);
+  check_bit_identical(dense_run<T>(1), dense_run<T>(2));
 }
 
 // The same scene with and without the pair stage's zero lanes (an entry out of range at two
@@ -168,11 +175,7 @@ TEST_CASE_TEMPLATE("the zero-lane skip gives bit-identical trajectories", T, flo
   CHECK(with.zero_lane_steps > 100000);
   CHECK(with.zero_to_active > 100);
   CHECK(without.zero_to_active == 0);
-  CHECK(a.x == b.x);
-  CHECK(a.y == b.y);
-  CHECK(a.z == b.z);
-  CHECK(a.vx == b.vx);
-  CHECK(a.wz == b.wz);
+  check_bit_identical(a, b);
 }
 
 // The same scene with the in-range entries of sparse blocks evaluated in picked batches and with
@@ -183,9 +186,5 @@ TEST_CASE_TEMPLATE("picked batches give bit-identical trajectories", T, float, d
   whole.pick_sparse = false;
   const auto a = dense_run<T>(1, &picked), b = dense_run<T>(1, &whole);
   CHECK(picked.sparse_block_steps > 10000);
-  CHECK(a.x == b.x);
-  CHECK(a.y == b.y);
-  CHECK(a.z == b.z);
-  CHECK(a.vx == b.vx);
-  CHECK(a.wz == b.wz);
+  check_bit_identical(a, b);
 }
