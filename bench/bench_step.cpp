@@ -11,13 +11,17 @@ namespace {
 
 using namespace dem;
 
-template <class T, class M, DampingScheme scheme = DampingScheme::explicit_verlet>
+// `channels`: every step keeps the force of each channel (contact, viscous) per interaction; the
+// shear-cell driver keeps them only at the steps it measures, as the other runs here do.
+template <class T, class M, DampingScheme scheme = DampingScheme::explicit_verlet,
+          bool channels = false>
 void BM_Step(benchmark::State& state) {
   const auto n = std::size_t(state.range(0));
   const auto& base = bench::relaxed<T, M>(n);
   omp_set_num_threads(int(state.range(1)));
   Engine<T, M> e = base;
   if (scheme != e.damping_scheme) e.damping_scheme = scheme, e.setup(); // with damping terms
+  e.keep_channel_forces(channels);
   const auto rebuilds0 = e.neighbors.rebuild_count();
   for (auto _ : state) {
     e.step();
@@ -55,6 +59,10 @@ benchmark::internal::Benchmark* reg(const std::string& name, Fn fn) {
         ->Args({6400, threads});
     reg("step/lubricated/float", BM_Step<float, Lubricated<float>>)->Args({6400, threads});
     reg("step/lubricated/double", BM_Step<double, Lubricated<double>>)->Args({6400, threads});
+    // What keeping the channel forces at every step costs (48 B per pair and step in double).
+    reg("step/lubricated_channels/double",
+        BM_Step<double, Lubricated<double>, DampingScheme::explicit_verlet, true>)
+        ->Args({6400, threads});
     // The same step with lubrication by backward Euler (core/implicit_damping.hpp), at the
     // scene's eta = 0.1 Pa s and dt: the cost of the solve per step, not what it saves in dt.
     reg("step/lubricated_implicit/double",

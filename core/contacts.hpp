@@ -5,6 +5,7 @@
 // place.
 #include "core/pair_stage.hpp"
 #include <cmath>
+#include <stdexcept>
 
 namespace dem {
 
@@ -29,6 +30,9 @@ void for_each_interaction(const Engine& e, F&& visit) {
   const auto& p = e.particles;
   auto emit = [&](const auto& list, const auto& forces, bool plane) {
     if (forces.size() != list.size()) return; // no force evaluation since the last rebuild
+    if (forces.split_channels > 0 && !forces.channels_kept)
+      throw std::logic_error("for_each_interaction: the last force evaluation kept no channel "
+                             "forces (Engine::keep_channel_forces(false))");
     for (std::size_t q = 0; q < list.size(); ++q) {
       const auto a = std::size_t(list.a[q]), b = std::size_t(list.b[q]);
       Vec3<T> n;

@@ -34,6 +34,10 @@ public:
   NeighborList<T> neighbors;
   using Forces = InteractionForces<T, channels, Model::needs_rotation>;
   Forces pair_forces, plane_forces;
+  // Whether the next force evaluations keep each channel's force per interaction, which the
+  // stress of each channel and for_each_interaction read (on by default): a step whose forces
+  // nobody reads per channel can skip them (Forces::keep_channels).
+  void keep_channel_forces(bool on) { pair_forces.keep_channels = plane_forces.keep_channels = on; }
 
   explicit Engine(Model m) : model(std::move(m)) {}
 

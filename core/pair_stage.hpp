@@ -43,9 +43,13 @@ struct InteractionForces {
   static constexpr std::size_t record_width = moments ? 8 : 4;
   static constexpr std::size_t moment_slot = 3, half_gap_slot = 6; // force at slots 0-2
   std::vector<T, xsimd::aligned_allocator<T, 64>> record;
-  // With several channels the force of each on side a (N), for the stress of each channel.
+  // With several channels the force of each on side a (N), for the stress of each channel; kept
+  // only while keep_channels is set (a lubricated list: 48 B per pair and evaluation in double
+  // that a step whose forces nobody reads per channel need not write). channels_kept: they hold
+  // the last evaluation's forces.
   static constexpr int split_channels = C > 1 ? C : 0;
   std::array<std::vector<T>, split_channels> fx, fy, fz;
+  bool keep_channels = true, channels_kept = false;
   bool keep_damping = false; // fill `damping` (models with LinearDamping)
   DampingTerms<T> damping;
   // Per block of zero_width entries, the lanes (bit l: entry zero_width b + l) whose stored
@@ -61,10 +65,16 @@ struct InteractionForces {
   bool pick_sparse = true;
 
   std::size_t size() const { return record.size() / record_width; }
+  // Sizes the arrays for an evaluation of n interactions. Channel forces not kept at the last
+  // evaluation are zeros again first: the pair stage stores nothing for the entries it knows to
+  // be zeros (zero_lanes), and their channel forces must then hold zeros too.
   void resize(std::size_t n) {
     record.resize(n * record_width);
-    for (int c = 0; c < split_channels; ++c)
-      fx[c].resize(n), fy[c].resize(n), fz[c].resize(n);
+    if (keep_channels)
+      for (int c = 0; c < split_channels; ++c)
+        for (auto* v : {&fx[c], &fy[c], &fz[c]})
+          channels_kept ? v->resize(n) : v->assign(n, T(0));
+    channels_kept = keep_channels;
     if (keep_damping) damping.for_each_array([n](auto& v) { v.resize(n); });
   }
   // The force on side a of interaction q summed over the channels (N).
@@ -72,7 +82,8 @@ struct InteractionForces {
     const T* r = record.data() + q * record_width;
     return {r[0], r[1], r[2]};
   }
-  // The force of channel c on side a of interaction q (N).
+  // The force of channel c on side a of interaction q (N); with several channels only while
+  // they are kept (channels_kept).
   Vec3<T> force(int c, std::size_t q) const {
     if constexpr (split_channels > 0) return {fx[c][q], fy[c][q], fz[c][q]};
     return total_force(q);
@@ -96,10 +107,11 @@ struct InteractionForces {
     for (std::size_t q = 0; q < m; ++q) {
       for (std::size_t i = 0; i < added; ++i)
         record[record_width * q + i] += from.record[record_width * q + i];
-      if constexpr (split_channels > 0) {
-        const Vec3<T> f = from.force(0, q);
-        fx[c][q] += f.x, fy[c][q] += f.y, fz[c][q] += f.z;
-      }
+      if constexpr (split_channels > 0)
+        if (channels_kept) {
+          const Vec3<T> f = from.force(0, q);
+          fx[c][q] += f.x, fy[c][q] += f.y, fz[c][q] += f.z;
+        }
     }
   }
   // Keeps the zero lanes if they describe this list (its generation) in blocks of `width`, else
@@ -256,7 +268,8 @@ inline void evaluate_and_store(const Model& model, PairKinematics<B>& kin, const
   for (int c = 0; c < C; ++c) {
     const Vec3<B> f = ch[c].normal * kin.n + ch[c].tangential;
     if constexpr (C > 1)
-      entries.store(out.fx[c], f.x), entries.store(out.fy[c], f.y), entries.store(out.fz[c], f.z);
+      if (out.keep_channels)
+        entries.store(out.fx[c], f.x), entries.store(out.fy[c], f.y), entries.store(out.fz[c], f.z);
     f_total += f, ft_total += ch[c].tangential;
   }
   store_record(out, entries, f_total, cross(kin.n, ft_total), half_gap);
@@ -279,8 +292,9 @@ inline void store_zeros(Interactions<T>& list, InteractionForces<T, C, M>& out, 
       for (std::uint32_t l = which; l; l &= l - 1)
         v[q + std::size_t(std::countr_zero(l))] = 0;
   };
-  for (int c = 0; c < out.split_channels; ++c)
-    put(out.fx[c]), put(out.fy[c]), put(out.fz[c]);
+  if (out.keep_channels)
+    for (int c = 0; c < out.split_channels; ++c)
+      put(out.fx[c]), put(out.fy[c]), put(out.fz[c]);
   if (which == all_lanes<B>)
     store_record(out, Run<B>{q}, Vec3<B>::zero(), Vec3<B>::zero(), B(0));
   else

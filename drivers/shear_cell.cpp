@@ -607,6 +607,8 @@ int run(const Params& prm, Model model, const fs::path& dir, const std::string& 
   const double t_ramp = prm["wall_speed_ramp"] * h_start / u_ref;
   for (std::int64_t s = first_step; s <= steps_total; ++s) {
     if (t_ramp > 0) e.bodies[1].velocity[0] = T(u_h * std::min(1.0, (e.time - t0) / t_ramp));
+    // Only the steps that are measured need the force of each channel (contact and viscous).
+    e.keep_channel_forces(s % sample_every == 0 || s % snap_every == 0 || s == steps_total);
     e.step();
     st.shear_step = s;
     if (s % sample_every == 0) {

@@ -1,4 +1,6 @@
 // Velocity-Verlet with the linear spring-dashpot test model.
+#include "core/contacts.hpp"
+#include "models/compose.hpp"
 #include "models/linear_spring.hpp"
 #include "scenes.hpp"
 #include <algorithm>
@@ -106,14 +108,29 @@ struct DenseRun {
   std::size_t zero_to_active = 0;  // entries known zero at one step (kept) and in range at the next
   std::size_t zero_lane_steps = 0; // sum over steps of the entries known zero
   std::size_t sparse_block_steps =
-      0; // sum over steps of the blocks picked from (1..W/2-1 in range)
+      0;                       // sum over steps of the blocks picked from (1..W/2-1 in range)
+  int keep_channels_every = 1; // the steps s with s % keep_channels_every == 0 keep channel forces
+  std::vector<double> channel_forces;   // with several channels: all of them at steps 0, 350, 700
+  bool unkept_channels_refused = false; // for_each_interaction threw after a step keeping none
 };
 
 template <class T>
-Particles<T> dense_run(int threads, DenseRun* run = nullptr) {
+LinearSpring<T> dense_springs() {
+  return {.k_n = T(200), .gamma_n = T(0.002), .k_t = T(150), .friction = T(0.5)};
+}
+// The same springs with Pitois lubrication out to a gap of 0.4 mm (a third of <d>): most entries
+// of the list are in range but out of contact, as in a lubricated shear cell.
+template <class T>
+Compose<LinearSpring<T>, PitoisLubrication<T>> dense_lubricated() {
+  PitoisLubrication<T> lub{.viscosity = T(0.01), .gap_min = T(2e-5), .gap_max = T(4e-4)};
+  lub.validate();
+  return Compose<LinearSpring<T>, PitoisLubrication<T>>(dense_springs<T>(), lub);
+}
+
+template <class T, class Model = LinearSpring<T>>
+Particles<T> dense_run(int threads, DenseRun* run = nullptr, Model model = dense_springs<T>()) {
   omp_set_num_threads(threads);
-  LinearSpring<T> model{.k_n = T(200), .gamma_n = T(0.002), .k_t = T(150), .friction = T(0.5)};
-  Engine<T, LinearSpring<T>> e(model);
+  Engine<T, Model> e(model);
   test::random_spheres(e.particles, e.box, 3000, 0.45, 5);
   std::mt19937_64 rng(3);
   std::normal_distribution<double> g(0, 0.05);
@@ -128,10 +145,22 @@ Particles<T> dense_run(int threads, DenseRun* run = nullptr) {
   constexpr unsigned W = unsigned(xsimd::batch<T>::size);
   for (int s = 0; s < 1000; ++s) {
     if (run && !run->zero_lanes) e.pair_forces.forget_zeros(), e.plane_forces.forget_zeros();
+    if (run) e.keep_channel_forces(s % run->keep_channels_every == 0);
     const auto before = e.pair_forces.zero_lanes;
     const auto generation = e.neighbors.pairs.generation;
     e.step();
     if (!run) continue;
+    if constexpr (Model::channels > 1) {
+      if (s % 350 == 0)
+        for (const auto& f : {e.pair_forces.fx, e.pair_forces.fy, e.pair_forces.fz})
+          for (const auto& channel : f)
+            run->channel_forces.insert(run->channel_forces.end(), channel.begin(), channel.end());
+      if (s % run->keep_channels_every != 0) try {
+          for_each_interaction(e, [](const auto&) {});
+        } catch (const std::logic_error&) {
+          run->unkept_channels_refused = true;
+        }
+    }
     const auto& now = e.pair_forces.zero_lanes;
     if (generation == e.neighbors.pairs.generation && before.size() == now.size())
       for (std::size_t b = 0; b < now.size(); ++b)
@@ -176,6 +205,22 @@ TEST_CASE_TEMPLATE("the zero-lane skip gives bit-identical trajectories", T, flo
   CHECK(with.zero_to_active > 100);
   CHECK(without.zero_to_active == 0);
   check_bit_identical(a, b);
+}
+
+// The lubricated scene with the channel forces kept at every step and at every 7th only (a step
+// keeping none stores no contact/viscous split; the records the sum reads are the same). Claim:
+// the same trajectories, and at the steps both keep them the same channel forces, bit for bit;
+// after a step keeping none, for_each_interaction refuses instead of reading stale forces.
+TEST_CASE_TEMPLATE("channel forces kept only where asked change nothing", T, float, double) {
+  DenseRun every, some;
+  some.keep_channels_every = 7;
+  const auto a = dense_run<T>(1, &every, dense_lubricated<T>()),
+             b = dense_run<T>(1, &some, dense_lubricated<T>());
+  check_bit_identical(a, b);
+  CHECK(!every.channel_forces.empty());
+  CHECK(every.channel_forces == some.channel_forces);
+  CHECK(!every.unkept_channels_refused);
+  CHECK(some.unkept_channels_refused);
 }
 
 // The same scene with the in-range entries of sparse blocks evaluated in picked batches and with
