@@ -110,7 +110,8 @@ struct DenseRun {
   std::size_t sparse_block_steps =
       0;                       // sum over steps of the blocks picked from (1..W/2-1 in range)
   int keep_channels_every = 1; // the steps s with s % keep_channels_every == 0 keep channel forces
-  std::vector<double> channel_forces;   // with several channels: all of them at steps 0, 350, 700
+  int steps = 1000;            // of the run
+  std::vector<double> channel_forces; // with several channels: all of them at every 140th step
   bool unkept_channels_refused = false; // for_each_interaction threw after a step keeping none
 };
 
@@ -143,7 +144,7 @@ Particles<T> dense_run(int threads, DenseRun* run = nullptr, Model model = dense
   if (run) e.pair_forces.pick_sparse = e.plane_forces.pick_sparse = run->pick_sparse;
   e.setup();
   constexpr unsigned W = unsigned(xsimd::batch<T>::size);
-  for (int s = 0; s < 1000; ++s) {
+  for (int s = 0; s < (run ? run->steps : 1000); ++s) {
     if (run && !run->zero_lanes) e.pair_forces.forget_zeros(), e.plane_forces.forget_zeros();
     if (run) e.keep_channel_forces(s % run->keep_channels_every == 0);
     const auto before = e.pair_forces.zero_lanes;
@@ -151,7 +152,7 @@ Particles<T> dense_run(int threads, DenseRun* run = nullptr, Model model = dense
     e.step();
     if (!run) continue;
     if constexpr (Model::channels > 1) {
-      if (s % 350 == 0)
+      if (s % 140 == 0)
         for (const auto& f : {e.pair_forces.fx, e.pair_forces.fy, e.pair_forces.fz})
           for (const auto& channel : f)
             run->channel_forces.insert(run->channel_forces.end(), channel.begin(), channel.end());
@@ -208,11 +209,13 @@ TEST_CASE_TEMPLATE("the zero-lane skip gives bit-identical trajectories", T, flo
 }
 
 // The lubricated scene with the channel forces kept at every step and at every 7th only (a step
-// keeping none stores no contact/viscous split; the records the sum reads are the same). Claim:
-// the same trajectories, and at the steps both keep them the same channel forces, bit for bit;
-// after a step keeping none, for_each_interaction refuses instead of reading stale forces.
+// keeping none stores no contact/viscous split; the records the sum reads are the same), 300
+// steps (short: this test also runs under the sanitizers). Claim: the same trajectories, and at
+// the steps both keep them (0, 140, 280) the same channel forces, bit for bit; after a step
+// keeping none, for_each_interaction refuses instead of reading stale forces.
 TEST_CASE_TEMPLATE("channel forces kept only where asked change nothing", T, float, double) {
   DenseRun every, some;
+  every.steps = some.steps = 300;
   some.keep_channels_every = 7;
   const auto a = dense_run<T>(1, &every, dense_lubricated<T>()),
              b = dense_run<T>(1, &some, dense_lubricated<T>());
