@@ -111,7 +111,7 @@ struct DenseRun {
       0;                       // sum over steps of the blocks picked from (1..W/2-1 in range)
   int keep_channels_every = 1; // the steps s with s % keep_channels_every == 0 keep channel forces
   int steps = 1000;            // of the run
-  std::vector<double> channel_forces; // with several channels: all of them at every 140th step
+  std::vector<double> channel_forces;   // with several channels: all of them at every 140th step
   bool unkept_channels_refused = false; // for_each_interaction threw after a step keeping none
 };
 
