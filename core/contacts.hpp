@@ -30,7 +30,7 @@ void for_each_interaction(const Engine& e, F&& visit) {
   const auto& p = e.particles;
   auto emit = [&](const auto& list, const auto& forces, bool plane) {
     if (forces.size() != list.size()) return; // no force evaluation since the last rebuild
-    if (forces.split_channels > 0 && !forces.channels_kept)
+    if (!forces.channels.kept)
       throw std::logic_error("for_each_interaction: the last force evaluation kept no channel "
                              "forces (Engine::keep_channel_forces(false))");
     for (std::size_t q = 0; q < list.size(); ++q) {

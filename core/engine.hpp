@@ -36,8 +36,10 @@ public:
   Forces pair_forces, plane_forces;
   // Whether the next force evaluations keep each channel's force per interaction, which the
   // stress of each channel and for_each_interaction read (on by default): a step whose forces
-  // nobody reads per channel can skip them (Forces::keep_channels).
-  void keep_channel_forces(bool on) { pair_forces.keep_channels = plane_forces.keep_channels = on; }
+  // nobody reads per channel can skip them (ChannelSplit::keep). One channel: nothing to keep.
+  void keep_channel_forces(bool on) {
+    if constexpr (channels > 1) pair_forces.channels.keep = plane_forces.channels.keep = on;
+  }
 
   explicit Engine(Model m) : model(std::move(m)) {}
 

@@ -31,6 +31,56 @@ struct DampingTerms {
   }
 };
 
+// With several channels, the force of each on side a (N) per interaction, for the stress of each
+// channel; stored only while `keep` is set (a lubricated list: 48 B per pair and evaluation in
+// double that a step whose forces nobody reads per channel need not write). `kept`: they hold the
+// last evaluation's forces.
+template <std::floating_point T, int C>
+struct ChannelSplit {
+  std::array<std::vector<T>, C> fx, fy, fz;
+  bool keep = true, kept = false;
+
+  // Sizes the arrays for an evaluation of n interactions. Forces not kept at the last evaluation
+  // are zeros again first: the pair stage stores nothing for the entries it knows to be zeros
+  // (zero_lanes), and their channel forces must then hold zeros too.
+  void resize(std::size_t n) {
+    for_each_stored([&](std::vector<T>& v) {
+      if (kept)
+        v.resize(n);
+      else
+        v.assign(n, T(0));
+    });
+    kept = keep;
+  }
+  // f(array) for every array an evaluation stores into now.
+  template <class F>
+  void for_each_stored(F&& f) {
+    if (keep)
+      for (int c = 0; c < C; ++c)
+        f(fx[c]), f(fy[c]), f(fz[c]);
+  }
+  // Channel c's force f for a batch's interactions (detail::Run or detail::Picked).
+  template <class E, class B>
+  void store(const E& entries, int c, const Vec3<B>& f) {
+    if (keep) entries.store(fx[c], f.x), entries.store(fy[c], f.y), entries.store(fz[c], f.z);
+  }
+  void add(int c, std::size_t q, const Vec3<T>& f) {
+    if (kept) fx[c][q] += f.x, fy[c][q] += f.y, fz[c][q] += f.z;
+  }
+  Vec3<T> at(int c, std::size_t q) const { return {fx[c][q], fy[c][q], fz[c][q]}; }
+};
+// One channel has nothing to split or keep: its force is the record's total, always there.
+template <std::floating_point T>
+struct ChannelSplit<T, 1> {
+  static constexpr bool kept = true;
+  void resize(std::size_t) {}
+  template <class F>
+  void for_each_stored(F&&) {}
+  template <class E, class B>
+  void store(const E&, int, const Vec3<B>&) {}
+  void add(int, std::size_t, const Vec3<T>&) {}
+};
+
 // What the pair stage leaves per interaction for the per-particle sum and the measurements.
 // `moments`: the model has tangential forces, so the sum forms torques (Model::needs_rotation).
 template <std::floating_point T, int C, bool moments = true>
@@ -43,14 +93,8 @@ struct InteractionForces {
   static constexpr std::size_t record_width = moments ? 8 : 4;
   static constexpr std::size_t moment_slot = 3, half_gap_slot = 6; // force at slots 0-2
   std::vector<T, xsimd::aligned_allocator<T, 64>> record;
-  // With several channels the force of each on side a (N), for the stress of each channel; kept
-  // only while keep_channels is set (a lubricated list: 48 B per pair and evaluation in double
-  // that a step whose forces nobody reads per channel need not write). channels_kept: they hold
-  // the last evaluation's forces.
-  static constexpr int split_channels = C > 1 ? C : 0;
-  std::array<std::vector<T>, split_channels> fx, fy, fz;
-  bool keep_channels = true, channels_kept = false;
-  bool keep_damping = false; // fill `damping` (models with LinearDamping)
+  ChannelSplit<T, C> channels; // with several channels, the force of each
+  bool keep_damping = false;   // fill `damping` (models with LinearDamping)
   DampingTerms<T> damping;
   // Per block of zero_width entries, the lanes (bit l: entry zero_width b + l) whose stored
   // force, moment and history are zeros from an earlier evaluation of the list generation
@@ -65,16 +109,10 @@ struct InteractionForces {
   bool pick_sparse = true;
 
   std::size_t size() const { return record.size() / record_width; }
-  // Sizes the arrays for an evaluation of n interactions. Channel forces not kept at the last
-  // evaluation are zeros again first: the pair stage stores nothing for the entries it knows to
-  // be zeros (zero_lanes), and their channel forces must then hold zeros too.
+  // Sizes the arrays for an evaluation of n interactions.
   void resize(std::size_t n) {
     record.resize(n * record_width);
-    if (keep_channels)
-      for (int c = 0; c < split_channels; ++c)
-        for (auto* v : {&fx[c], &fy[c], &fz[c]})
-          channels_kept ? v->resize(n) : v->assign(n, T(0));
-    channels_kept = keep_channels;
+    channels.resize(n);
     if (keep_damping) damping.for_each_array([n](auto& v) { v.resize(n); });
   }
   // The force on side a of interaction q summed over the channels (N).
@@ -83,9 +121,9 @@ struct InteractionForces {
     return {r[0], r[1], r[2]};
   }
   // The force of channel c on side a of interaction q (N); with several channels only while
-  // they are kept (channels_kept).
+  // they are kept (ChannelSplit::kept).
   Vec3<T> force(int c, std::size_t q) const {
-    if constexpr (split_channels > 0) return {fx[c][q], fy[c][q], fz[c][q]};
+    if constexpr (C > 1) return channels.at(c, q);
     return total_force(q);
   }
   // The moment n x F_t of interaction q (N), zero without moments.
@@ -107,11 +145,7 @@ struct InteractionForces {
     for (std::size_t q = 0; q < m; ++q) {
       for (std::size_t i = 0; i < added; ++i)
         record[record_width * q + i] += from.record[record_width * q + i];
-      if constexpr (split_channels > 0)
-        if (channels_kept) {
-          const Vec3<T> f = from.force(0, q);
-          fx[c][q] += f.x, fy[c][q] += f.y, fz[c][q] += f.z;
-        }
+      channels.add(c, q, from.force(0, q));
     }
   }
   // Keeps the zero lanes if they describe this list (its generation) in blocks of `width`, else
@@ -267,9 +301,7 @@ inline void evaluate_and_store(const Model& model, PairKinematics<B>& kin, const
   Vec3<B> f_total = Vec3<B>::zero(), ft_total = Vec3<B>::zero();
   for (int c = 0; c < C; ++c) {
     const Vec3<B> f = ch[c].normal * kin.n + ch[c].tangential;
-    if constexpr (C > 1)
-      if (out.keep_channels)
-        entries.store(out.fx[c], f.x), entries.store(out.fy[c], f.y), entries.store(out.fz[c], f.z);
+    out.channels.store(entries, c, f);
     f_total += f, ft_total += ch[c].tangential;
   }
   store_record(out, entries, f_total, cross(kin.n, ft_total), half_gap);
@@ -285,21 +317,22 @@ inline void store_zeros(Interactions<T>& list, InteractionForces<T, C, M>& out, 
                         std::uint32_t which) {
   if (which == 0) return;
   constexpr std::size_t R = InteractionForces<T, C, M>::record_width;
+  const bool whole = which == all_lanes<B>;
+  const auto each_entry = [&](auto&& f) {
+    for (std::uint32_t l = which; l; l &= l - 1)
+      f(q + std::size_t(std::countr_zero(l)));
+  };
   const auto put = [&](std::vector<T>& v) {
-    if (which == all_lanes<B>)
+    if (whole)
       simd::store(v.data() + q, B(0));
     else
-      for (std::uint32_t l = which; l; l &= l - 1)
-        v[q + std::size_t(std::countr_zero(l))] = 0;
+      each_entry([&](std::size_t e) { v[e] = 0; });
   };
-  if (out.keep_channels)
-    for (int c = 0; c < out.split_channels; ++c)
-      put(out.fx[c]), put(out.fy[c]), put(out.fz[c]);
-  if (which == all_lanes<B>)
+  out.channels.for_each_stored(put);
+  if (whole)
     store_record(out, Run<B>{q}, Vec3<B>::zero(), Vec3<B>::zero(), B(0));
   else
-    for (std::uint32_t l = which; l; l &= l - 1)
-      std::fill_n(out.record.data() + (q + std::size_t(std::countr_zero(l))) * R, R, T(0));
+    each_entry([&](std::size_t e) { std::fill_n(out.record.data() + e * R, R, T(0)); });
   if constexpr (Model::has_history) put(list.hx), put(list.hy), put(list.hz);
   if constexpr (LinearDamping<Model>)
     if (out.keep_damping) out.damping.for_each_array(put);
@@ -324,27 +357,47 @@ inline index_of<B> pair_type(const Model& model, const Interactions<T>& list, co
   return model.material_count() > 1 ? entries.load_index(list.type) : index_of<B>(0);
 }
 
-// Separation of side a from side b (nearest periodic image), distance, radii and gap.
+// Separation of side a from side b (nearest periodic image), its square and the radii: enough to
+// screen a block (in_range) without the square root, which only evaluated batches pay (geometry).
 template <class B>
-struct PairGeometry {
+struct PairSeparation {
   Vec3<B> r;
-  B dist, ra, rb, gap;
+  B r2, ra, rb;
 };
 template <class B, class T, class SideA, class SideB>
-inline PairGeometry<B> pair_geometry(const Particles<T>& p, const Box<T>& box, const SideA& a,
-                                     const SideB& b) {
-  PairGeometry<B> g;
-  g.r = read3(a, p.x, p.y, p.z) - read3(b, p.x, p.y, p.z);
-  B* comp[3] = {&g.r.x, &g.r.y, &g.r.z};
+inline PairSeparation<B> pair_separation(const Particles<T>& p, const Box<T>& box, const SideA& a,
+                                         const SideB& b) {
+  PairSeparation<B> s;
+  s.r = read3(a, p.x, p.y, p.z) - read3(b, p.x, p.y, p.z);
+  B* comp[3] = {&s.r.x, &s.r.y, &s.r.z};
   for (int ax = 0; ax < 3; ++ax)
     if (box.periodic[ax]) {
       const T L = box.length(ax);
       *comp[ax] = simd::nearest_image(*comp[ax], L, T(1) / L);
     }
-  g.dist = simd::sqrt(norm2(g.r));
-  g.ra = a(p.radius), g.rb = b(p.radius);
-  g.gap = g.dist - g.ra - g.rb;
-  return g;
+  s.r2 = norm2(s.r);
+  s.ra = a(p.radius), s.rb = b(p.radius);
+  return s;
+}
+// The lanes whose gap is below max_gap (>= 0): |r| < ra + rb + max_gap, compared squared. At the
+// boundary (within rounding) a lane may be judged either way; the model gives it zero force and
+// no history (PairModel) if it is evaluated with gap >= max_gap.
+template <class B, class T>
+inline std::uint32_t in_range(const PairSeparation<B>& s, T max_gap) {
+  const B reach = s.ra + s.rb + B(max_gap);
+  return simd::lane_bits(s.r2 < reach * reach);
+}
+
+// Distance and gap of a separation.
+template <class B>
+struct PairGeometry {
+  Vec3<B> r;
+  B dist, ra, rb, gap;
+};
+template <class B>
+inline PairGeometry<B> pair_geometry(const PairSeparation<B>& s) {
+  const B dist = simd::sqrt(s.r2);
+  return {s.r, dist, s.ra, s.rb, dist - s.ra - s.rb};
 }
 
 // Sphere-sphere kinematics of a batch whose geometry is known, then the model and the stores.
@@ -406,7 +459,7 @@ template <class B, PairModel Model, class T, int C, bool M>
   std::copy(pending.q + taken, pending.q + pending.n, pending.q);
   pending.n -= taken;
   const Gathered<B> a{e.load_index(list.a)}, b{e.load_index(list.b)};
-  pair_evaluate(model, p, list, out, dt, e, a, b, pair_geometry<B>(p, box, a, b));
+  pair_evaluate(model, p, list, out, dt, e, a, b, pair_geometry(pair_separation<B>(p, box, a, b)));
 }
 
 // Sphere-sphere: interactions [q, q + width(B)). `flatten` inlines the model into the block: left
@@ -418,17 +471,17 @@ pair_block(const Model& model, const Particles<T>& p, const Box<T>& box, Interac
            InteractionForces<T, C, M>& out, T dt, std::size_t q, Pending<P>& pending) {
   const Gathered<B> b{simd::load_index<index_of<B>>(list.b.data() + q)};
   with_side_a<B>(list, q, [&](const auto& a) {
-    const PairGeometry<B> g = pair_geometry<B>(p, box, a, b);
-    const std::uint32_t in_range = simd::lane_bits(g.gap < B(model.max_gap()));
-    if (!settle_out_of_range<B, Model>(list, out, q, in_range)) return;
+    const PairSeparation<B> s = pair_separation<B>(p, box, a, b);
+    const std::uint32_t lanes_in_range = in_range(s, model.max_gap());
+    if (!settle_out_of_range<B, Model>(list, out, q, lanes_in_range)) return;
     if constexpr (std::is_same_v<B, P>)
-      if (out.pick_sparse && unsigned(std::popcount(in_range)) < Pending<P>::sparse_below) {
+      if (out.pick_sparse && unsigned(std::popcount(lanes_in_range)) < Pending<P>::sparse_below) {
         for (std::size_t l = 0; l < Pending<P>::W; ++l) // branch-free append of the lanes in range
-          pending.q[pending.n] = index_t<T>(q + l), pending.n += (in_range >> l) & 1u;
+          pending.q[pending.n] = index_t<T>(q + l), pending.n += (lanes_in_range >> l) & 1u;
         if (pending.n >= Pending<P>::W) evaluate_pending(model, p, box, list, out, dt, pending);
         return;
       }
-    pair_evaluate(model, p, list, out, dt, Run<B>{q}, a, b, g);
+    pair_evaluate(model, p, list, out, dt, Run<B>{q}, a, b, pair_geometry(s));
   });
 }
 

@@ -153,7 +153,8 @@ Particles<T> dense_run(int threads, DenseRun* run = nullptr, Model model = dense
     if (!run) continue;
     if constexpr (Model::channels > 1) {
       if (s % 140 == 0)
-        for (const auto& f : {e.pair_forces.fx, e.pair_forces.fy, e.pair_forces.fz})
+        for (const auto& f :
+             {e.pair_forces.channels.fx, e.pair_forces.channels.fy, e.pair_forces.channels.fz})
           for (const auto& channel : f)
             run->channel_forces.insert(run->channel_forces.end(), channel.begin(), channel.end());
       if (s % run->keep_channels_every != 0) try {
