@@ -130,3 +130,52 @@ TEST_CASE("two spheres approaching under the viscous force follow the analytic v
     CHECK(checked > 10);
   }
 }
+
+TEST_CASE_TEMPLATE("the pair stage acts on pairs just inside gap_max and on none just outside", T,
+                   float, double) {
+  // 32 head-on pairs on a grid (3.5 mm apart, beyond the list range 2.55 mm, so each sphere has
+  // one partner), every third at gap = gap_max (1 - 1e-4), the others at gap_max (1 + 1e-4): the
+  // screen (|r|^2 against (ra + rb + gap_max)^2) must keep the first and drop the second, on the
+  // SIMD path (full blocks of 8 or 16 entries, whole and picked) and the scalar one. The margin
+  // 1.25e-7 m is ~500x the rounding of a float position of ~2 mm (2.3e-10 m).
+  const double eta = 0.5, gmin = 1.25e-4, gmax = 1.25e-3, r1 = 6e-4, r2 = 5e-4, v0 = 0.1;
+  for (Path path : {Path::simd, Path::scalar}) {
+    Material m{"glass", 1e7, 0.3, 2650, 0.8, 0.5};
+    PitoisLubrication<T> lub{.viscosity = T(eta), .gap_min = T(gmin), .gap_max = T(gmax)};
+    auto eng = test::closed_box<T>(Lubricated<T>(HertzMindlin<T>({m}, {}), lub));
+    eng.path = path;
+    constexpr int pairs = 32;
+    for (int k = 0; k < pairs; ++k) {
+      const double y = -0.014 + 3.5e-3 * (k % 8), z = -0.007 + 3.5e-3 * (k / 8);
+      const double gap = gmax * (k % 3 == 0 ? 1 - 1e-4 : 1 + 1e-4);
+      eng.particles.add(T(0), T(y), T(z), T(r1), T(2650));
+      eng.particles.add(T(r1 + r2 + gap), T(y), T(z), T(r2), T(2650));
+      eng.particles.vx.end()[-2] = T(v0 / 2), eng.particles.vx.end()[-1] = T(-v0 / 2);
+    }
+    eng.setup(); // sorts by cell and evaluates the forces at the start velocities
+    const auto& p = eng.particles;
+    std::vector<std::size_t> slot(p.size());
+    for (std::size_t s = 0; s < p.size(); ++s)
+      slot[std::size_t(p.id[s])] = s;
+    const Eq4 ref{eta, gmin, gmax, std::numeric_limits<double>::infinity()};
+    const double rs = r1 * r2 / (r1 + r2);
+    // Eq. 4 at the gap of the stored positions; the force's roundings: a few ulp of 1/delta.
+    const double tol = std::is_same_v<T, float> ? 1e-5 : 1e-12;
+    for (int k = 0; k < pairs; ++k) {
+      const std::size_t a = slot[std::size_t(2 * k)], b = slot[std::size_t(2 * k + 1)];
+      const double gap = double(p.x[b]) - double(p.x[a]) - r1 - r2;
+      const double want = std::abs(ref.normal(rs, gap, v0)); // on each sphere, along x
+      INFO("pair " << k << " gap " << gap << " path " << int(path) << " fx " << p.fx[a]);
+      REQUIRE((gap < gmax) == (k % 3 == 0));
+      if (gap < gmax) {
+        CHECK(std::abs(std::abs(double(p.fx[a])) - want) <= tol * want);
+        CHECK(std::abs(std::abs(double(p.fx[b])) - want) <= tol * want);
+      } else {
+        CHECK(p.fx[a] == 0);
+        CHECK(p.fx[b] == 0);
+      }
+      CHECK(p.fy[a] == 0);
+      CHECK(p.fz[b] == 0);
+    }
+  }
+}
