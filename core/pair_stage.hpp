@@ -358,7 +358,8 @@ inline index_of<B> pair_type(const Model& model, const Interactions<T>& list, co
 }
 
 // Separation of side a from side b (nearest periodic image), its square and the radii: enough to
-// screen a block (in_range) without the square root, which only evaluated batches pay (geometry).
+// screen a block (lanes_within) without the square root, which only evaluated batches pay
+// (pair_geometry).
 template <class B>
 struct PairSeparation {
   Vec3<B> r;
@@ -383,7 +384,7 @@ inline PairSeparation<B> pair_separation(const Particles<T>& p, const Box<T>& bo
 // boundary (within rounding) a lane may be judged either way; the model gives it zero force and
 // no history (PairModel) if it is evaluated with gap >= max_gap.
 template <class B, class T>
-inline std::uint32_t in_range(const PairSeparation<B>& s, T max_gap) {
+inline std::uint32_t lanes_within(const PairSeparation<B>& s, T max_gap) {
   const B reach = s.ra + s.rb + B(max_gap);
   return simd::lane_bits(s.r2 < reach * reach);
 }
@@ -472,7 +473,7 @@ pair_block(const Model& model, const Particles<T>& p, const Box<T>& box, Interac
   const Gathered<B> b{simd::load_index<index_of<B>>(list.b.data() + q)};
   with_side_a<B>(list, q, [&](const auto& a) {
     const PairSeparation<B> s = pair_separation<B>(p, box, a, b);
-    const std::uint32_t lanes_in_range = in_range(s, model.max_gap());
+    const std::uint32_t lanes_in_range = lanes_within(s, model.max_gap());
     if (!settle_out_of_range<B, Model>(list, out, q, lanes_in_range)) return;
     if constexpr (std::is_same_v<B, P>)
       if (out.pick_sparse && unsigned(std::popcount(lanes_in_range)) < Pending<P>::sparse_below) {
