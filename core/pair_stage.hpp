@@ -389,16 +389,15 @@ inline std::uint32_t lanes_within(const PairSeparation<B>& s, T max_gap) {
   return simd::lane_bits(s.r2 < reach * reach);
 }
 
-// Distance and gap of a separation.
+// A separation with its distance and gap.
 template <class B>
-struct PairGeometry {
-  Vec3<B> r;
-  B dist, ra, rb, gap;
+struct PairGeometry : PairSeparation<B> {
+  B dist, gap;
 };
 template <class B>
 inline PairGeometry<B> pair_geometry(const PairSeparation<B>& s) {
   const B dist = simd::sqrt(s.r2);
-  return {s.r, dist, s.ra, s.rb, dist - s.ra - s.rb};
+  return {s, dist, dist - s.ra - s.rb};
 }
 
 // Sphere-sphere kinematics of a batch whose geometry is known, then the model and the stores.

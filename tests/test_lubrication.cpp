@@ -136,8 +136,8 @@ TEST_CASE_TEMPLATE("the pair stage acts on pairs just inside gap_max and on none
   // 32 head-on pairs on a grid (3.5 mm apart, beyond the list range 2.55 mm, so each sphere has
   // one partner), every third at gap = gap_max (1 - 1e-4), the others at gap_max (1 + 1e-4): the
   // screen (|r|^2 against (ra + rb + gap_max)^2) must keep the first and drop the second, on the
-  // SIMD path (full blocks of 8 or 16 entries, whole and picked) and the scalar one. The margin
-  // 1.25e-7 m is ~500x the rounding of a float position of ~2 mm (2.3e-10 m).
+  // SIMD path (32 entries: full blocks of 8 or 16) and the scalar one. The margin 1.25e-7 m is
+  // ~500x the rounding of a float position of ~2 mm (2.3e-10 m).
   const double eta = 0.5, gmin = 1.25e-4, gmax = 1.25e-3, r1 = 6e-4, r2 = 5e-4, v0 = 0.1;
   for (Path path : {Path::simd, Path::scalar}) {
     Material m{"glass", 1e7, 0.3, 2650, 0.8, 0.5};
