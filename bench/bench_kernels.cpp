@@ -141,16 +141,19 @@ void BM_CellSort(benchmark::State& state) {
   set_rate_counters(state, double(p.size()), "particles/s", "ns/particle");
 }
 
-// The history carry-over of a rebuild alone (sort of the live old entries by key, one binary
-// search per new entry), old and new list being the relaxed scene's list.
+// The history carry-over of a rebuild alone (the live old entries keyed by ids and bucketed by
+// the low id, then each new entry looked up in its bucket), old and new list being the relaxed
+// scene's list.
 template <class T, class M>
 void BM_CarryHistory(benchmark::State& state) {
   const auto& e = bench::relaxed<T, M>(n_particles);
   omp_set_num_threads(int(state.range(0)));
   const Interactions<T>& old = e.neighbors.pairs;
   Interactions<T> fresh = old;
+  CarriedHistory<T> carried;
   for (auto _ : state) {
-    fresh.carry_history_from(old);
+    carried.take(old, e.particles.id, true);
+    carried.give(fresh, e.particles.id, true);
     benchmark::DoNotOptimize(fresh.hx.data());
     benchmark::ClobberMemory();
   }

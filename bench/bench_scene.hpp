@@ -199,9 +199,14 @@ std::unique_ptr<Engine<T, M>> build_engine(std::size_t n, int relax_steps, unsig
 inline int relax_steps_for(std::size_t n) { return n <= 100000 ? 400 : 20; }
 
 template <std::floating_point T, class M>
-const Engine<T, M>& relaxed(std::size_t n) {
+std::map<std::size_t, std::unique_ptr<Engine<T, M>>>& relaxed_cache() {
   static std::map<std::size_t, std::unique_ptr<Engine<T, M>>> cache;
-  auto& slot = cache[n];
+  return cache;
+}
+
+template <std::floating_point T, class M>
+const Engine<T, M>& relaxed(std::size_t n) {
+  auto& slot = relaxed_cache<T, M>()[n];
   if (!slot) {
     const int before = omp_get_max_threads();
     omp_set_num_threads(omp_get_num_procs()); // results do not depend on it; setup is faster
@@ -209,6 +214,18 @@ const Engine<T, M>& relaxed(std::size_t n) {
     omp_set_num_threads(before);
   }
   return *slot;
+}
+
+// The relaxed scene for a run that steps it: a copy of the cached one, or from N = 1e6 on the
+// cached one itself, taken out of the cache (with a copy the process would hold two engines, and
+// its peak RSS, the memory per particle of README "Benchmarks", twice the lists); a later run
+// builds it again.
+template <std::floating_point T, class M>
+std::unique_ptr<Engine<T, M>> relaxed_for_run(std::size_t n) {
+  relaxed<T, M>(n);
+  auto& slot = relaxed_cache<T, M>()[n];
+  if (n >= 1000000) return std::move(slot);
+  return std::make_unique<Engine<T, M>>(*slot);
 }
 
 // Geometry of a listed pair: surface gap (m), from the current positions.

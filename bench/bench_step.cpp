@@ -1,7 +1,8 @@
 // Whole-step benchmarks: Engine::step() (kicks, drift, the rebuild when the skin is used up, pair
 // and plane kernels, per-particle sums) on the shared scene of bench_scene.hpp.
 //   step/<model>/<real>/n:N/threads:T
-// Each run starts from a copy of the relaxed scene and steps on from there, so list rebuilds are
+// Each run starts from a copy of the relaxed scene (from N = 1e6 on, the scene itself:
+// bench::relaxed_for_run) and steps on from there, so list rebuilds are
 // included at the rate the dynamics calls for (reported as rebuilds/step).
 #include "bench/bench_scene.hpp"
 #include <benchmark/benchmark.h>
@@ -17,9 +18,13 @@ template <class T, class M, DampingScheme scheme = DampingScheme::explicit_verle
           bool channels = false>
 void BM_Step(benchmark::State& state) {
   const auto n = std::size_t(state.range(0));
-  const auto& base = bench::relaxed<T, M>(n);
+  const auto scene = bench::relaxed_for_run<T, M>(n);
   omp_set_num_threads(int(state.range(1)));
-  Engine<T, M> e = base;
+  Engine<T, M>& e = *scene;
+  // Rebuilds the relaxation of the scene needed (beyond setup's), over its relax steps: the
+  // rebuild rate of this scene when the timed window is too short to contain one.
+  const double relax_rebuilds = double(e.neighbors.rebuild_count() - 1),
+               relax_steps = double(e.step_count);
   if (scheme != e.damping_scheme) e.damping_scheme = scheme, e.setup(); // with damping terms
   e.keep_channel_forces(channels);
   const auto rebuilds0 = e.neighbors.rebuild_count();
@@ -28,6 +33,12 @@ void BM_Step(benchmark::State& state) {
     benchmark::ClobberMemory();
   }
   const double steps = double(state.iterations());
+  // The million-particle runs are what the memory per particle is measured on (peak RSS): two
+  // more rebuilds, untimed, so the peak includes what a long run's rebuild holds beside its lists
+  // (these runs are too short to rebuild on their own). The scene has no glued particles.
+  if (n >= 1000000)
+    for (int k = 0; k < 2; ++k)
+      e.neighbors.rebuild(e.particles, e.box, e.planes), e.compute_forces();
   state.counters["steps/s"] = benchmark::Counter(steps, benchmark::Counter::kIsRate);
   state.counters["particle-steps/s"] =
       benchmark::Counter(steps * double(n), benchmark::Counter::kIsRate);
@@ -37,10 +48,8 @@ void BM_Step(benchmark::State& state) {
   state.counters["pairs/particle"] = double(e.neighbors.pairs.size()) / double(n);
   if (scheme == DampingScheme::backward_euler)
     state.counters["cg_iterations"] = double(e.implicit.iterations); // of the last half-kick
-  // Rebuilds the relaxation of the scene needed (beyond setup's), over its relax steps: the
-  // rebuild rate of this scene when the timed window is too short to contain one.
-  state.counters["relax_rebuilds"] = double(base.neighbors.rebuild_count() - 1);
-  state.counters["relax_steps"] = double(base.step_count);
+  state.counters["relax_rebuilds"] = relax_rebuilds;
+  state.counters["relax_steps"] = relax_steps;
 }
 
 template <class Fn>

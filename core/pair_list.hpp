@@ -1,7 +1,7 @@
 #pragma once
 // Verlet pair list (i < j in storage order) with a skin, and the particle-plane list beside it.
-// Each entry carries a 3-component history (the tangential spring) keyed by stable ids, so the
-// history survives every rebuild and every re-ordering of the particles by cell.
+// Each entry carries a 3-component history (the tangential spring); a rebuild carries it to the
+// same pair of stable ids (CarriedHistory), so it survives every re-ordering of the particles.
 #include "core/cell_list.hpp"
 #include "core/pair_search.hpp"
 #include "core/plane.hpp"
@@ -33,10 +33,12 @@ template <std::floating_point T>
 struct Interactions {
   using index = simd::list_index;
   std::vector<index> a, b; // storage index of i, and of j (or the plane index)
-  std::vector<index> type; // material-pair index: mat_a * n_materials + mat_b
-  std::vector<std::uint64_t> key;
-  std::vector<std::uint8_t> a_is_low; // 1 if id(a) < id(b): history is oriented from a to b
-  std::vector<T> hx, hy, hz;          // history, zero for an entry not in contact
+  // Material-pair index, mat_a * n_materials + mat_b; empty with one material (the pair stage
+  // then reads none).
+  std::vector<index> type;
+  // History, zero for an entry not in contact; oriented from the lower id to the higher when
+  // id(a) < id(b), else from b to a (pair_orientation).
+  std::vector<T> hx, hy, hz;
   // The entries of particle p, as side a and (in a pair list) as side b, in increasing order:
   // incident[first[p] .. first[p+1]), each coded 2q + side (side 1: b). One range per particle:
   // the per-particle sum runs one loop with one mispredicted exit (each further range per
@@ -54,7 +56,7 @@ struct Interactions {
   // Every array, for checkpoints: a restored list is the list, not a rebuild of it.
   template <class F>
   void for_each_array(F&& f) {
-    f(a), f(b), f(type), f(key), f(a_is_low), f(hx), f(hy), f(hz), f(first), f(incident);
+    f(a), f(b), f(type), f(hx), f(hy), f(hz), f(first), f(incident);
   }
   // Visits the entries of particle k in increasing order (a fixed order): f(q, on_side_b).
   template <class F>
@@ -67,8 +69,6 @@ struct Interactions {
   void clear() {
     for (auto* v : {&a, &b, &type})
       v->clear();
-    key.clear();
-    a_is_low.clear();
     for (auto* v : {&hx, &hy, &hz})
       v->clear();
   }
@@ -102,40 +102,74 @@ struct Interactions {
     hx.assign(size(), T(0)), hy.assign(size(), T(0)), hz.assign(size(), T(0));
     changed();
   }
+};
 
-  // Copies history from an earlier list to the same keys here; keys absent here are dropped.
-  // A pair whose two sides swapped roles (a re-ordering) gets its history reversed. The old
-  // entries with a live history are bucketed by the low id of their key (a counting sort), so
-  // each new entry scans only the few entries of its own low id: linear in the list sizes.
-  void carry_history_from(const Interactions& old) {
-    const auto live_at = [&](std::size_t k) {
-      return old.hx[k] != 0 || old.hy[k] != 0 || old.hz[k] != 0;
+// The key of entry q of `list` (pair_key of its ids) and whether id(a) < id(b), from the
+// particles' ids; b_is_particle: b is a particle (else plane k, id code -(k+1)).
+template <std::floating_point T>
+inline std::pair<std::uint64_t, bool> pair_orientation(const Interactions<T>& list,
+                                                       std::span<const std::int64_t> id,
+                                                       std::size_t q, bool b_is_particle) {
+  const std::int64_t ia = id[std::size_t(list.a[q])],
+                     ib = b_is_particle ? id[std::size_t(list.b[q])] : -std::int64_t(list.b[q]) - 1;
+  return {pair_key(ia, ib), ib < 0 || ia < ib};
+}
+
+// What a rebuild carries from the old list to the new: the entries with a history (not zero),
+// keyed by stable ids and bucketed by the low id of the key (a counting sort), so each new entry
+// scans only the few entries of its own low id (linear in the list sizes). Taken before the
+// particles are re-ordered (the keys come from the ids in the old slots): the new list is then
+// built in the old list's storage, and no second list is held (lubricated: ~50 B per listed pair).
+template <std::floating_point T>
+class CarriedHistory {
+public:
+  void take(const Interactions<T>& list, std::span<const std::int64_t> id, bool b_is_particle) {
+    const auto live_at = [&](std::size_t q) {
+      return list.hx[q] != 0 || list.hy[q] != 0 || list.hz[q] != 0;
     };
-    std::size_t buckets = 0;
-    for (std::size_t k = 0; k < old.size(); ++k)
-      if (live_at(k)) buckets = std::max<std::size_t>(buckets, (old.key[k] >> 32) + 2);
-    std::vector<std::size_t> start(buckets + 1, 0), live;
-    for (std::size_t k = 0; k < old.size(); ++k)
-      if (live_at(k)) ++start[(old.key[k] >> 32) + 1];
+    std::size_t buckets = 0, n = 0;
+    for (std::size_t q = 0; q < list.size(); ++q)
+      if (live_at(q))
+        ++n, buckets = std::max<std::size_t>(
+                 buckets, (pair_orientation(list, id, q, b_is_particle).first >> 32) + 2);
+    start_.assign(buckets + 1, 0);
+    for (std::size_t q = 0; q < list.size(); ++q)
+      if (live_at(q)) ++start_[(pair_orientation(list, id, q, b_is_particle).first >> 32) + 1];
     for (std::size_t b = 0; b < buckets; ++b)
-      start[b + 1] += start[b];
-    live.resize(start[buckets]);
-    std::vector<std::size_t> fill(start.begin(), start.end() - 1);
-    for (std::size_t k = 0; k < old.size(); ++k)
-      if (live_at(k)) live[fill[old.key[k] >> 32]++] = k;
+      start_[b + 1] += start_[b];
+    key_.resize(n), a_is_low_.resize(n), hx_.resize(n), hy_.resize(n), hz_.resize(n);
+    std::vector<std::size_t> fill(start_.begin(), start_.end() - 1);
+    for (std::size_t q = 0; q < list.size(); ++q)
+      if (live_at(q)) {
+        const auto [key, low] = pair_orientation(list, id, q, b_is_particle);
+        const std::size_t e = fill[key >> 32]++;
+        key_[e] = key, a_is_low_[e] = low;
+        hx_[e] = list.hx[q], hy_[e] = list.hy[q], hz_[e] = list.hz[q];
+      }
+  }
+  // Gives each entry of `list` (its histories zero) the history taken for its pair, reversed
+  // where its two sides swapped roles (a re-ordering).
+  void give(Interactions<T>& list, std::span<const std::int64_t> id, bool b_is_particle) const {
+    const std::size_t buckets = start_.empty() ? 0 : start_.size() - 1;
 #pragma omp parallel for schedule(static)
-    for (std::size_t k = 0; k < size(); ++k) {
-      const std::size_t lo = key[k] >> 32;
+    for (std::size_t q = 0; q < list.size(); ++q) {
+      const auto [key, low] = pair_orientation(list, id, q, b_is_particle);
+      const std::size_t lo = key >> 32;
       if (lo + 1 >= buckets) continue;
-      for (std::size_t e = start[lo]; e < start[lo + 1]; ++e) {
-        const std::size_t o = live[e];
-        if (old.key[o] != key[k]) continue;
-        const T s = old.a_is_low[o] == a_is_low[k] ? T(1) : T(-1);
-        hx[k] = s * old.hx[o], hy[k] = s * old.hy[o], hz[k] = s * old.hz[o];
+      for (std::size_t e = start_[lo]; e < start_[lo + 1]; ++e) {
+        if (key_[e] != key) continue;
+        const T s = a_is_low_[e] == low ? T(1) : T(-1);
+        list.hx[q] = s * hx_[e], list.hy[q] = s * hy_[e], list.hz[q] = s * hz_[e];
         break;
       }
     }
   }
+
+private:
+  std::vector<std::size_t> start_; // bucket b (low id b): entries [start_[b], start_[b + 1])
+  std::vector<std::uint64_t> key_;
+  std::vector<std::uint8_t> a_is_low_;
+  std::vector<T> hx_, hy_, hz_;
 };
 
 template <std::floating_point T>
@@ -190,16 +224,18 @@ public:
     for (std::size_t k = 0; k < n; ++k)
       p.x[k] = box.wrap(p.x[k], 0), p.y[k] = box.wrap(p.y[k], 1), p.z[k] = box.wrap(p.z[k], 2);
     const T r_max = n ? *std::max_element(p.radius.begin(), p.radius.end()) : T(0);
+    // The old lists' slots are those of these particles (Particles only appends between builds).
+    if (pairs.first.size() > n + 1 || planes.first.size() > n + 1)
+      throw std::logic_error("NeighborList::rebuild: the lists hold more particles than there are");
+    pair_history_.take(pairs, p.id, true), plane_history_.take(planes, p.id, false);
     cells_.setup(box, cell_range(r_max, gap_range_, skin_));
     p.permute(cells_.sort(p));
 
-    // The lists of the last build stay as the spare lists: their storage is reused, not freed
-    // and allocated afresh (which cost page faults and zeroing at every rebuild: perf, ~15%).
-    std::swap(pairs, previous_pairs_), std::swap(planes, previous_planes_);
+    // The new lists are built in the old ones' storage (reused, not freed and allocated afresh,
+    // which cost page faults and zeroing at every rebuild: perf, ~15%).
     build_pairs(p, box);
     build_planes(p, walls);
-    pairs.carry_history_from(previous_pairs_);
-    planes.carry_history_from(previous_planes_);
+    pair_history_.give(pairs, p.id, true), plane_history_.give(planes, p.id, false);
 
     x0_ = p.x, y0_ = p.y, z0_ = p.z;
     ++rebuilds_;
@@ -247,24 +283,17 @@ private:
     for (auto& t : part)
       pairs.append(t);
     pairs.finish(p.size(), true);
-    label(pairs, p, [&](std::size_t j) { return std::pair{p.id[j], p.material[j]}; });
+    label(pairs, p, [&](std::size_t j) { return p.material[j]; });
   }
 
-  // Each entry's key, orientation and material-pair type; partner(b) gives side b's id code
-  // (a plane's is -(k+1), as in pair_key) and material.
+  // Each entry's material-pair type (none with one material); b_material(b) gives side b's.
   template <class Partner>
-  void label(Interactions<T>& list, const Particles<T>& p, Partner partner) const {
-    list.key.resize(list.size());
-    list.type.resize(list.size());
-    list.a_is_low.resize(list.size());
+  void label(Interactions<T>& list, const Particles<T>& p, Partner b_material) const {
+    list.type.resize(n_materials_ > 1 ? list.size() : 0);
 #pragma omp parallel for schedule(static)
-    for (std::size_t q = 0; q < list.size(); ++q) {
-      const auto i = static_cast<std::size_t>(list.a[q]);
-      const auto [b_id, b_material] = partner(static_cast<std::size_t>(list.b[q]));
-      list.key[q] = pair_key(p.id[i], b_id);
-      list.a_is_low[q] = b_id < 0 || p.id[i] < b_id;
-      list.type[q] = p.material[i] * n_materials_ + b_material;
-    }
+    for (std::size_t q = 0; q < list.type.size(); ++q)
+      list.type[q] =
+          p.material[std::size_t(list.a[q])] * n_materials_ + b_material(std::size_t(list.b[q]));
   }
 
   // One chunk: the entries touching their plane, then the others (one scan into two buffers, as
@@ -284,9 +313,7 @@ private:
       for (auto [k, w] : entries)
         planes.push(k, w);
     planes.finish(p.size(), false);
-    label(planes, p, [&](std::size_t w) {
-      return std::pair{-static_cast<std::int64_t>(w) - 1, index(walls[w].material)};
-    });
+    label(planes, p, [&](std::size_t w) { return index(walls[w].material); });
   }
 
   CellList<T> cells_;
@@ -294,8 +321,8 @@ private:
   int n_materials_ = 1;
   std::int64_t rebuilds_ = 0;
   std::vector<T> x0_, y0_, z0_;
-  Interactions<T> previous_pairs_, previous_planes_; // spare storage (rebuild)
-  std::vector<Interactions<T>> thread_parts_;        // per-thread entries of build_pairs
+  CarriedHistory<T> pair_history_, plane_history_; // storage of rebuild's carry-over
+  std::vector<Interactions<T>> thread_parts_;      // per-thread entries of build_pairs
 };
 
 } // namespace dem

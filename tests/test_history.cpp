@@ -68,7 +68,6 @@ TEST_CASE_TEMPLATE("history follows its pair through 100+ rebuilds and re-orderi
     for (auto [a, b] : entries)
       list.push(a, b);
     list.finish(ref.size(), true);
-    list.type.assign(list.size(), 0);
     auto orientation = [&](std::size_t q) { return list.a[q] < list.b[q] ? T(1) : T(-1); };
     for (std::size_t q = 0; q < list.size(); ++q) {
       const auto key = pair_key(std::int64_t(list.a[q]), std::int64_t(list.b[q]));
@@ -91,15 +90,20 @@ TEST_CASE_TEMPLATE("history follows its pair through 100+ rebuilds and re-orderi
       if (!next.count(key)) ++separated;
     reference = std::move(next);
 
+    // The engine's entries by the ids of their sides (history oriented from the lower id).
+    const auto key_of = [&](std::size_t q) {
+      return pair_key(p.id[std::size_t(nl.pairs.a[q])], p.id[std::size_t(nl.pairs.b[q])]);
+    };
     for (std::size_t q = 0; q < nl.pairs.size(); ++q) {
-      const T sgn = nl.pairs.a_is_low[q] ? T(1) : T(-1);
-      const auto it = reference.find(nl.pairs.key[q]);
+      const bool a_is_low = p.id[std::size_t(nl.pairs.a[q])] < p.id[std::size_t(nl.pairs.b[q])];
+      const T sgn = a_is_low ? T(1) : T(-1);
+      const auto it = reference.find(key_of(q));
       const std::array<T, 3> expect =
           it == reference.end() ? std::array<T, 3>{0, 0, 0} : it->second;
       const bool same = sgn * nl.pairs.hx[q] == expect[0] && sgn * nl.pairs.hy[q] == expect[1] &&
                         sgn * nl.pairs.hz[q] == expect[2];
       if (!same) {
-        FAIL_CHECK("history differs at step " << s << " for pair key " << nl.pairs.key[q] << ": "
+        FAIL_CHECK("history differs at step " << s << " for pair key " << key_of(q) << ": "
                                               << sgn * nl.pairs.hx[q] << " vs " << expect[0]);
         break;
       }
@@ -108,7 +112,7 @@ TEST_CASE_TEMPLATE("history follows its pair through 100+ rebuilds and re-orderi
     // Every reference contact is in the engine's list (the skin rule never missed one).
     std::size_t engine_contacts = 0;
     for (std::size_t q = 0; q < nl.pairs.size(); ++q)
-      engine_contacts += reference.count(nl.pairs.key[q]);
+      engine_contacts += reference.count(key_of(q));
     CHECK(engine_contacts == reference.size());
   }
   CHECK(nl.rebuild_count() >= 100);
