@@ -125,7 +125,10 @@ struct Measure {
     const double a = zb + 3 * cell.d_mean, b = zt - 3 * cell.d_mean, slab = A * (b - a);
     double solid = 0, solid_nr = 0, n_contacts = 0;
     std::vector<double> bin_u(std::size_t(bins) * 3, 0), bin_n(std::size_t(bins), 0);
-    auto bin_of = [&](double z) { return std::clamp(int((z - zb) / s.h * bins), 0, bins - 1); };
+    // An init-capture of the floor's height: clang before 16 cannot capture a structured binding.
+    auto bin_of = [&, z_floor = zb](double z) {
+      return std::clamp(int((z - z_floor) / s.h * bins), 0, bins - 1);
+    };
     for (std::size_t k = 0; k < p.size(); ++k) {
       if (p.body[k] >= 0) continue;
       const double v = sphere_in_slab(p.z[k], p.radius[k], a, b);
@@ -491,7 +494,8 @@ int run(const Params& prm, Model model, const fs::path& dir, const std::string& 
     e.dt = T(choose_dt(prm, cell.d_mean, e.model.max_gap() > 0));
     e.bodies[1].velocity[0] = T(prm["wall_speed"]); // at speed, even if the state was mid-ramp
     e.setup();
-    st = RunState{.phase = "new shear"};
+    st = RunState{};
+    st.phase = "new shear";
     fmt::print("shear_cell: new run from the state at step {}, t = {:.6g} s, dt = {:.3g} s\n",
                e.step_count, e.time, double(e.dt));
   } else {
