@@ -73,9 +73,11 @@ struct Interactions {
       v->clear();
   }
   void push(index ia, index ib) { a.push_back(ia), b.push_back(ib); }
-  void append(const Interactions& o) {
-    a.insert(a.end(), o.a.begin(), o.a.end());
-    b.insert(b.end(), o.b.begin(), o.b.end());
+  // Appends the entries (a, b) of a build.
+  template <class I>
+  void append(std::span<const std::pair<I, I>> entries) {
+    for (auto [i, j] : entries)
+      push(index(i), index(j));
   }
   // Indexes the entries per particle (b_is_particle: b is a particle index, not a plane's) and
   // starts every history at zero.
@@ -275,13 +277,12 @@ private:
                             chunk[1]);
         }
         for (const auto& entries : chunk)
-          for (auto [i, j] : entries)
-            mine.push(i, j);
+          mine.insert(mine.end(), entries.begin(), entries.end());
       }
     }
     pairs.clear();
-    for (auto& t : part)
-      pairs.append(t);
+    for (const auto& t : part)
+      pairs.append(std::span(t));
     pairs.finish(p.size(), true);
     label(pairs, p, [&](std::size_t j) { return p.material[j]; });
   }
@@ -310,8 +311,7 @@ private:
       }
     planes.clear();
     for (const auto& entries : part)
-      for (auto [k, w] : entries)
-        planes.push(k, w);
+      planes.append(std::span(entries));
     planes.finish(p.size(), false);
     label(planes, p, [&](std::size_t w) { return index(walls[w].material); });
   }
@@ -321,8 +321,8 @@ private:
   int n_materials_ = 1;
   std::int64_t rebuilds_ = 0;
   std::vector<T> x0_, y0_, z0_;
-  CarriedHistory<T> pair_history_, plane_history_; // storage of rebuild's carry-over
-  std::vector<Interactions<T>> thread_parts_;      // per-thread entries of build_pairs
+  CarriedHistory<T> pair_history_, plane_history_;            // storage of rebuild's carry-over
+  std::vector<typename PairSearch<T>::Entries> thread_parts_; // per-thread entries of build_pairs
 };
 
 } // namespace dem
