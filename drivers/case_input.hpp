@@ -2,6 +2,7 @@
 // Reading case files (TOML, through toml++) strictly: every key is known, typed and range-checked,
 // and a misspelled key is an error that lists the allowed ones. Shared by the case binaries.
 #include "core/error.hpp"
+#include "core/implicit_damping.hpp"
 #include "models/compose.hpp"
 #include <array>
 #include <fmt/ranges.h>
@@ -135,7 +136,9 @@ inline std::vector<PairOverride> pair_overrides(const toml::table& root,
 // tangential (bool).
 template <std::floating_point T>
 PitoisLubrication<T> lubrication(const toml::table& t, const std::string& where) {
-  check_keys(t, where, {"viscosity", "gap_min", "gap_max", "coating_volume", "tangential"});
+  // `integrator` is the engine's (collide reads it: lubrication_integrator).
+  check_keys(t, where,
+             {"viscosity", "gap_min", "gap_max", "coating_volume", "tangential", "integrator"});
   PitoisLubrication<T> lub;
   lub.viscosity = T(number(t, where, "viscosity"));
   lub.gap_min = T(number(t, where, "gap_min", double(lub.gap_min)));
@@ -149,6 +152,15 @@ PitoisLubrication<T> lubrication(const toml::table& t, const std::string& where)
   }
   lub.validate();
   return lub;
+}
+
+// How the lubrication force is integrated: "explicit" (velocity Verlet, the default) or
+// "implicit" (backward Euler, core/implicit_damping.hpp), as shear_cell's lubrication_integrator.
+inline DampingScheme lubrication_integrator(const toml::table& t, const std::string& where) {
+  const std::string s = text(t, where, "integrator", "explicit");
+  if (s == "explicit") return DampingScheme::explicit_verlet;
+  if (s == "implicit") return DampingScheme::backward_euler;
+  reject(where + " integrator", "\"" + s + "\"", "\"explicit\" or \"implicit\"");
 }
 
 inline toml::table parse_file(const std::string& path) {

@@ -77,6 +77,8 @@ int simulate(const toml::table& root, Model model, const fs::path& dir, const Ru
   e.skin = T(number(run, "[run]", "skin", -1.0));
   const auto g = vec3(run, "[run]", "gravity", std::array<double, 3>{0, 0, 0});
   e.gravity = {T(g[0]), T(g[1]), T(g[2])};
+  if constexpr (LinearDamping<Model>)
+    e.damping_scheme = lubrication_integrator(*root["lubrication"].as_table(), "[lubrication]");
 
   const auto* parts = array_of_tables(root, "particle");
   if (!parts || parts->empty()) throw InputError("the scene has no [[particle]]");

@@ -98,6 +98,10 @@ TEST_CASE("bad scenes stop before running, naming key, value and allowed range")
       {"gaps", "kind = \"dry\"",
        "kind = \"lubricated\"\n[lubrication]\nviscosity = 0.1\ngap_min = 2e-4\ngap_max = 1e-4",
        "gap_min = 0.0002 m must be below gap_max = 0.0001 m"},
+      {"integrator", "kind = \"dry\"",
+       "kind = \"lubricated\"\n[lubrication]\nviscosity = 0.1\nintegrator = \"euler\"",
+       "[lubrication] integrator = \"euler\" is not allowed; allowed: \"explicit\" or "
+       "\"implicit\""},
   };
   for (const auto& c : cases) {
     const auto r = run_collide(replace(base, c.from, c.to), c.name);
@@ -137,4 +141,79 @@ TEST_CASE("collide --restart continues from a mid-contact checkpoint to bit-iden
       dem_test::run_driver("collide", "--restart " + copy.string(), copy.string() + ".log2");
   CHECK(bad.code == 2);
   CHECK(bad.log.find("truncated or corrupt") != std::string::npos);
+}
+
+// Scene: the two beads of `base` with Pitois lubrication (eta = 0.01 Pa s, gap_max = 1.25 mm),
+// starting 1.5 mm apart (out of range) and run until they are out of range again, with each
+// lubrication integrator at dt = 5e-7 s (t_c / 270). Claims: the fluid takes energy (the rebound
+// is slower than the dry e = 0.8 by more than the 0.5% the dry rebound is checked to), and
+// explicit Verlet and backward Euler agree to 1e-3: they differ by O(c dt / m*) per step in the
+// damping (c_n at gap_min / m* ~ 130 /s, times dt: ~7e-5, over a total decay of order 1) and
+// share the contact phase.
+TEST_CASE("a wet head-on rebound is the same with either lubrication integrator") {
+  double rebound[2];
+  const char* integrators[2] = {"explicit", "implicit"};
+  for (int k = 0; k < 2; ++k) {
+    std::string scene = replace(base, "kind = \"dry\"",
+                                std::string("kind = \"lubricated\"\n[lubrication]\nviscosity = "
+                                            "0.01\ngap_max = 1.25e-3\nintegrator = \"") +
+                                    integrators[k] + "\"");
+    scene = replace(scene, "dt = 2e-7\nduration = 2e-4\noutput_interval = 1e-5",
+                    "dt = 5e-7\nduration = 1.2e-2\noutput_interval = 1e-3");
+    scene = replace(scene, "position = [1.11e-3, 0.0, 0.0]", "position = [2.61e-3, 0.0, 0.0]");
+    const auto r = run_collide(scene, std::string("wet_") + integrators[k]);
+    REQUIRE_MESSAGE(r.code == 0, r.output);
+    std::ifstream traj(fs::temp_directory_path() /
+                       (std::string("dem_collide_wet_") + integrators[k]) / "out" /
+                       "trajectory.csv");
+    std::string line, last0, last1, x0, x1;
+    while (std::getline(traj, line))
+      last0 = last1, last1 = line;
+    const auto field = [](const std::string& row, int i) { return dem_test::csv_field(row, i); };
+    // Out of range at the end: centre distance above r_a + r_b + gap_max = 2.35 mm.
+    REQUIRE(field(last1, 2) - field(last0, 2) > 2.35e-3);
+    rebound[k] = (field(last1, 5) - field(last0, 5)) / 0.5;
+  }
+  CHECK(rebound[0] > 0);
+  CHECK(rebound[0] < 0.8 * (1 - 5e-3));
+  CHECK(rebound[1] == doctest::Approx(rebound[0]).epsilon(1e-3));
+}
+
+// Scene: the two beads of `base` 2e-5 m apart at eta = 50 Pa s, 200 steps of dt = 1e-5 s:
+// c_n dt / m* = 6 pi eta R*^2 / gap_min * dt / m* ~ 6.4, above explicit Verlet's bound of 2 for
+// damping. Claims: the explicit run blows up (a bead ends faster than the 0.25 m/s it started
+// with); backward Euler is stable at any dt and, this overdamped, leaves the beads moving together
+// at the centre-of-mass speed 0.25 (m1 - m2)/(m1 + m2) (m ~ r^3; the pair forces conserve
+// momentum to rounding), to 1e-9.
+TEST_CASE(
+    "backward Euler keeps a stiff lubricated collision stable where explicit Verlet blows up") {
+  double fastest[2], v_end[2][2];
+  const char* integrators[2] = {"explicit", "implicit"};
+  for (int k = 0; k < 2; ++k) {
+    std::string scene = replace(base, "kind = \"dry\"",
+                                std::string("kind = \"lubricated\"\n[lubrication]\nviscosity = "
+                                            "50.0\nintegrator = \"") +
+                                    integrators[k] + "\"");
+    scene = replace(scene, "dt = 2e-7\nduration = 2e-4\noutput_interval = 1e-5",
+                    "dt = 1e-5\nduration = 2e-3\noutput_interval = 1e-4");
+    scene = replace(scene, "position = [1.11e-3, 0.0, 0.0]", "position = [1.12e-3, 0.0, 0.0]");
+    const auto r = run_collide(scene, std::string("stiff_") + integrators[k]);
+    REQUIRE_MESSAGE(r.code == 0, r.output);
+    std::ifstream traj(fs::temp_directory_path() /
+                       (std::string("dem_collide_stiff_") + integrators[k]) / "out" /
+                       "trajectory.csv");
+    std::string line, last0, last1;
+    std::getline(traj, line);
+    fastest[k] = 0;
+    while (std::getline(traj, line)) {
+      last0 = last1, last1 = line;
+      fastest[k] = std::max(fastest[k], std::abs(dem_test::csv_field(line, 5)));
+    }
+    v_end[k][0] = dem_test::csv_field(last0, 5), v_end[k][1] = dem_test::csv_field(last1, 5);
+  }
+  CHECK(fastest[0] > 0.25);
+  CHECK(fastest[1] <= 0.25);
+  const double v_cm = 0.25 * (0.216 - 0.125) / (0.216 + 0.125); // radii 0.6 and 0.5 mm, cubed
+  CHECK(v_end[1][0] == doctest::Approx(v_cm).epsilon(1e-9));
+  CHECK(v_end[1][1] == doctest::Approx(v_cm).epsilon(1e-9));
 }
