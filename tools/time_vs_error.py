@@ -1,18 +1,30 @@
 #!/usr/bin/python3
-"""Run time against error: dt from t_c/10 to t_c/200, float and double.
+"""Run time against error: dt from t_c/10 to t_c/200, float and double, each lubrication integrator.
 
-    /usr/bin/python3 tools/time_vs_error.py [--out out/time_vs_error]
+    /usr/bin/python3 tools/time_vs_error.py [--out out/time_vs_error] [--parts dry,lubricated]
+                                            [--jobs 1]
 
 A. Binary collisions with collide (cases/head_on.toml: two glass beads, R = 0.6 and 0.5 mm,
    head-on at 0.5 m/s):
    the error in the restitution of a collision asked at e = 0.8, and the energy error of an
    elastic one (e = 1), against steps per simulated second (1/dt).
-B. Short shear-cell runs (500 dry spheres, 8 x 8 mm, sigma = 200 Pa, u_h = 0.3 m/s, 1.5 strain
+B. Short shear-cell runs (500 dry spheres, 8 x 8 mm, sigma = 200 Pa, u_h = 0.3 m/s, 6 strain
    units): mu_eff and phi against the double run at t_c/200, with their standard errors, against
-   the measured cost per simulated second (compression and shear, 1 thread).
+   the measured cost per simulated second (compression and shear, 1 thread). Every run is
+   averaged over the same strain window, from 0.5 to its end (window_means).
 Writes table.csv, table.md and time_vs_error.png into --out.
+C. Lubricated (part "lubricated"), with each lubrication integrator (explicit Verlet, backward
+   Euler), float and double, dt = t_c/10 .. t_c/200 given as dt (force_dt = true: the explicit
+   runs above their stability limit are tried, not refused):
+   - the wet rebound of the two beads (eta = 0.01 Pa s, from 1.5 mm apart until out of range
+     again) against the double explicit run at t_c/1000;
+   - short shear-cell runs as in B at eta = 1 Pa s, where the explicit lubrication limit
+     (2 m*/sum c, printed by shear_cell) falls inside the dt range: mu_eff and phi against the
+     double explicit run at t_c/200, and the cost; a run that fails (blows up) is marked so.
+   Writes lubricated.csv, lubricated.md and lubricated.png into --out.
 """
 import argparse
+import concurrent.futures
 import csv
 import json
 import math
@@ -28,14 +40,30 @@ FRACTIONS = [0.1, 0.05, 0.02, 0.01, 0.005]  # dt / t_c
 HEAD_ON = os.path.join(ROOT, "cases", "head_on.toml")  # the two beads, 0.5 m/s head-on
 
 
-def scene_text(dt, duration, precision, e):
-    """cases/head_on.toml with this run's dt, duration, precision and restitution."""
+WET_VISCOSITY = 0.01  # Pa s: the wet rebound (Stokes number ~ 30: e_wet ~ 0.6)
+WET_START = 2.61e-3  # m: bead 2's centre, 1.5 mm from contact (gap_max 1.25 mm)
+WET_DURATION = 1.2e-2  # s: approach and rebound until out of range again
+SHEAR_VISCOSITY = 1.0  # Pa s: the explicit limit (~t_c/22) inside the dt range
+
+
+def scene_text(dt, duration, precision, e, integrator=None):
+    """cases/head_on.toml with this run's dt, duration, precision and restitution; with an
+    integrator, lubricated (the wet rebound: eta = WET_VISCOSITY, bead 2 at WET_START)."""
     text = open(HEAD_ON).read()
-    for key, value in (("dt", repr(dt)), ("duration", repr(duration)),
-                       ("output_interval", repr(duration)), ("restitution", repr(e))):
+    subs = [("dt", repr(dt)), ("duration", repr(duration)), ("output_interval", repr(duration)),
+            ("restitution", repr(e))]
+    if integrator:
+        subs.append(("kind", f'"lubricated"\n[lubrication]\nviscosity = {WET_VISCOSITY}\n'
+                             f'gap_max = 1.25e-3\nintegrator = "{integrator}"'))
+    for key, value in subs:
         text, n = re.subn(rf"^{key} = .*$", f"{key} = {value}", text, count=1, flags=re.M)
         if n != 1:
             sys.exit(f"time_vs_error: {HEAD_ON} has no '{key} =' line")
+    if integrator:
+        text, n = re.subn(r"^position = \[1\.11e-3, 0\.0, 0\.0\]$",
+                          f"position = [{WET_START}, 0.0, 0.0]", text, count=1, flags=re.M)
+        if n != 1:
+            sys.exit(f"time_vs_error: {HEAD_ON} has no second bead at 1.11e-3 m")
     return text.replace("[run]\n", f'[run]\nprecision = "{precision}"\n', 1)
 
 
@@ -47,13 +75,14 @@ def hertz_contact_time(v):
     return 2.9432 * (m * m / (r * e_star * e_star * v)) ** 0.2, m1, m2
 
 
-def collision(build, out, frac, precision, e):
+def collision(build, out, frac, precision, e, integrator=None):
     t_c, m1, m2 = hertz_contact_time(0.5)
     dt = frac * t_c
-    case = os.path.join(out, f"collide_{precision}_{frac}_{e}")
+    case = os.path.join(out, f"collide_{precision}_{frac}_{e}" + (f"_wet_{integrator}"
+                                                                   if integrator else ""))
     os.makedirs(case, exist_ok=True)
     with open(os.path.join(case, "scene.toml"), "w") as f:
-        f.write(scene_text(dt, 4 * t_c, precision, e))
+        f.write(scene_text(dt, WET_DURATION if integrator else 4 * t_c, precision, e, integrator))
     subprocess.run([os.path.join(build, "drivers", "collide"), os.path.join(case, "scene.toml"),
                     "--out", os.path.join(case, "out")], check=True, capture_output=True)
     with open(os.path.join(case, "out", "trajectory.csv")) as f:
@@ -66,26 +95,210 @@ def collision(build, out, frac, precision, e):
     return restitution, abs(ke1 - ke0) / ke0, dt
 
 
-def shear(build, out, frac, precision):
-    case = os.path.join(out, f"shear_{precision}_{frac}")
+SHEAR_BASE = ["particles=500", "length_x=0.008", "length_y=0.008", "plots=false", "wall_speed=0.3",
+              "transient_strain=0.5"]
+# Dry flow is chaotic: runs at different dt decorrelate, and only a long window resolves their
+# difference. The lubricated one (C) is overdamped: its runs stay correlated, 1.5 strain suffice.
+DRY_STRAIN, LUBRICATED_STRAIN = 6.0, 1.5
+
+
+def shear(build, out, frac, precision, integrator=None, t_c=None):
+    """A short shear run (B; with an integrator, C at SHEAR_VISCOSITY and dt = frac t_c).
+    Returns (summary, cost in wall s per simulated s), or (None, error text) if it failed."""
+    tag = f"_lub_{integrator}" if integrator else ""
+    case = os.path.join(out, f"shear_{precision}_{frac}{tag}" + ("" if integrator else "_long"))
     cmd = [os.path.join(build, "drivers", "shear_cell"), "--out", case]
-    for s in ["particles=500", "length_x=0.008", "length_y=0.008", "plots=false",
-              "wall_speed=0.3", "shear_strain=1.5", "transient_strain=0.5",
-              f"dt_fraction={frac}", f"precision={precision}"]:
+    sets = SHEAR_BASE + [f"precision={precision}",
+                         f"shear_strain={LUBRICATED_STRAIN if integrator else DRY_STRAIN}"]
+    if integrator:
+        sets += ["model=lubricated", f"viscosity={SHEAR_VISCOSITY}",
+                 f"lubrication_integrator={integrator}", f"dt={frac * t_c!r}", "force_dt=true"]
+    else:
+        sets += [f"dt_fraction={frac}"]
+    for s in sets:
         cmd += ["--set", s]
+    failed = os.path.join(case + ".failed")
+    if os.path.exists(failed):
+        return None, open(failed).read()
     if not os.path.exists(os.path.join(case, "summary.json")):
-        subprocess.run(cmd, check=True, capture_output=True, env=dict(os.environ,
-                                                                      OMP_NUM_THREADS="1"))
+        r = subprocess.run(cmd, capture_output=True, text=True,
+                           env=dict(os.environ, OMP_NUM_THREADS="1"))
+        if r.returncode != 0:
+            lines = (r.stderr or r.stdout).strip().splitlines()
+            with open(failed, "w") as f:
+                f.write(lines[-1] if lines else f"exit {r.returncode}")
+            return None, open(failed).read()
     s = json.load(open(os.path.join(case, "summary.json")))
+    s.update(window_means(os.path.join(case, "timeseries.csv")))
     return s, s["wall_time_s"] / s["final"]["time"]  # compression and shear together
+
+
+TRANSIENT = 0.5  # strain: transient_strain of SHEAR_BASE
+BLOCKS = 5
+
+
+def window_means(timeseries):
+    """mu_eff and phi averaged over one strain window for every run, strain >= TRANSIENT to the
+    end (shear_cell's summary averages from where its steady-state test says, which differs
+    between runs and moved some averages by 17%), with the standard error of BLOCKS block
+    means."""
+    rows = [r for r in csv.DictReader(open(timeseries)) if float(r["strain"]) >= TRANSIENT]
+    out = {}
+    for q in ("mu_eff", "phi"):
+        v = [float(r[q]) for r in rows]
+        n = len(v) // BLOCKS
+        blocks = [sum(v[k * n:(k + 1) * n]) / n for k in range(BLOCKS)]
+        mean = sum(v) / len(v)
+        var = sum((b - sum(blocks) / BLOCKS) ** 2 for b in blocks) / (BLOCKS - 1)
+        out[q] = {"mean": mean, "stderr": math.sqrt(var / BLOCKS)}
+    return out
+
+
+def lubricated_contact_time(build, out):
+    """t_c of the part-C shear scene, as shear_cell prints it (its --check)."""
+    cmd = [os.path.join(build, "drivers", "shear_cell"), "--check", "--out",
+           os.path.join(out, "check_lub")]
+    for s in SHEAR_BASE + ["model=lubricated", f"viscosity={SHEAR_VISCOSITY}",
+                           f"shear_strain={LUBRICATED_STRAIN}"]:
+        cmd += ["--set", s]
+    text = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
+    t_c = float(re.search(r"\(t_c = ([0-9.eE+-]+) s", text).group(1))
+    limit = float(re.search(r"2 m\*/sum\(c\) = ([0-9.eE+-]+) s", text).group(1))
+    return t_c, limit
+
+
+def write_csv(path, rows):
+    cols = sorted({k for r in rows for k in r}, key=lambda k: (k not in ("test", "precision",
+                                                                          "dt_over_tc"), k))
+    with open(path, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=cols)
+        w.writeheader()
+        w.writerows(rows)
+
+
+INTEGRATORS = ("explicit", "implicit")
+
+
+def lubricated_part(args):
+    """Part C: the wet rebound and the eta = 1 Pa s shear cell, per integrator."""
+    rows = []
+    e_ref, _, _ = collision(args.build, args.out, 0.001, "double", 0.8, "explicit")
+    for integrator in INTEGRATORS:
+        for precision in ("double", "float"):
+            for frac in FRACTIONS:
+                e_wet, _, dt = collision(args.build, args.out, frac, precision, 0.8, integrator)
+                rows.append({"test": "wet_collision", "integrator": integrator,
+                             "precision": precision, "dt_over_tc": frac, "dt_s": dt,
+                             "wet_restitution": e_wet,
+                             "wet_restitution_error": abs(e_wet - e_ref) / e_ref,
+                             "steps_per_sim_s": 1 / dt})
+    t_c, limit = lubricated_contact_time(args.build, args.out)
+    runs = [(0.005, "double", "explicit")] + [(f, p, i) for i in INTEGRATORS
+                                              for p in ("double", "float") for f in FRACTIONS]
+    with concurrent.futures.ThreadPoolExecutor(args.jobs) as pool:
+        done = list(pool.map(lambda r: shear(args.build, args.out, r[0], r[1], r[2], t_c), runs))
+    ref = done[0][0]
+    for (frac, precision, integrator), (s, cost) in zip(runs[1:], done[1:]):
+        row = {"test": "lubricated_shear", "integrator": integrator, "precision": precision,
+               "dt_over_tc": frac, "dt_s": frac * t_c, "explicit_limit_s": limit}
+        if s is None:
+            row["failed"] = cost
+        else:
+            row["cost_s_per_sim_s"] = cost
+            for q in ("mu_eff", "phi"):
+                row[q] = s[q]["mean"]
+                row[q + "_err"] = s[q]["stderr"] or 0.0
+                row[q + "_rel_change"] = (s[q]["mean"] - ref[q]["mean"]) / ref[q]["mean"]
+        rows.append(row)
+    write_csv(os.path.join(args.out, "lubricated.csv"), rows)
+    md = [f"Wet rebound (eta = {WET_VISCOSITY} Pa s), against double explicit at t_c/1000 "
+          f"(e_wet = {e_ref:.5f}):", "",
+          "| integrator | precision | dt / t_c | e_wet | error |", "|---|---|---|---|---|"]
+    for r in rows:
+        if r["test"] == "wet_collision":
+            md.append(f"| {r['integrator']} | {r['precision']} | 1/{round(1 / r['dt_over_tc'])} | "
+                      f"{r['wet_restitution']:.5f} | {r['wet_restitution_error']:.2e} |")
+    md += ["", f"Shear cell at eta = {SHEAR_VISCOSITY} Pa s (t_c = {t_c:.3g} s; explicit limit "
+           f"2 m*/sum c = {limit:.3g} s = t_c/{t_c / limit:.0f}), against double explicit at "
+           f"t_c/200 (mu_eff = {ref['mu_eff']['mean']:.4f}, phi = {ref['phi']['mean']:.4f}):", "",
+           "| integrator | precision | dt / t_c | mu_eff (change) | phi (change) | "
+           "cost (s per simulated s) |", "|---|---|---|---|---|---|"]
+    for r in rows:
+        if r["test"] != "lubricated_shear":
+            continue
+        head = f"| {r['integrator']} | {r['precision']} | 1/{round(1 / r['dt_over_tc'])} |"
+        if "failed" in r:
+            md.append(f"{head} failed: {r['failed'][:90]} | | |")
+        else:
+            md.append(f"{head} {r['mu_eff']:.4f} +- {r['mu_eff_err']:.4f} "
+                      f"({100 * r['mu_eff_rel_change']:+.1f}%) | {r['phi']:.4f} +- "
+                      f"{r['phi_err']:.4f} ({100 * r['phi_rel_change']:+.2f}%) | "
+                      f"{r['cost_s_per_sim_s']:.1f} |")
+    with open(os.path.join(args.out, "lubricated.md"), "w") as f:
+        f.write("\n".join(md) + "\n")
+    print("\n".join(md))
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axs = plt.subplots(1, 2, figsize=(11, 4.2))
+    styles = {("explicit", "double"): "o-", ("explicit", "float"): "s--",
+              ("implicit", "double"): "^-", ("implicit", "float"): "v--"}
+    colors = dict(zip(styles, ("C0", "C1", "C2", "C3")))
+    for (integrator, precision), mk in styles.items():
+        color = colors[(integrator, precision)]
+        c = [r for r in rows if r["test"] == "wet_collision" and r["integrator"] == integrator
+             and r["precision"] == precision]
+        axs[0].loglog([r["steps_per_sim_s"] for r in c],
+                      [max(r["wet_restitution_error"], 1e-12) for r in c], mk, color=color,
+                      label=f"{integrator}, {precision}")
+        sh = [r for r in rows if r["test"] == "lubricated_shear" and "failed" not in r
+              and r["integrator"] == integrator and r["precision"] == precision]
+        # No error bars: the runs share their start and stay correlated (overdamped flow), so
+        # their differences are far below each run's time-series standard error.
+        cost = [r["cost_s_per_sim_s"] for r in sh]
+        axs[1].semilogy(cost, [max(100 * abs(r["mu_eff_rel_change"]), 1e-3) for r in sh], mk,
+                        color=color, label=f"|d mu_eff|, {integrator}, {precision}")
+        axs[1].semilogy(cost, [max(100 * abs(r["phi_rel_change"]), 1e-3) for r in sh], mk,
+                        color=color, alpha=0.35, label=f"|d phi|, {integrator}, {precision}")
+    axs[0].set_xlabel("steps per simulated second (1/dt)")
+    axs[0].set_ylabel("relative error in e_wet")
+    axs[0].set_title(f"wet rebound, eta = {WET_VISCOSITY} Pa s (dt = t_c/10 .. t_c/200)")
+    axs[0].legend(fontsize=7)
+    axs[1].set_xscale("log")
+    axs[1].set_xlabel("wall seconds per simulated second (1 thread)")
+    axs[1].set_ylabel("% change against double explicit, t_c/200")
+    axs[1].set_title(f"shear cell, 500 spheres, eta = {SHEAR_VISCOSITY} Pa s "
+                     "(failed runs left out)", fontsize=10)
+    axs[1].legend(fontsize=6, ncol=2)
+    fig.tight_layout()
+    fig.savefig(os.path.join(args.out, "lubricated.png"), dpi=110)
+    print(f"time_vs_error: lubricated.csv, lubricated.md, lubricated.png in {args.out}")
 
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default=os.path.join(ROOT, "out", "time_vs_error"))
     ap.add_argument("--build", default=os.path.join(ROOT, "build", "release"))
+    ap.add_argument("--parts", default="dry,lubricated",
+                    help="dry (A, B: table, time_vs_error.png) and/or lubricated (C)")
+    ap.add_argument("--jobs", type=int, default=1,
+                    help="shear runs of part C at once (each on 1 thread; costs then shared)")
     args = ap.parse_args()
     os.makedirs(args.out, exist_ok=True)
+    parts = set(args.parts.split(","))
+    if not parts <= {"dry", "lubricated"}:
+        sys.exit(f"time_vs_error: --parts {args.parts}: allowed: dry, lubricated")
+    if "lubricated" in parts:
+        lubricated_part(args)
+    if "dry" in parts:
+        dry_part(args)
+
+
+def dry_part(args):
+    """Parts A and B: the dry collisions and shear runs."""
     rows = []
     for precision in ("double", "float"):
         for frac in FRACTIONS:
@@ -105,12 +318,7 @@ def main():
                 row[q + "_err"] = s[q]["stderr"] or 0.0
                 row[q + "_rel_change"] = (s[q]["mean"] - ref[q]["mean"]) / ref[q]["mean"]
             rows.append(row)
-    cols = sorted({k for r in rows for k in r}, key=lambda k: (k not in ("test", "precision",
-                                                                          "dt_over_tc"), k))
-    with open(os.path.join(args.out, "table.csv"), "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=cols)
-        w.writeheader()
-        w.writerows(rows)
+    write_csv(os.path.join(args.out, "table.csv"), rows)
     md = ["| precision | dt / t_c | restitution error | elastic energy error |", "|---|---|---|---|"]
     for r in rows:
         if r["test"] == "collision":
