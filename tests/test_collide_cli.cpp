@@ -9,6 +9,7 @@
 #include <fstream>
 #include <sstream>
 #include <string>
+#include <vector>
 
 namespace fs = std::filesystem;
 
@@ -52,6 +53,27 @@ std::string replace(std::string s, const std::string& from, const std::string& t
   const auto at = s.find(from);
   REQUIRE(at != std::string::npos);
   return s.replace(at, from.size(), to);
+}
+// The two beads of `base` with lubrication (the [lubrication] table's body `lubrication`), with
+// `run_keys` in place of base's dt, duration and output_interval and bead 2's centre at x = `x2`:
+// the rows of the trajectory it writes, header left out.
+std::vector<std::string> lubricated_run(const std::string& name, const std::string& lubrication,
+                                        const std::string& run_keys, const std::string& x2) {
+  std::string scene =
+      replace(base, "kind = \"dry\"", "kind = \"lubricated\"\n[lubrication]\n" + lubrication);
+  scene = replace(scene, "dt = 2e-7\nduration = 2e-4\noutput_interval = 1e-5", run_keys);
+  scene = replace(scene, "position = [1.11e-3, 0.0, 0.0]", "position = [" + x2 + ", 0.0, 0.0]");
+  const auto r = run_collide(scene, name);
+  REQUIRE_MESSAGE(r.code == 0, r.output);
+  std::ifstream traj(fs::temp_directory_path() / ("dem_collide_" + name) / "out" /
+                     "trajectory.csv");
+  std::vector<std::string> rows;
+  std::string line;
+  std::getline(traj, line);
+  while (std::getline(traj, line))
+    rows.push_back(line);
+  REQUIRE(rows.size() >= 2);
+  return rows;
 }
 } // namespace
 
@@ -154,21 +176,12 @@ TEST_CASE("a wet head-on rebound is the same with either lubrication integrator"
   double rebound[2];
   const char* integrators[2] = {"explicit", "implicit"};
   for (int k = 0; k < 2; ++k) {
-    std::string scene = replace(base, "kind = \"dry\"",
-                                std::string("kind = \"lubricated\"\n[lubrication]\nviscosity = "
-                                            "0.01\ngap_max = 1.25e-3\nintegrator = \"") +
-                                    integrators[k] + "\"");
-    scene = replace(scene, "dt = 2e-7\nduration = 2e-4\noutput_interval = 1e-5",
-                    "dt = 5e-7\nduration = 1.2e-2\noutput_interval = 1e-3");
-    scene = replace(scene, "position = [1.11e-3, 0.0, 0.0]", "position = [2.61e-3, 0.0, 0.0]");
-    const auto r = run_collide(scene, std::string("wet_") + integrators[k]);
-    REQUIRE_MESSAGE(r.code == 0, r.output);
-    std::ifstream traj(fs::temp_directory_path() /
-                       (std::string("dem_collide_wet_") + integrators[k]) / "out" /
-                       "trajectory.csv");
-    std::string line, last0, last1, x0, x1;
-    while (std::getline(traj, line))
-      last0 = last1, last1 = line;
+    const auto rows = lubricated_run(
+        std::string("wet_") + integrators[k],
+        std::string("viscosity = 0.01\ngap_max = 1.25e-3\nintegrator = \"") + integrators[k] + "\"",
+        "dt = 5e-7\nduration = 1.2e-2\noutput_interval = 1e-3", "2.61e-3");
+    const auto& last0 = rows[rows.size() - 2];
+    const auto& last1 = rows.back();
     const auto field = [](const std::string& row, int i) { return dem_test::csv_field(row, i); };
     // Out of range at the end: centre distance above r_a + r_b + gap_max = 2.35 mm.
     REQUIRE(field(last1, 2) - field(last0, 2) > 2.35e-3);
@@ -190,26 +203,15 @@ TEST_CASE(
   double fastest[2], v_end[2][2];
   const char* integrators[2] = {"explicit", "implicit"};
   for (int k = 0; k < 2; ++k) {
-    std::string scene = replace(base, "kind = \"dry\"",
-                                std::string("kind = \"lubricated\"\n[lubrication]\nviscosity = "
-                                            "50.0\nintegrator = \"") +
-                                    integrators[k] + "\"");
-    scene = replace(scene, "dt = 2e-7\nduration = 2e-4\noutput_interval = 1e-5",
-                    "dt = 1e-5\nduration = 2e-3\noutput_interval = 1e-4");
-    scene = replace(scene, "position = [1.11e-3, 0.0, 0.0]", "position = [1.12e-3, 0.0, 0.0]");
-    const auto r = run_collide(scene, std::string("stiff_") + integrators[k]);
-    REQUIRE_MESSAGE(r.code == 0, r.output);
-    std::ifstream traj(fs::temp_directory_path() /
-                       (std::string("dem_collide_stiff_") + integrators[k]) / "out" /
-                       "trajectory.csv");
-    std::string line, last0, last1;
-    std::getline(traj, line);
+    const auto rows =
+        lubricated_run(std::string("stiff_") + integrators[k],
+                       std::string("viscosity = 50.0\nintegrator = \"") + integrators[k] + "\"",
+                       "dt = 1e-5\nduration = 2e-3\noutput_interval = 1e-4", "1.12e-3");
     fastest[k] = 0;
-    while (std::getline(traj, line)) {
-      last0 = last1, last1 = line;
-      fastest[k] = std::max(fastest[k], std::abs(dem_test::csv_field(line, 5)));
-    }
-    v_end[k][0] = dem_test::csv_field(last0, 5), v_end[k][1] = dem_test::csv_field(last1, 5);
+    for (const auto& row : rows)
+      fastest[k] = std::max(fastest[k], std::abs(dem_test::csv_field(row, 5)));
+    v_end[k][0] = dem_test::csv_field(rows[rows.size() - 2], 5);
+    v_end[k][1] = dem_test::csv_field(rows.back(), 5);
   }
   CHECK(fastest[0] > 0.25);
   CHECK(fastest[1] <= 0.25);

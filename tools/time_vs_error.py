@@ -176,6 +176,39 @@ def write_csv(path, rows):
         w.writerows(rows)
 
 
+def changes(s, ref):
+    """mu_eff and phi of run s (window_means), their errors and their changes against ref."""
+    row = {}
+    for q in ("mu_eff", "phi"):
+        row[q] = s[q]["mean"]
+        row[q + "_err"] = s[q]["stderr"] or 0.0
+        row[q + "_rel_change"] = (s[q]["mean"] - ref[q]["mean"]) / ref[q]["mean"]
+    return row
+
+
+def shear_cells(r):
+    """The mu_eff, phi and cost cells of a shear row of the markdown tables."""
+    return (f"{r['mu_eff']:.4f} +- {r['mu_eff_err']:.4f} ({100 * r['mu_eff_rel_change']:+.1f}%) | "
+            f"{r['phi']:.4f} +- {r['phi_err']:.4f} ({100 * r['phi_rel_change']:+.2f}%) | "
+            f"{r['cost_s_per_sim_s']:.1f} |")
+
+
+def write_md(path, md):
+    with open(path, "w") as f:
+        f.write("\n".join(md) + "\n")
+    print("\n".join(md))
+
+
+def figure():
+    """Two panels side by side (matplotlib, without a display)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt.subplots(1, 2, figsize=(11, 4.2))
+
+
 INTEGRATORS = ("explicit", "implicit")
 
 
@@ -205,10 +238,7 @@ def lubricated_part(args):
             row["failed"] = cost
         else:
             row["cost_s_per_sim_s"] = cost
-            for q in ("mu_eff", "phi"):
-                row[q] = s[q]["mean"]
-                row[q + "_err"] = s[q]["stderr"] or 0.0
-                row[q + "_rel_change"] = (s[q]["mean"] - ref[q]["mean"]) / ref[q]["mean"]
+            row.update(changes(s, ref))
         rows.append(row)
     write_csv(os.path.join(args.out, "lubricated.csv"), rows)
     md = [f"Wet rebound (eta = {WET_VISCOSITY} Pa s), against double explicit at t_c/1000 "
@@ -230,20 +260,9 @@ def lubricated_part(args):
         if "failed" in r:
             md.append(f"{head} failed: {r['failed'][:90]} | | |")
         else:
-            md.append(f"{head} {r['mu_eff']:.4f} +- {r['mu_eff_err']:.4f} "
-                      f"({100 * r['mu_eff_rel_change']:+.1f}%) | {r['phi']:.4f} +- "
-                      f"{r['phi_err']:.4f} ({100 * r['phi_rel_change']:+.2f}%) | "
-                      f"{r['cost_s_per_sim_s']:.1f} |")
-    with open(os.path.join(args.out, "lubricated.md"), "w") as f:
-        f.write("\n".join(md) + "\n")
-    print("\n".join(md))
-
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axs = plt.subplots(1, 2, figsize=(11, 4.2))
+            md.append(f"{head} {shear_cells(r)}")
+    write_md(os.path.join(args.out, "lubricated.md"), md)
+    fig, axs = figure()
     styles = {("explicit", "double"): "o-", ("explicit", "float"): "s--",
               ("implicit", "double"): "^-", ("implicit", "float"): "v--"}
     colors = dict(zip(styles, ("C0", "C1", "C2", "C3")))
@@ -313,10 +332,7 @@ def dry_part(args):
             s, cost = shear(args.build, args.out, frac, precision)
             row = {"test": "shear", "precision": precision, "dt_over_tc": frac, "dt_s": s["dt"],
                    "cost_s_per_sim_s": cost}
-            for q in ("mu_eff", "phi"):
-                row[q] = s[q]["mean"]
-                row[q + "_err"] = s[q]["stderr"] or 0.0
-                row[q + "_rel_change"] = (s[q]["mean"] - ref[q]["mean"]) / ref[q]["mean"]
+            row.update(changes(s, ref))
             rows.append(row)
     write_csv(os.path.join(args.out, "table.csv"), rows)
     md = ["| precision | dt / t_c | restitution error | elastic energy error |", "|---|---|---|---|"]
@@ -328,20 +344,9 @@ def dry_part(args):
            "cost (s per simulated s) |", "|---|---|---|---|---|"]
     for r in rows:
         if r["test"] == "shear":
-            md.append(f"| {r['precision']} | 1/{round(1 / r['dt_over_tc'])} | {r['mu_eff']:.4f} +- "
-                      f"{r['mu_eff_err']:.4f} ({100 * r['mu_eff_rel_change']:+.1f}%) | "
-                      f"{r['phi']:.4f} +- {r['phi_err']:.4f} ({100 * r['phi_rel_change']:+.2f}%) | "
-                      f"{r['cost_s_per_sim_s']:.1f} |")
-    with open(os.path.join(args.out, "table.md"), "w") as f:
-        f.write("\n".join(md) + "\n")
-    print("\n".join(md))
-
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axs = plt.subplots(1, 2, figsize=(11, 4.2))
+            md.append(f"| {r['precision']} | 1/{round(1 / r['dt_over_tc'])} | {shear_cells(r)}")
+    write_md(os.path.join(args.out, "table.md"), md)
+    fig, axs = figure()
     for precision, mk in (("double", "o-"), ("float", "s--")):
         c = [r for r in rows if r["test"] == "collision" and r["precision"] == precision]
         x = [r["steps_per_sim_s"] for r in c]
