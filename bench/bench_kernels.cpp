@@ -6,7 +6,7 @@
 //   planes/dry/<real>/<path>      evaluate_planes on the particle-wall list
 //   rebuild/<model>/<real>        NeighborList::rebuild (wrap, cell sort, permute, both lists,
 //                                 history carry-over, per-particle incidence)
-//   carry_history/<model>/<real>  Interactions::carry_history_from alone (a part of rebuild)
+//   carry_history/<model>/<real>  CarriedHistory::take and give alone (a part of rebuild)
 //   cellsort/<model>/<real>       CellList::sort alone;  permute/<real>: Particles::permute alone
 // The argument is the OpenMP thread count (1 unless stated). Every pair kernel run restores the
 // tangential history before each call (outside the timing), so each call sees the same state.

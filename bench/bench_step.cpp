@@ -33,6 +33,7 @@ void BM_Step(benchmark::State& state) {
     benchmark::ClobberMemory();
   }
   const double steps = double(state.iterations());
+  state.counters["rebuilds/step"] = double(e.neighbors.rebuild_count() - rebuilds0) / steps;
   // The million-particle runs are what the memory per particle is measured on (peak RSS): two
   // more rebuilds, untimed, so the peak includes what a long run's rebuild holds beside its lists
   // (these runs are too short to rebuild on their own). The scene has no glued particles.
@@ -44,7 +45,6 @@ void BM_Step(benchmark::State& state) {
       benchmark::Counter(steps * double(n), benchmark::Counter::kIsRate);
   state.counters["ns/particle-step"] = benchmark::Counter(
       steps * double(n) * 1e-9, benchmark::Counter::kIsRate | benchmark::Counter::kInvert);
-  state.counters["rebuilds/step"] = double(e.neighbors.rebuild_count() - rebuilds0) / steps;
   state.counters["pairs/particle"] = double(e.neighbors.pairs.size()) / double(n);
   if (scheme == DampingScheme::backward_euler)
     state.counters["cg_iterations"] = double(e.implicit.iterations); // of the last half-kick

@@ -1,178 +1,21 @@
 #pragma once
-// Verlet pair list (i < j in storage order) with a skin, and the particle-plane list beside it.
-// Each entry carries a 3-component history (the tangential spring); a rebuild carries it to the
-// same pair of stable ids (CarriedHistory), so it survives every re-ordering of the particles.
+// Verlet pair list (i < j in storage order) with a skin, and the particle-plane list beside it:
+// when to rebuild them and how (sort by cell, search, carry the history over). Each entry carries
+// a 3-component history (the tangential spring); a rebuild carries it to the same pair of stable
+// ids (CarriedHistory), so it survives every re-ordering of the particles.
+#include "core/carried_history.hpp"
 #include "core/cell_list.hpp"
 #include "core/pair_search.hpp"
 #include "core/plane.hpp"
 #include <algorithm>
 #include <array>
-#include <atomic>
 #include <cstdint>
-#include <fmt/format.h>
-#include <limits>
 #include <omp.h>
 #include <span>
 #include <stdexcept>
 #include <vector>
 
 namespace dem {
-
-// Stable key of a pair of ids, independent of storage order; planes use the code -(k+1).
-inline std::uint64_t pair_key(std::int64_t a, std::int64_t b) {
-  if (b >= 0 && b < a) std::swap(a, b);
-  return (static_cast<std::uint64_t>(a) << 32) | static_cast<std::uint32_t>(b);
-}
-
-// Entries (particle pairs or particle-plane pairs) with history; a or b index the partner.
-// NeighborList builds them in chunks of consecutive cells; each chunk holds its entries in contact
-// at the rebuild ("near") and then the rest ("far"), both sorted by a. Contacts last many steps,
-// so most blocks of a far part hold no contact, and the pair stage skips the model for a block
-// with no entry in its range; a particle's entries stay within its chunk, close in memory.
-template <std::floating_point T>
-struct Interactions {
-  using index = simd::list_index;
-  std::vector<index> a, b; // storage index of i, and of j (or the plane index)
-  // Material-pair index, mat_a * n_materials + mat_b; empty with one material (the pair stage
-  // then reads none).
-  std::vector<index> type;
-  // History, zero for an entry not in contact; oriented from the lower id to the higher when
-  // id(a) < id(b), else from b to a (pair_orientation).
-  std::vector<T> hx, hy, hz;
-  // The entries of particle p, as side a and (in a pair list) as side b, in increasing order:
-  // incident[first[p] .. first[p+1]), each coded 2q + side (side 1: b). One range per particle:
-  // the per-particle sum runs one loop with one mispredicted exit (each further range per
-  // particle, such as a separate b-side range, costs another).
-  std::vector<index> first, incident;
-  // Which build this is: a new value at every finish() and restore (changed()), so data kept per
-  // entry elsewhere (the pair stage's zero lanes) can tell whether it still applies; 0: none.
-  std::uint64_t generation = 0;
-
-  std::size_t size() const { return a.size(); }
-  void changed() {
-    static std::atomic<std::uint64_t> counter{0};
-    generation = ++counter;
-  }
-  // Every array, for checkpoints: a restored list is the list, not a rebuild of it.
-  template <class F>
-  void for_each_array(F&& f) {
-    f(a), f(b), f(type), f(hx), f(hy), f(hz), f(first), f(incident);
-  }
-  // Visits the entries of particle k in increasing order (a fixed order): f(q, on_side_b).
-  template <class F>
-  void for_each_of(std::size_t k, F&& f) const {
-    for (auto m = std::size_t(first[k]); m < std::size_t(first[k + 1]); ++m) {
-      const auto e = std::size_t(incident[m]);
-      f(e >> 1, (e & 1) != 0);
-    }
-  }
-  void clear() {
-    for (auto* v : {&a, &b, &type})
-      v->clear();
-    for (auto* v : {&hx, &hy, &hz})
-      v->clear();
-  }
-  void push(index ia, index ib) { a.push_back(ia), b.push_back(ib); }
-  // Appends the entries (a, b) of a build.
-  template <class I>
-  void append(std::span<const std::pair<I, I>> entries) {
-    for (auto [i, j] : entries)
-      push(index(i), index(j));
-  }
-  // Indexes the entries per particle (b_is_particle: b is a particle index, not a plane's) and
-  // starts every history at zero.
-  void finish(std::size_t n_particles, bool b_is_particle) {
-    if (2 * size() + 1 > std::size_t(std::numeric_limits<index>::max()))
-      throw std::length_error(fmt::format("{} interactions: more than 32-bit list indices hold "
-                                          "(at most {})",
-                                          size(), std::numeric_limits<index>::max() / 2));
-    first.assign(n_particles + 1, 0);
-    for (std::size_t q = 0; q < size(); ++q) {
-      ++first[static_cast<std::size_t>(a[q]) + 1];
-      if (b_is_particle) ++first[static_cast<std::size_t>(b[q]) + 1];
-    }
-    for (std::size_t p = 0; p < n_particles; ++p)
-      first[p + 1] += first[p];
-    incident.resize(static_cast<std::size_t>(first[n_particles]));
-    std::vector<index> fill(first.begin(), first.end() - 1);
-    for (std::size_t q = 0; q < size(); ++q) {
-      incident[static_cast<std::size_t>(fill[static_cast<std::size_t>(a[q])]++)] = index(2 * q);
-      if (b_is_particle)
-        incident[static_cast<std::size_t>(fill[static_cast<std::size_t>(b[q])]++)] =
-            index(2 * q + 1);
-    }
-    hx.assign(size(), T(0)), hy.assign(size(), T(0)), hz.assign(size(), T(0));
-    changed();
-  }
-};
-
-// The key of entry q of `list` (pair_key of its ids) and whether id(a) < id(b), from the
-// particles' ids; b_is_particle: b is a particle (else plane k, id code -(k+1)).
-template <std::floating_point T>
-inline std::pair<std::uint64_t, bool> pair_orientation(const Interactions<T>& list,
-                                                       std::span<const std::int64_t> id,
-                                                       std::size_t q, bool b_is_particle) {
-  const std::int64_t ia = id[std::size_t(list.a[q])],
-                     ib = b_is_particle ? id[std::size_t(list.b[q])] : -std::int64_t(list.b[q]) - 1;
-  return {pair_key(ia, ib), ib < 0 || ia < ib};
-}
-
-// What a rebuild carries from the old list to the new: the entries with a history (not zero),
-// keyed by stable ids and bucketed by the low id of the key (a counting sort), so each new entry
-// scans only the few entries of its own low id (linear in the list sizes). Taken before the
-// particles are re-ordered (the keys come from the ids in the old slots): the new list is then
-// built in the old list's storage, and no second list is held (lubricated: ~50 B per listed pair).
-template <std::floating_point T>
-class CarriedHistory {
-public:
-  void take(const Interactions<T>& list, std::span<const std::int64_t> id, bool b_is_particle) {
-    const auto live_at = [&](std::size_t q) {
-      return list.hx[q] != 0 || list.hy[q] != 0 || list.hz[q] != 0;
-    };
-    std::size_t buckets = 0, n = 0;
-    for (std::size_t q = 0; q < list.size(); ++q)
-      if (live_at(q))
-        ++n, buckets = std::max<std::size_t>(
-                 buckets, (pair_orientation(list, id, q, b_is_particle).first >> 32) + 2);
-    start_.assign(buckets + 1, 0);
-    for (std::size_t q = 0; q < list.size(); ++q)
-      if (live_at(q)) ++start_[(pair_orientation(list, id, q, b_is_particle).first >> 32) + 1];
-    for (std::size_t b = 0; b < buckets; ++b)
-      start_[b + 1] += start_[b];
-    key_.resize(n), a_is_low_.resize(n), hx_.resize(n), hy_.resize(n), hz_.resize(n);
-    std::vector<std::size_t> fill(start_.begin(), start_.end() - 1);
-    for (std::size_t q = 0; q < list.size(); ++q)
-      if (live_at(q)) {
-        const auto [key, low] = pair_orientation(list, id, q, b_is_particle);
-        const std::size_t e = fill[key >> 32]++;
-        key_[e] = key, a_is_low_[e] = low;
-        hx_[e] = list.hx[q], hy_[e] = list.hy[q], hz_[e] = list.hz[q];
-      }
-  }
-  // Gives each entry of `list` (its histories zero) the history taken for its pair, reversed
-  // where its two sides swapped roles (a re-ordering).
-  void give(Interactions<T>& list, std::span<const std::int64_t> id, bool b_is_particle) const {
-    const std::size_t buckets = start_.empty() ? 0 : start_.size() - 1;
-#pragma omp parallel for schedule(static)
-    for (std::size_t q = 0; q < list.size(); ++q) {
-      const auto [key, low] = pair_orientation(list, id, q, b_is_particle);
-      const std::size_t lo = key >> 32;
-      if (lo + 1 >= buckets) continue;
-      for (std::size_t e = start_[lo]; e < start_[lo + 1]; ++e) {
-        if (key_[e] != key) continue;
-        const T s = a_is_low_[e] == low ? T(1) : T(-1);
-        list.hx[q] = s * hx_[e], list.hy[q] = s * hy_[e], list.hz[q] = s * hz_[e];
-        break;
-      }
-    }
-  }
-
-private:
-  std::vector<std::size_t> start_; // bucket b (low id b): entries [start_[b], start_[b + 1])
-  std::vector<std::uint64_t> key_;
-  std::vector<std::uint8_t> a_is_low_;
-  std::vector<T> hx_, hy_, hz_;
-};
 
 template <std::floating_point T>
 class NeighborList {

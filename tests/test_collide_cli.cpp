@@ -2,6 +2,8 @@
 // output; each bad scene stops with exit code 2 and a message naming the key, value and range.
 #include "binaries.hpp"
 
+#include <algorithm>
+#include <cmath>
 #include <cstdio>
 #include <cstdlib>
 #include <doctest/doctest.h>
@@ -189,15 +191,17 @@ TEST_CASE("a wet head-on rebound is the same with either lubrication integrator"
   }
   CHECK(rebound[0] > 0);
   CHECK(rebound[0] < 0.8 * (1 - 5e-3));
-  CHECK(rebound[1] == doctest::Approx(rebound[0]).epsilon(1e-3));
+  CHECK(std::abs(rebound[1] - rebound[0]) <= 1e-3 * rebound[0]);
 }
 
 // Scene: the two beads of `base` 2e-5 m apart at eta = 50 Pa s, 200 steps of dt = 1e-5 s:
 // c_n dt / m* = 6 pi eta R*^2 / gap_min * dt / m* ~ 6.4, above explicit Verlet's bound of 2 for
 // damping. Claims: the explicit run blows up (a bead ends faster than the 0.25 m/s it started
 // with); backward Euler is stable at any dt and, this overdamped, leaves the beads moving together
-// at the centre-of-mass speed 0.25 (m1 - m2)/(m1 + m2) (m ~ r^3; the pair forces conserve
-// momentum to rounding), to 1e-9.
+// at the centre-of-mass speed 0.25 (m1 - m2)/(m1 + m2) (m ~ r^3), to 1e-8 relative: the pair
+// forces conserve momentum, the solve for two beads on a line converges to rounding (two
+// conjugate-gradient iterations, far inside its 1e-6 tolerance), and the CSV's 9 significant
+// digits round by at most 5e-9.
 TEST_CASE(
     "backward Euler keeps a stiff lubricated collision stable where explicit Verlet blows up") {
   double fastest[2], v_end[2][2];
@@ -216,6 +220,6 @@ TEST_CASE(
   CHECK(fastest[0] > 0.25);
   CHECK(fastest[1] <= 0.25);
   const double v_cm = 0.25 * (0.216 - 0.125) / (0.216 + 0.125); // radii 0.6 and 0.5 mm, cubed
-  CHECK(v_end[1][0] == doctest::Approx(v_cm).epsilon(1e-9));
-  CHECK(v_end[1][1] == doctest::Approx(v_cm).epsilon(1e-9));
+  CHECK(std::abs(v_end[1][0] - v_cm) <= 1e-8 * v_cm);
+  CHECK(std::abs(v_end[1][1] - v_cm) <= 1e-8 * v_cm);
 }

@@ -7,6 +7,7 @@
 #include "models/linear_spring.hpp"
 #include "scenes.hpp"
 #include <algorithm>
+#include <cmath>
 #include <doctest/doctest.h>
 #include <map>
 
@@ -118,4 +119,57 @@ TEST_CASE_TEMPLATE("history follows its pair through 100+ rebuilds and re-orderi
   CHECK(nl.rebuild_count() >= 100);
   CHECK(checked > 10000); // the comparison covered many pair-steps in contact
   CHECK(separated > 100); // and many pairs that separated (their history must be gone)
+}
+
+// Scene: 64 spheres (r = 0.5 mm) pressed 1 um into the plane z = 0 of a periodic 16 x 16 mm box,
+// each sliding at its own constant velocity (up to 0.2 m/s) across the cells for 200 steps, the
+// list rebuilt (and the spheres re-ordered by cell) at every step. Claim: every plane entry's
+// tangential spring equals, bit for bit, the one of the same motion on a list built once (a
+// plane entry depends only on its sphere's height and velocity, so both evaluate the same
+// scalar kernel on the same inputs): the carry-over finds a plane entry by sphere id and plane.
+TEST_CASE_TEMPLATE("plane history follows its sphere through rebuilds and re-orderings", T, float,
+                   double) {
+  const LinearSpring<T> model{.k_n = T(1e3), .gamma_n = T(0), .k_t = T(8e2), .friction = T(10)};
+  const T r = T(5e-4), dt = T(1e-5);
+  const auto run = [&](bool rebuild_every_step, std::int64_t& rebuilds) {
+    Particles<T> p;
+    Box<T> box;
+    box.lower = {0, 0, T(-0.01)}, box.upper = {T(0.016), T(0.016), T(0.01)};
+    box.periodic = {true, true, false};
+    std::mt19937_64 rng(5);
+    std::uniform_real_distribution<double> v(-0.2, 0.2);
+    for (int k = 0; k < 64; ++k) {
+      const auto s =
+          p.add(T(0.001 + 0.002 * (k % 8)), T(0.001 + 0.002 * (k / 8)), r - T(1e-6), r, T(2650));
+      p.vx[s] = T(v(rng)), p.vy[s] = T(v(rng));
+    }
+    const std::vector<Plane<T>> walls{Plane<T>{{0, 0, 0}, {0, 0, 1}, 0}};
+    const PlaneArrays<T> arrays(walls);
+    NeighborList<T> nl;
+    nl.configure(0, T(1e-4), 1);
+    nl.rebuild(p, box, walls);
+    InteractionForces<T, 1> forces;
+    for (int s = 0; s < 200; ++s) {
+      for (std::size_t k = 0; k < p.size(); ++k)
+        p.x[k] += dt * p.vx[k], p.y[k] += dt * p.vy[k];
+      if (rebuild_every_step) nl.rebuild(p, box, walls);
+      evaluate_planes<Path::scalar>(model, p, arrays, nl.planes, forces, dt);
+    }
+    rebuilds = nl.rebuild_count();
+    std::map<std::int64_t, std::array<T, 3>> spring; // by sphere id
+    for (std::size_t q = 0; q < nl.planes.size(); ++q)
+      spring[p.id[std::size_t(nl.planes.a[q])]] = {nl.planes.hx[q], nl.planes.hy[q],
+                                                   nl.planes.hz[q]};
+    return spring;
+  };
+  std::int64_t rebuilt = 0, once = 0;
+  const auto a = run(true, rebuilt), b = run(false, once);
+  CHECK(rebuilt == 201);
+  CHECK(once == 1);
+  REQUIRE(a.size() == 64);
+  CHECK(a == b);
+  std::size_t sliding = 0; // the springs hold the ~200 steps of sliding (not reset, not zero)
+  for (const auto& [id, h] : a)
+    sliding += std::hypot(double(h[0]), double(h[1])) > 100 * 1e-5 * 0.01;
+  CHECK(sliding > 50);
 }

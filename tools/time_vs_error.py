@@ -95,8 +95,9 @@ def collision(build, out, frac, precision, e, integrator=None):
     return restitution, abs(ke1 - ke0) / ke0, dt
 
 
+TRANSIENT = 0.5  # strain never averaged (shear_cell's transient_strain and window_means)
 SHEAR_BASE = ["particles=500", "length_x=0.008", "length_y=0.008", "plots=false", "wall_speed=0.3",
-              "transient_strain=0.5"]
+              f"transient_strain={TRANSIENT}"]
 # Dry flow is chaotic: runs at different dt decorrelate, and only a long window resolves their
 # difference. The lubricated one (C) is overdamped: its runs stay correlated, 1.5 strain suffice.
 DRY_STRAIN, LUBRICATED_STRAIN = 6.0, 1.5
@@ -117,23 +118,27 @@ def shear(build, out, frac, precision, integrator=None, t_c=None):
         sets += [f"dt_fraction={frac}"]
     for s in sets:
         cmd += ["--set", s]
-    failed = os.path.join(case + ".failed")
+    # A run that blew up (shear_cell stops it: "stopped: ... has left the cell") is a result and
+    # kept as such; any other failure is an error of this study. Delete --out to run afresh.
+    failed = case + ".failed"
     if os.path.exists(failed):
         return None, open(failed).read()
     if not os.path.exists(os.path.join(case, "summary.json")):
         r = subprocess.run(cmd, capture_output=True, text=True,
                            env=dict(os.environ, OMP_NUM_THREADS="1"))
         if r.returncode != 0:
-            lines = (r.stderr or r.stdout).strip().splitlines()
+            lines = (r.stderr + r.stdout).strip().splitlines()
+            stop = [l for l in lines if "stopped:" in l]
+            if not stop:
+                sys.exit(f"time_vs_error: {' '.join(cmd)} failed: " + "\n".join(lines[-5:]))
             with open(failed, "w") as f:
-                f.write(lines[-1] if lines else f"exit {r.returncode}")
-            return None, open(failed).read()
+                f.write(stop[-1])
+            return None, stop[-1]
     s = json.load(open(os.path.join(case, "summary.json")))
     s.update(window_means(os.path.join(case, "timeseries.csv")))
     return s, s["wall_time_s"] / s["final"]["time"]  # compression and shear together
 
 
-TRANSIENT = 0.5  # strain: transient_strain of SHEAR_BASE
 BLOCKS = 5
 
 
@@ -143,10 +148,13 @@ def window_means(timeseries):
     between runs and moved some averages by 17%), with the standard error of BLOCKS block
     means."""
     rows = [r for r in csv.DictReader(open(timeseries)) if float(r["strain"]) >= TRANSIENT]
+    n = len(rows) // BLOCKS  # samples per block; the last len % BLOCKS are left out of both
+    if n < 2:
+        sys.exit(f"time_vs_error: {timeseries}: {len(rows)} samples past strain {TRANSIENT}; "
+                 f"allowed: at least {2 * BLOCKS}")
     out = {}
     for q in ("mu_eff", "phi"):
-        v = [float(r[q]) for r in rows]
-        n = len(v) // BLOCKS
+        v = [float(r[q]) for r in rows[:n * BLOCKS]]
         blocks = [sum(v[k * n:(k + 1) * n]) / n for k in range(BLOCKS)]
         mean = sum(v) / len(v)
         var = sum((b - sum(blocks) / BLOCKS) ** 2 for b in blocks) / (BLOCKS - 1)
@@ -226,12 +234,13 @@ def lubricated_part(args):
                              "wet_restitution_error": abs(e_wet - e_ref) / e_ref,
                              "steps_per_sim_s": 1 / dt})
     t_c, limit = lubricated_contact_time(args.build, args.out)
-    runs = [(0.005, "double", "explicit")] + [(f, p, i) for i in INTEGRATORS
-                                              for p in ("double", "float") for f in FRACTIONS]
+    runs = [(f, p, i) for i in INTEGRATORS for p in ("double", "float") for f in FRACTIONS]
     with concurrent.futures.ThreadPoolExecutor(args.jobs) as pool:
         done = list(pool.map(lambda r: shear(args.build, args.out, r[0], r[1], r[2], t_c), runs))
-    ref = done[0][0]
-    for (frac, precision, integrator), (s, cost) in zip(runs[1:], done[1:]):
+    ref = done[runs.index((0.005, "double", "explicit"))][0]
+    if ref is None:
+        sys.exit("time_vs_error: the reference run (double, explicit, t_c/200) failed")
+    for (frac, precision, integrator), (s, cost) in zip(runs, done):
         row = {"test": "lubricated_shear", "integrator": integrator, "precision": precision,
                "dt_over_tc": frac, "dt_s": frac * t_c, "explicit_limit_s": limit}
         if s is None:

@@ -1,0 +1,104 @@
+#pragma once
+// The entries of a pair list (particle pairs or particle-plane pairs) with their per-pair history,
+// indexed per particle for the per-particle sum, and the stable key of a pair of ids.
+#include "core/simd.hpp"
+#include <atomic>
+#include <cstdint>
+#include <fmt/format.h>
+#include <limits>
+#include <span>
+#include <stdexcept>
+#include <utility>
+#include <vector>
+
+namespace dem {
+
+// Stable key of a pair of ids, independent of storage order; planes use the code -(k+1).
+inline std::uint64_t pair_key(std::int64_t a, std::int64_t b) {
+  if (b >= 0 && b < a) std::swap(a, b);
+  return (static_cast<std::uint64_t>(a) << 32) | static_cast<std::uint32_t>(b);
+}
+
+// Entries (particle pairs or particle-plane pairs) with history; a or b index the partner.
+// NeighborList builds them in chunks of consecutive cells; each chunk holds its entries in contact
+// at the rebuild ("near") and then the rest ("far"), both sorted by a. Contacts last many steps,
+// so most blocks of a far part hold no contact, and the pair stage skips the model for a block
+// with no entry in its range; a particle's entries stay within its chunk, close in memory.
+template <std::floating_point T>
+struct Interactions {
+  using index = simd::list_index;
+  std::vector<index> a, b; // storage index of i, and of j (or the plane index)
+  // Material-pair index, mat_a * n_materials + mat_b; empty with one material (the pair stage
+  // then reads none).
+  std::vector<index> type;
+  // History, zero for an entry not in contact, oriented from a to b: a re-ordering that swaps
+  // the sides negates it (CarriedHistory).
+  std::vector<T> hx, hy, hz;
+  // The entries of particle p, as side a and (in a pair list) as side b, in increasing order:
+  // incident[first[p] .. first[p+1]), each coded 2q + side (side 1: b). One range per particle:
+  // the per-particle sum runs one loop with one mispredicted exit (each further range per
+  // particle, such as a separate b-side range, costs another).
+  std::vector<index> first, incident;
+  // Which build this is: a new value at every finish() and restore (changed()), so data kept per
+  // entry elsewhere (the pair stage's zero lanes) can tell whether it still applies; 0: none.
+  std::uint64_t generation = 0;
+
+  std::size_t size() const { return a.size(); }
+  void changed() {
+    static std::atomic<std::uint64_t> counter{0};
+    generation = ++counter;
+  }
+  // Every array, for checkpoints: a restored list is the list, not a rebuild of it.
+  template <class F>
+  void for_each_array(F&& f) {
+    f(a), f(b), f(type), f(hx), f(hy), f(hz), f(first), f(incident);
+  }
+  // Visits the entries of particle k in increasing order (a fixed order): f(q, on_side_b).
+  template <class F>
+  void for_each_of(std::size_t k, F&& f) const {
+    for (auto m = std::size_t(first[k]); m < std::size_t(first[k + 1]); ++m) {
+      const auto e = std::size_t(incident[m]);
+      f(e >> 1, (e & 1) != 0);
+    }
+  }
+  void clear() {
+    for (auto* v : {&a, &b, &type})
+      v->clear();
+    for (auto* v : {&hx, &hy, &hz})
+      v->clear();
+  }
+  void push(index ia, index ib) { a.push_back(ia), b.push_back(ib); }
+  // Appends the entries (a, b) of a build.
+  template <class I>
+  void append(std::span<const std::pair<I, I>> entries) {
+    for (auto [i, j] : entries)
+      push(index(i), index(j));
+  }
+  // Indexes the entries per particle (b_is_particle: b is a particle index, not a plane's) and
+  // starts every history at zero.
+  void finish(std::size_t n_particles, bool b_is_particle) {
+    if (2 * size() + 1 > std::size_t(std::numeric_limits<index>::max()))
+      throw std::length_error(fmt::format("{} interactions: more than 32-bit list indices hold "
+                                          "(at most {})",
+                                          size(), std::numeric_limits<index>::max() / 2));
+    first.assign(n_particles + 1, 0);
+    for (std::size_t q = 0; q < size(); ++q) {
+      ++first[static_cast<std::size_t>(a[q]) + 1];
+      if (b_is_particle) ++first[static_cast<std::size_t>(b[q]) + 1];
+    }
+    for (std::size_t p = 0; p < n_particles; ++p)
+      first[p + 1] += first[p];
+    incident.resize(static_cast<std::size_t>(first[n_particles]));
+    std::vector<index> fill(first.begin(), first.end() - 1);
+    for (std::size_t q = 0; q < size(); ++q) {
+      incident[static_cast<std::size_t>(fill[static_cast<std::size_t>(a[q])]++)] = index(2 * q);
+      if (b_is_particle)
+        incident[static_cast<std::size_t>(fill[static_cast<std::size_t>(b[q])]++)] =
+            index(2 * q + 1);
+    }
+    hx.assign(size(), T(0)), hy.assign(size(), T(0)), hz.assign(size(), T(0));
+    changed();
+  }
+};
+
+} // namespace dem
