@@ -216,15 +216,18 @@ const Engine<T, M>& relaxed(std::size_t n) {
   return *slot;
 }
 
-// The relaxed scene for a run that steps it: a copy of the cached one, or from N = 1e6 on the
+// From this N on, a run's peak RSS is the memory per particle of README "Benchmarks": it holds
+// one engine (relaxed_for_run) and rebuilds its lists (bench_step).
+inline constexpr std::size_t memory_scene_n = 1000000;
+
+// The relaxed scene for a run that steps it: a copy of the cached one, or for a memory scene the
 // cached one itself, taken out of the cache (with a copy the process would hold two engines, and
-// its peak RSS, the memory per particle of README "Benchmarks", twice the lists); a later run
-// builds it again.
+// its peak RSS twice the lists); a later run builds it again.
 template <std::floating_point T, class M>
 std::unique_ptr<Engine<T, M>> relaxed_for_run(std::size_t n) {
   relaxed<T, M>(n);
   auto& slot = relaxed_cache<T, M>()[n];
-  if (n >= 1000000) return std::move(slot);
+  if (n >= memory_scene_n) return std::move(slot);
   return std::make_unique<Engine<T, M>>(*slot);
 }
 

@@ -26,37 +26,38 @@ template <std::floating_point T>
 class CarriedHistory {
 public:
   void take(const Interactions<T>& list, std::span<const std::int64_t> id, bool b_is_particle) {
+    // Two passes over the live entries, the key computed in each: a stored key (8 B more per live
+    // entry) raised the dry peak RSS at 1e6 by 8%.
     live_.clear();
-    std::size_t buckets = 0;
+    start_.clear();
     for (std::size_t q = 0; q < list.size(); ++q)
       if (list.hx[q] != 0 || list.hy[q] != 0 || list.hz[q] != 0) {
-        const auto [key, low] = pair_orientation(list, id, q, b_is_particle);
-        live_.push_back({key, q, low});
-        buckets = std::max<std::size_t>(buckets, (key >> 32) + 2);
+        const std::size_t bucket = pair_orientation(list, id, q, b_is_particle).first >> 32;
+        if (start_.size() < bucket + 2) start_.resize(bucket + 2, 0);
+        ++start_[bucket + 1];
+        live_.push_back(index(q));
       }
-    start_.assign(buckets + 1, 0);
-    for (const auto& e : live_)
-      ++start_[(e.key >> 32) + 1];
-    for (std::size_t b = 0; b < buckets; ++b)
+    for (std::size_t b = 0; b + 1 < start_.size(); ++b)
       start_[b + 1] += start_[b];
     const std::size_t n = live_.size();
     key_.resize(n), a_is_low_.resize(n), hx_.resize(n), hy_.resize(n), hz_.resize(n);
-    std::vector<std::size_t> fill(start_.begin(), start_.end() - 1);
-    for (const auto& e : live_) {
-      const std::size_t at = fill[e.key >> 32]++;
-      key_[at] = e.key, a_is_low_[at] = e.a_is_low;
-      hx_[at] = list.hx[e.q], hy_[at] = list.hy[e.q], hz_[at] = list.hz[e.q];
+    std::vector<std::size_t> fill(start_.begin(), start_.empty() ? start_.end() : start_.end() - 1);
+    for (const auto q : live_) {
+      const auto [key, low] = pair_orientation(list, id, std::size_t(q), b_is_particle);
+      const std::size_t at = fill[key >> 32]++;
+      key_[at] = key, a_is_low_[at] = low;
+      hx_[at] = list.hx[q], hy_[at] = list.hy[q], hz_[at] = list.hz[q];
     }
   }
   // Gives each entry of `list` (its histories zero) the history taken for its pair, reversed
   // where its two sides swapped roles (a re-ordering).
   void give(Interactions<T>& list, std::span<const std::int64_t> id, bool b_is_particle) const {
-    const std::size_t buckets = start_.empty() ? 0 : start_.size() - 1;
+    const std::size_t buckets = start_.empty() ? 0 : start_.size() - 1; // low ids 0..buckets-1
 #pragma omp parallel for schedule(static)
     for (std::size_t q = 0; q < list.size(); ++q) {
       const auto [key, low] = pair_orientation(list, id, q, b_is_particle);
       const std::size_t lo = key >> 32;
-      if (lo + 1 >= buckets) continue;
+      if (lo >= buckets) continue;
       for (std::size_t e = start_[lo]; e < start_[lo + 1]; ++e) {
         if (key_[e] != key) continue;
         const T s = a_is_low_[e] == low ? T(1) : T(-1);
@@ -67,12 +68,8 @@ public:
   }
 
 private:
-  struct Live {
-    std::uint64_t key;
-    std::size_t q;
-    bool a_is_low;
-  };
-  std::vector<Live> live_;         // take's entries with a history, in list order
+  using index = typename Interactions<T>::index;
+  std::vector<index> live_;        // take's entries with a history, in list order
   std::vector<std::size_t> start_; // bucket b (low id b): entries [start_[b], start_[b + 1])
   std::vector<std::uint64_t> key_;
   std::vector<std::uint8_t> a_is_low_;

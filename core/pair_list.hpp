@@ -164,8 +164,11 @@ private:
   int n_materials_ = 1;
   std::int64_t rebuilds_ = 0;
   std::vector<T> x0_, y0_, z0_;
-  CarriedHistory<T> pair_history_, plane_history_;            // storage of rebuild's carry-over
-  std::vector<typename PairSearch<T>::Entries> thread_parts_; // per-thread entries of build_pairs
+  CarriedHistory<T> pair_history_, plane_history_; // storage of rebuild's carry-over
+  // Per-thread entries of build_pairs, in the list's 32-bit indices (the search's are 64-bit in
+  // double: 8 B more per listed pair held between rebuilds).
+  using ListIndex = typename Interactions<T>::index;
+  std::vector<std::vector<std::pair<ListIndex, ListIndex>>> thread_parts_;
 };
 
 } // namespace dem
