@@ -105,10 +105,17 @@ private:
         if (!periodic_[a]) continue;
         q = (q + n_[a]) % n_[a];
       }
-      out[m++] = q;
+      // Inserted in order, once (with 2 cells k-1 and k+1 wrap to the same one). By hand: GCC
+      // 12 warned of an out-of-bounds heap step inside std::sort of these three (it cannot occur).
+      int at = m;
+      while (at > 0 && out[at - 1] > q)
+        --at;
+      if (at > 0 && out[at - 1] == q) continue;
+      for (int s = m; s > at; --s)
+        out[s] = out[s - 1];
+      out[at] = q, ++m;
     }
-    std::sort(out, out + m);
-    return int(std::unique(out, out + m) - out);
+    return m;
   }
 
   std::array<int, 3> n_{1, 1, 1};

@@ -31,6 +31,11 @@ public:
   DampingScheme damping_scheme = DampingScheme::explicit_verlet;
   ImplicitDamping<T, Model::needs_rotation> implicit; // its tolerance; the last solve's counts
 
+  // How the threads divide the particle passes (drift, force sum) and the pair stage: contiguous
+  // ranges balanced by each thread's measured speed (core/thread_shares.hpp). Results do not
+  // depend on them.
+  ThreadShares particle_shares, pair_shares;
+
   NeighborList<T> neighbors;
   using Forces = InteractionForces<T, channels, Model::needs_rotation>;
   Forces pair_forces, plane_forces;
@@ -103,13 +108,13 @@ public:
     const T kick_h = kick_here ? h : T(0);
     T moved2 = 0; // largest squared displacement since the last rebuild
     const bool built = neighbors.built_for(p);
+    particle_shares.rebalance(omp_get_max_threads());
 #pragma omp parallel reduction(max : moved2)
     {
-      const auto threads = std::size_t(omp_get_num_threads()),
-                 t = std::size_t(omp_get_thread_num());
-      const std::size_t begin = p.size() * t / threads, end = p.size() * (t + 1) / threads;
-      kick_and_drift(p, bodies, kick_h, dt, begin, end);
-      moved2 = neighbors.max_displacement2(p, begin, end);
+      const auto mine = particle_shares.mine(p.size());
+      kick_and_drift(p, bodies, kick_h, dt, mine.first, mine.last);
+      moved2 = neighbors.max_displacement2(p, mine.first, mine.last);
+      particle_shares.done(mine);
     }
     if (!built || neighbors.exceeds_skin(moved2)) {
       neighbors.rebuild(p, box, planes);
@@ -133,20 +138,25 @@ public:
   // each free particle is then half-kicked by kick_h (explicit scheme, the step's second kick).
   void compute_forces(T kick_h = 0) {
     auto& p = particles;
+    pair_shares.rebalance(omp_get_max_threads());
     evaluate_pairs_on(path, neighbors.pairs, pair_forces, true);
     evaluate_pairs_on(path, neighbors.planes, plane_forces, false);
     implicit.terms_changed();
-#pragma omp parallel for schedule(static)
-    for (std::size_t k = 0; k < p.size(); ++k) {
-      T f[3], t[3];
-      sum_on_particle(k, p.radius[k], neighbors, pair_forces, plane_forces, f, t);
-      const bool free = p.body[k] == free_body;
-      if (free)
-        for (int a = 0; a < 3; ++a)
-          f[a] += p.mass[k] * gravity[a];
-      p.fx[k] = f[0], p.fy[k] = f[1], p.fz[k] = f[2];
-      p.tx[k] = t[0], p.ty[k] = t[1], p.tz[k] = t[2];
-      if (free && kick_h > 0) kick_particle(k, kick_h);
+#pragma omp parallel
+    {
+      const auto mine = particle_shares.mine(p.size());
+      for (std::size_t k = mine.first; k < mine.last; ++k) {
+        T f[3], t[3];
+        sum_on_particle(k, p.radius[k], neighbors, pair_forces, plane_forces, f, t);
+        const bool free = p.body[k] == free_body;
+        if (free)
+          for (int a = 0; a < 3; ++a)
+            f[a] += p.mass[k] * gravity[a];
+        p.fx[k] = f[0], p.fy[k] = f[1], p.fz[k] = f[2];
+        p.tx[k] = t[0], p.ty[k] = t[1], p.tz[k] = t[2];
+        if (free && kick_h > 0) kick_particle(k, kick_h);
+      }
+      particle_shares.done(mine);
     }
     sum_body_forces();
   }
@@ -163,9 +173,9 @@ private:
   void evaluate_pairs_on(Path which, Interactions<T>& list, Forces& out, bool sphere_pairs) {
     if (sphere_pairs) {
       if (which == Path::simd)
-        evaluate_pairs<Path::simd>(model, particles, box, list, out, dt);
+        evaluate_pairs<Path::simd>(model, particles, box, list, out, dt, &pair_shares);
       else
-        evaluate_pairs<Path::scalar>(model, particles, box, list, out, dt);
+        evaluate_pairs<Path::scalar>(model, particles, box, list, out, dt, &pair_shares);
     } else {
       if (which == Path::simd)
         evaluate_planes<Path::simd>(model, particles, plane_arrays_, list, out, dt);

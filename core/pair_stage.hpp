@@ -10,6 +10,7 @@
 #include "core/model.hpp"
 #include "core/pair_list.hpp"
 #include "core/particles.hpp"
+#include "core/thread_shares.hpp"
 #include <algorithm>
 #include <bit>
 #include <cmath>
@@ -526,29 +527,33 @@ template <Path path, class T>
 constexpr std::size_t block_width = path == Path::simd ? xsimd::batch<T>::size : 1;
 
 // Evaluates every interaction of `list`: block(B, q, pending) for the blocks of W, split among
-// threads, then finish(pending) on each thread (the entries it queued); the last partial block
-// takes the scalar path, so results do not depend on the thread count.
+// threads in contiguous ranges (`shares`: their widths; equal without), then finish(pending) on
+// each thread (the entries it queued); the last partial block takes the scalar path, so results
+// depend neither on the thread count nor on the split.
 template <Path path, class T, int C, bool M, class Block, class Finish>
 void evaluate_all(const Interactions<T>& list, InteractionForces<T, C, M>& out, Block&& block,
-                  Finish&& finish) {
+                  Finish&& finish, ThreadShares* shares = nullptr) {
   using Batch = xsimd::batch<T>;
   const std::size_t n = list.size();
   out.resize(n);
   constexpr std::size_t W = block_width<path, T>;
   const std::size_t full = n / W;
+  ThreadShares equal; // without shares of the caller's: equal ranges
+  ThreadShares& split = shares ? *shares : equal;
   // A short list (the plane entries: a few hundred) costs less than waking the other threads.
   constexpr std::size_t min_parallel_blocks = 256;
 #pragma omp parallel if (full >= min_parallel_blocks)
   {
+    const auto mine = split.mine(full);
     detail::Pending<Batch> pending;
-#pragma omp for schedule(static) nowait
-    for (std::size_t blk = 0; blk < full; ++blk) {
+    for (std::size_t blk = mine.first; blk < mine.last; ++blk) {
       if constexpr (path == Path::simd)
         block(Batch{}, blk * W, pending);
       else
         block(T{}, blk * W, pending);
     }
     finish(pending);
+    split.done(mine);
   }
   detail::Pending<Batch> none;
   for (std::size_t q = full * W; q < n; ++q)
@@ -561,9 +566,11 @@ void evaluate_all(const Interactions<T>& list, InteractionForces<T, C, M>& out, 
       list, out, [&]<class B>(B, std::size_t q, auto&) { block(B{}, q); }, [](auto&) {});
 }
 
+// `shares`: how the threads divide the list (by default equally).
 template <Path path = Path::simd, PairModel Model, class T, int C, bool M>
 void evaluate_pairs(const Model& model, const Particles<T>& p, const Box<T>& box,
-                    Interactions<T>& list, InteractionForces<T, C, M>& out, T dt) {
+                    Interactions<T>& list, InteractionForces<T, C, M>& out, T dt,
+                    ThreadShares* shares = nullptr) {
   out.track_zeros(list, block_width<path, T>);
   evaluate_all<path>(
       list, out,
@@ -573,7 +580,8 @@ void evaluate_pairs(const Model& model, const Particles<T>& p, const Box<T>& box
       [&](auto& pending) {
         while (pending.n > 0)
           detail::evaluate_pending(model, p, box, list, out, dt, pending);
-      });
+      },
+      shares);
 }
 
 template <Path path = Path::simd, PairModel Model, class T, int C, bool M>

@@ -113,6 +113,7 @@ struct DenseRun {
   int steps = 1000;            // of the run
   std::vector<double> channel_forces;   // with several channels: all of them at every 140th step
   bool unkept_channels_refused = false; // for_each_interaction threw after a step keeping none
+  std::vector<double> shares; // fixed widths of the threads' ranges (empty: measured speeds)
 };
 
 template <class T>
@@ -142,6 +143,9 @@ Particles<T> dense_run(int threads, DenseRun* run = nullptr, Model model = dense
   e.planes = {Plane<T>{{0, 0, 0}, {0, 0, 1}, 0}, Plane<T>{{0, 0, e.box.upper[2]}, {0, 0, -1}, 0}};
   e.dt = T(2e-5);
   if (run) e.pair_forces.pick_sparse = e.plane_forces.pick_sparse = run->pick_sparse;
+  if (run && !run->shares.empty())
+    for (auto* split : {&e.particle_shares, &e.pair_shares})
+      split->set(run->shares), split->adaptive = false;
   e.setup();
   constexpr unsigned W = unsigned(xsimd::batch<T>::size);
   for (int s = 0; s < (run ? run->steps : 1000); ++s) {
@@ -193,6 +197,48 @@ void check_bit_identical(const Particles<T>& a, const Particles<T>& b) {
 TEST_CASE_TEMPLATE("1 and 2 threads give bit-identical positions after 1000 steps", T, float,
                    double) {
   check_bit_identical(dense_run<T>(1), dense_run<T>(2));
+}
+
+// The same scene with the threads' ranges fixed far from equal, both ways (the drift, the pair
+// stage and the force sum; by default they follow the threads' measured speeds, which differ
+// from run to run). Claim: the split changes nothing, bit for bit.
+TEST_CASE_TEMPLATE("a skewed split between 2 threads gives bit-identical positions", T, float,
+                   double) {
+  const auto one = dense_run<T>(1);
+  for (const auto& widths : {std::vector<double>{0.85, 0.15}, std::vector<double>{0.1, 0.9}}) {
+    DenseRun skewed;
+    skewed.shares = widths;
+    check_bit_identical(one, dense_run<T>(2, &skewed));
+  }
+}
+
+// Two threads, the second `slow` times slower per item (busy time = items x cost, no clock).
+// Claim: the shares converge to the speeds' ratio, thread 0 taking s0 = slow/(1 + slow): each
+// rebalance sets w <- (w + t)/(1 + sum t) towards the shares t the last times imply, exact for
+// times proportional to the items, so the error halves per pass (2^-30 after 30: 1e-6 is
+// loose). A thread 1e4 times slower is held at t1 = min_share/2 = 0.025 of the items before the
+// renormalising, whose fixed point is w = t / sum t: thread 0 takes s0/(s0 + 0.025).
+TEST_CASE("thread shares follow the threads' speeds") {
+  for (const double slow : {1.0, 2.0, 1e4}) {
+    ThreadShares shares;
+    shares.rebalance(2);
+    const std::size_t n = 1000000;
+    for (int pass = 0; pass < 30; ++pass) {
+      for (int t = 0; t < 2; ++t) {
+        const auto [first, last] = shares.range(n, t, 2);
+        shares.record(t, 2, double(last - first) * (t == 1 ? slow : 1.0));
+      }
+      shares.rebalance(2);
+    }
+    const double s0 = slow / (1 + slow), t1 = std::max(1 / (1 + slow), ThreadShares::min_share / 2);
+    CHECK(shares.bounds()[1] == doctest::Approx(s0 / (s0 + t1)).epsilon(1e-6));
+    const auto [a0, a1] = shares.range(n, 0, 2);
+    const auto [b0, b1] = shares.range(n, 1, 2);
+    CHECK((a0 == 0 && a1 == b0 && b1 == n)); // contiguous, every item once
+  }
+  ThreadShares three; // a different thread count starts from equal shares
+  three.rebalance(3);
+  CHECK(three.range(9, 1, 3) == std::pair<std::size_t, std::size_t>{3, 6});
 }
 
 // The same scene with and without the pair stage's zero lanes (an entry out of range at two
