@@ -105,7 +105,8 @@ private:
         if (!periodic_[a]) continue;
         q = (q + n_[a]) % n_[a];
       }
-      // Inserted in order, once (with 2 cells k-1 and k+1 wrap to the same one). By hand: GCC
+      // Inserted in order, once (with 2 cells k-1 and k+1 wrap to the same one; a periodic axis
+      // has at least 2, and a bounded one with 1 keeps only k). By hand: GCC
       // 12 warned of an out-of-bounds heap step inside std::sort of these three (it cannot occur).
       int at = m;
       while (at > 0 && out[at - 1] > q)

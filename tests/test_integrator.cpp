@@ -113,7 +113,10 @@ struct DenseRun {
   int steps = 1000;            // of the run
   std::vector<double> channel_forces;   // with several channels: all of them at every 140th step
   bool unkept_channels_refused = false; // for_each_interaction threw after a step keeping none
-  std::vector<double> shares; // fixed widths of the threads' ranges (empty: measured speeds)
+  // Fixed widths of the threads' ranges, the step s taking splits[s % size] (empty: the threads'
+  // measured speeds); split_seen: thread 0's share of the pair stage at the end.
+  std::vector<std::vector<double>> splits;
+  double split_seen = 0;
 };
 
 template <class T>
@@ -143,9 +146,12 @@ Particles<T> dense_run(int threads, DenseRun* run = nullptr, Model model = dense
   e.planes = {Plane<T>{{0, 0, 0}, {0, 0, 1}, 0}, Plane<T>{{0, 0, e.box.upper[2]}, {0, 0, -1}, 0}};
   e.dt = T(2e-5);
   if (run) e.pair_forces.pick_sparse = e.plane_forces.pick_sparse = run->pick_sparse;
-  if (run && !run->shares.empty())
-    for (auto* split : {&e.particle_shares, &e.pair_shares})
-      split->set(run->shares), split->adaptive = false;
+  const auto fix_split = [&](int s) {
+    if (run && !run->splits.empty())
+      for (auto* split : {&e.particle_shares, &e.pair_shares})
+        split->fix(run->splits[std::size_t(s) % run->splits.size()]);
+  };
+  fix_split(0);
   e.setup();
   constexpr unsigned W = unsigned(xsimd::batch<T>::size);
   for (int s = 0; s < (run ? run->steps : 1000); ++s) {
@@ -153,8 +159,10 @@ Particles<T> dense_run(int threads, DenseRun* run = nullptr, Model model = dense
     if (run) e.keep_channel_forces(s % run->keep_channels_every == 0);
     const auto before = e.pair_forces.zero_lanes;
     const auto generation = e.neighbors.pairs.generation;
+    fix_split(s);
     e.step();
     if (!run) continue;
+    run->split_seen = e.pair_shares.bounds()[1];
     if constexpr (Model::channels > 1) {
       if (s % 140 == 0)
         for (const auto& f :
@@ -199,25 +207,33 @@ TEST_CASE_TEMPLATE("1 and 2 threads give bit-identical positions after 1000 step
   check_bit_identical(dense_run<T>(1), dense_run<T>(2));
 }
 
-// The same scene with the threads' ranges fixed far from equal, both ways (the drift, the pair
-// stage and the force sum; by default they follow the threads' measured speeds, which differ
-// from run to run). Claim: the split changes nothing, bit for bit.
+// The same scene with the threads' ranges fixed far from equal, both ways, and switching between
+// the two at every step, so that the entries and particles near the boundary change threads
+// between evaluations (the drift, the pair stage with its zero lanes and queued batches, and the
+// force sum; by default the ranges follow the threads' measured speeds, which differ from run to
+// run). Claim: the split changes nothing, bit for bit. Power: the runs used those splits (a team
+// of another size would have refused the fixed shares).
 TEST_CASE_TEMPLATE("a skewed split between 2 threads gives bit-identical positions", T, float,
                    double) {
   const auto one = dense_run<T>(1);
-  for (const auto& widths : {std::vector<double>{0.85, 0.15}, std::vector<double>{0.1, 0.9}}) {
+  const std::vector<double> mostly_0{0.85, 0.15}, mostly_1{0.1, 0.9};
+  using Splits = std::vector<std::vector<double>>;
+  for (const auto& splits : {Splits{mostly_0}, Splits{mostly_1}, Splits{mostly_0, mostly_1}}) {
     DenseRun skewed;
-    skewed.shares = widths;
+    skewed.splits = splits;
     check_bit_identical(one, dense_run<T>(2, &skewed));
+    CHECK(skewed.split_seen == doctest::Approx(splits[999 % splits.size()][0]));
   }
 }
 
-// Two threads, the second `slow` times slower per item (busy time = items x cost, no clock).
-// Claim: the shares converge to the speeds' ratio, thread 0 taking s0 = slow/(1 + slow): each
-// rebalance sets w <- (w + t)/(1 + sum t) towards the shares t the last times imply, exact for
-// times proportional to the items, so the error halves per pass (2^-30 after 30: 1e-6 is
-// loose). A thread 1e4 times slower is held at t1 = min_share/2 = 0.025 of the items before the
-// renormalising, whose fixed point is w = t / sum t: thread 0 takes s0/(s0 + 0.025).
+// Two threads, the second `slow` times slower per item (times fed as items x cost: no clock).
+// Claim: the shares converge to the speeds' ratio, thread 0 taking s0 = slow/(1 + slow). Each
+// rebalance sets w <- (w + t)/(1 + sum t) towards the shares t the times imply (exact here: a
+// thread's speed is items / seconds = 1 / cost), so the distance to the fixed point w = t / sum t
+// shrinks by 1/(1 + sum t) <= 1/2 per pass: from <= 0.5 to <= 0.5^31 = 5e-10 after 30 passes;
+// 1e-8 leaves room for rounding. One pass from 0.5 at slow = 2 gives (0.5 + 2/3)/2 = 7/12 (the
+// halfway move). A thread 1e4 times slower is held at t1 = min_share/2 = 0.025 before the
+// renormalising: thread 0 then takes s0/(s0 + 0.025).
 TEST_CASE("thread shares follow the threads' speeds") {
   for (const double slow : {1.0, 2.0, 1e4}) {
     ThreadShares shares;
@@ -226,19 +242,31 @@ TEST_CASE("thread shares follow the threads' speeds") {
     for (int pass = 0; pass < 30; ++pass) {
       for (int t = 0; t < 2; ++t) {
         const auto [first, last] = shares.range(n, t, 2);
-        shares.record(t, 2, double(last - first) * (t == 1 ? slow : 1.0));
+        shares.record(t, 2, last - first, double(last - first) * (t == 1 ? slow : 1.0));
       }
       shares.rebalance(2);
+      if (pass == 0 && slow == 2.0) CHECK(shares.bounds()[1] == doctest::Approx(7.0 / 12));
     }
     const double s0 = slow / (1 + slow), t1 = std::max(1 / (1 + slow), ThreadShares::min_share / 2);
-    CHECK(shares.bounds()[1] == doctest::Approx(s0 / (s0 + t1)).epsilon(1e-6));
-    const auto [a0, a1] = shares.range(n, 0, 2);
-    const auto [b0, b1] = shares.range(n, 1, 2);
-    CHECK((a0 == 0 && a1 == b0 && b1 == n)); // contiguous, every item once
+    CHECK(shares.bounds()[1] == doctest::Approx(s0 / (s0 + t1)).epsilon(1e-8));
+    // Every item once, in two contiguous ranges, also for fewer items than threads.
+    for (const std::size_t items : {0, 1, 2, 3, 7, 1000}) {
+      const auto [a0, a1] = shares.range(items, 0, 2);
+      const auto [b0, b1] = shares.range(items, 1, 2);
+      CHECK((a0 == 0 && a0 <= a1 && a1 == b0 && b0 <= b1 && b1 == items));
+    }
+    // Another thread count starts from equal shares.
+    shares.rebalance(3);
+    for (int t = 0; t < 3; ++t)
+      CHECK(shares.range(9, t, 3) == std::pair<std::size_t, std::size_t>(3 * t, 3 * t + 3));
   }
-  ThreadShares three; // a different thread count starts from equal shares
-  three.rebalance(3);
-  CHECK(three.range(9, 1, 3) == std::pair<std::size_t, std::size_t>{3, 6});
+  // Fixed shares: refused with a width <= 0, and for another thread count than theirs.
+  ThreadShares fixed;
+  CHECK_THROWS_AS(fixed.fix(std::vector{0.5, 0.0}), std::invalid_argument);
+  fixed.fix(std::vector{0.7, 0.3});
+  fixed.rebalance(2);
+  CHECK(fixed.bounds()[1] == doctest::Approx(0.7));
+  CHECK_THROWS_AS(fixed.rebalance(3), std::logic_error);
 }
 
 // The same scene with and without the pair stage's zero lanes (an entry out of range at two
