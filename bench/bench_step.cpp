@@ -35,11 +35,10 @@ void BM_Step(benchmark::State& state) {
   const double steps = double(state.iterations());
   state.counters["rebuilds/step"] = double(e.neighbors.rebuild_count() - rebuilds0) / steps;
   // The memory scenes (peak RSS): two more rebuilds, untimed, so the peak includes what a long
-  // run's rebuild holds beside its lists (these runs are too short to rebuild on their own). The
-  // scene has no glued particles, whose body bookkeeping Engine::step would redo.
+  // run's rebuild holds beside its lists (these runs are too short to rebuild on their own).
   if (n >= bench::memory_scene_n)
     for (int k = 0; k < 2; ++k)
-      e.neighbors.rebuild(e.particles, e.box, e.planes), e.compute_forces();
+      e.rebuild_lists(), e.compute_forces();
   state.counters["steps/s"] = benchmark::Counter(steps, benchmark::Counter::kIsRate);
   state.counters["particle-steps/s"] =
       benchmark::Counter(steps * double(n), benchmark::Counter::kIsRate);

@@ -87,9 +87,15 @@ public:
       return;
     }
     sync_body_particles();
+    rebuild_lists();
+    compute_forces();
+  }
+
+  // Sorts the particles by cell and rebuilds the pair and plane lists (NeighborList::rebuild),
+  // then finds the glued particles again in their new slots.
+  void rebuild_lists() {
     neighbors.rebuild(particles, box, planes);
     find_body_particles();
-    compute_forces();
   }
 
   // One velocity-Verlet step. Under the explicit scheme the first half-kick, the drift and the
@@ -116,10 +122,7 @@ public:
       moved2 = neighbors.max_displacement2(p, mine.first, mine.last);
       particle_shares.done(mine);
     }
-    if (!built || neighbors.exceeds_skin(moved2)) {
-      neighbors.rebuild(p, box, planes);
-      find_body_particles();
-    }
+    if (!built || neighbors.exceeds_skin(moved2)) rebuild_lists();
     compute_forces(kick_here ? h : T(0));
     if (implicit_damping()) implicit_kick(h);
     kick_bodies(h);

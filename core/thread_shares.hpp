@@ -29,8 +29,7 @@ public:
   // read-only). Equal ranges while the shares are not for `threads` threads.
   std::pair<std::size_t, std::size_t> range(std::size_t n, int t, int threads) const {
     const auto at = [&](int k) {
-      if (std::size_t(threads) + 1 != bound_.size())
-        return n * std::size_t(k) / std::size_t(threads);
+      if (!for_count(threads)) return n * std::size_t(k) / std::size_t(threads);
       return std::min(n, std::size_t(bound_[std::size_t(k)] * double(n) + 0.5));
     };
     return {at(t), t + 1 == threads ? n : at(t + 1)};
@@ -40,7 +39,7 @@ public:
   // own range; a test can feed times of its own). Each thread writes only its own slot, a cache
   // line of its own.
   void record(int t, int threads, std::size_t items, double seconds) {
-    if (std::size_t(threads) + 1 != bound_.size()) return;
+    if (!for_count(threads)) return;
     auto& b = busy_[std::size_t(t)];
     b.items += double(items), b.seconds += seconds;
   }
@@ -69,7 +68,7 @@ public:
   // another count are refused).
   void rebalance(int threads) {
     const auto T = std::size_t(threads);
-    if (T + 1 != bound_.size()) {
+    if (!for_count(threads)) {
       if (fixed_)
         throw std::logic_error(fmt::format("ThreadShares: fixed shares for {} threads, the pass "
                                            "runs {}",
@@ -128,6 +127,9 @@ public:
   static constexpr double min_share = 0.05;
 
 private:
+  // Whether the shares are for a team of `threads`.
+  bool for_count(int threads) const { return std::size_t(threads) + 1 == bound_.size(); }
+
   struct alignas(64) Busy {
     double items = 0, seconds = 0;
   };
