@@ -7,6 +7,7 @@
 #include "core/implicit_damping.hpp"
 #include "core/pair_stage.hpp"
 #include "core/validate.hpp"
+#include <tuple>
 
 namespace dem {
 
@@ -25,7 +26,10 @@ public:
   std::array<T, 3> gravity{0, 0, 0}; // m/s^2, on free particles
   T dt = T(1e-6);                    // s
   T skin = T(-1);                    // m; negative = 0.2 <d> at setup
-  double time = 0;                   // s
+  // m: how far past the model's range the pruned pair list reaches (NeighborList, pruning);
+  // negative = skin / 4 at setup; 0 (or >= skin): no pruning, the pair list is the skin's.
+  T prune_margin = T(-1);
+  double time = 0; // s
   std::int64_t step_count = 0;
   Path path = Path::simd; // scalar: the reference path, for checks
   DampingScheme damping_scheme = DampingScheme::explicit_verlet;
@@ -72,7 +76,10 @@ public:
     pair_forces.keep_damping = plane_forces.keep_damping =
         damping_scheme == DampingScheme::backward_euler;
     implicit.terms_changed();
-    neighbors.configure(model.max_gap(), skin, model.material_count());
+    if (prune_margin < 0) prune_margin = skin / 4;
+    if (!std::isfinite(prune_margin))
+      reject("prune_margin", prune_margin, "finite, >= 0 (m); 0 = no pruning");
+    neighbors.configure(model.max_gap(), skin, model.material_count(), prune_margin);
     plane_arrays_ = PlaneArrays<T>(planes);
     find_body_particles();
     if (restored) {
@@ -112,17 +119,21 @@ public:
         b.displacement[a] += dt * b.velocity[a];
     const bool kick_here = !implicit_damping();
     const T kick_h = kick_here ? h : T(0);
-    T moved2 = 0; // largest squared displacement since the last rebuild
+    // The largest squared displacements since the last rebuild and since the last prune.
+    T moved2 = 0, pruned2 = 0;
     const bool built = neighbors.built_for(p);
     particle_shares.rebalance(omp_get_max_threads());
-#pragma omp parallel reduction(max : moved2)
+#pragma omp parallel reduction(max : moved2, pruned2)
     {
       const auto mine = particle_shares.mine(p.size());
       kick_and_drift(p, bodies, kick_h, dt, mine.first, mine.last);
-      moved2 = neighbors.max_displacement2(p, mine.first, mine.last);
+      std::tie(moved2, pruned2) = neighbors.max_displacements2(p, mine.first, mine.last);
       particle_shares.done(mine);
     }
-    if (!built || neighbors.exceeds_skin(moved2)) rebuild_lists();
+    if (!built || neighbors.exceeds_skin(moved2))
+      rebuild_lists();
+    else if (neighbors.exceeds_prune_margin(pruned2))
+      neighbors.prune(p, box);
     compute_forces(kick_here ? h : T(0));
     if (implicit_damping()) implicit_kick(h);
     kick_bodies(h);

@@ -3,6 +3,15 @@
 // when to rebuild them and how (sort by cell, search, carry the history over). Each entry carries
 // a 3-component history (the tangential spring); a rebuild carries it to the same pair of stable
 // ids (CarriedHistory), so it survives every re-ordering of the particles.
+//
+// Pruning (a dual list, as GROMACS's dynamic pruning): with a prune margin between 0 and the skin,
+// the rebuild lists every pair within range + skin as a candidate, and `pairs` holds only the
+// candidates within range + margin, selected again whenever a particle has moved half the margin
+// since (prune). Each step then screens and sums the pruned list: in a dense dry layer a skin's
+// list holds ~2.5x the pairs in contact, and each listed pair out of range costs the pair stage
+// its screen and the per-particle sum a record (BENCHMARKS.md, session 13). Forces do not change:
+// a candidate left out stays beyond the range until the next prune, and the pruned list keeps the
+// candidates' order, so every particle's sum adds the same non-zero terms in the same order.
 #include "core/carried_history.hpp"
 #include "core/cell_list.hpp"
 #include "core/pair_search.hpp"
@@ -24,18 +33,26 @@ public:
 
   Interactions<T> pairs, planes;
 
-  // range: the largest surface gap at which any model acts (0 for contact-only models).
-  void configure(T range, T skin, int n_materials) {
-    gap_range_ = range, skin_ = skin, n_materials_ = n_materials;
+  // range: the largest surface gap at which any model acts (0 for contact-only models);
+  // prune_margin (m): how far past the range the pruned list reaches (pruning only for
+  // 0 < prune_margin < skin).
+  void configure(T range, T skin, int n_materials, T prune_margin = 0) {
+    gap_range_ = range, skin_ = skin, n_materials_ = n_materials, prune_margin_ = prune_margin;
   }
   template <class F>
   void for_each_array(F&& f) {
     pairs.for_each_array(f), planes.for_each_array(f);
     f(x0_), f(y0_), f(z0_);
+    f(candidates_.a), f(candidates_.b), f(candidate_of_), f(x1_), f(y1_), f(z1_);
   }
   T skin() const { return skin_; }
   T gap_range() const { return gap_range_; }
+  T prune_margin() const { return prune_margin_; }
+  bool pruning() const { return prune_margin_ > 0 && prune_margin_ < skin_; }
   std::int64_t rebuild_count() const { return rebuilds_; }
+  std::int64_t prune_count() const { return prunes_; }
+  // The pairs listed at the last rebuild (with pruning; else `pairs` itself).
+  std::size_t candidate_count() const { return pruning() ? candidates_.size() : pairs.size(); }
   const CellList<T>& cells() const { return cells_; }
 
   // Cell width: the longest centre distance a listed pair can have.
@@ -56,8 +73,30 @@ public:
     }
     return m;
   }
+  // The same since the last prune (0 without pruning), from the same pass over the positions.
+  std::pair<T, T> max_displacements2(const Particles<T>& p, std::size_t begin,
+                                     std::size_t end) const {
+    if (!pruning() || x1_.size() != p.size()) return {max_displacement2(p, begin, end), T(0)};
+    if (!built_for(p)) return {T(0), T(0)};
+    const T* __restrict x = p.x.data(), * __restrict y = p.y.data(), * __restrict z = p.z.data();
+    const T* __restrict x0 = x0_.data(), * __restrict y0 = y0_.data(), * __restrict z0 = z0_.data();
+    const T* __restrict x1 = x1_.data(), * __restrict y1 = y1_.data(), * __restrict z1 = z1_.data();
+    T m0 = 0, m1 = 0;
+#pragma omp simd reduction(max : m0, m1)
+    for (std::size_t k = begin; k < end; ++k) {
+      const T dx = x[k] - x0[k], dy = y[k] - y0[k], dz = z[k] - z0[k];
+      const T ex = x[k] - x1[k], ey = y[k] - y1[k], ez = z[k] - z1[k];
+      m0 = std::max(m0, dx * dx + dy * dy + dz * dz);
+      m1 = std::max(m1, ex * ex + ey * ey + ez * ez);
+    }
+    return {m0, m1};
+  }
   bool built_for(const Particles<T>& p) const { return x0_.size() == p.size(); }
   bool exceeds_skin(T max_displacement2) const { return max_displacement2 > skin_ * skin_ / 4; }
+  // Above (margin/2)^2 since the last prune a candidate left out may have come within range.
+  bool exceeds_prune_margin(T max_displacement2) const {
+    return pruning() && max_displacement2 > prune_margin_ * prune_margin_ / 4;
+  }
   bool needs_rebuild(const Particles<T>& p) const {
     return !built_for(p) || exceeds_skin(max_displacement2(p, 0, p.size()));
   }
@@ -78,16 +117,82 @@ public:
 
     // The new lists are built in the old ones' storage (reused, not freed and allocated afresh,
     // which cost page faults and zeroing at every rebuild: perf, ~15%).
-    build_pairs(p, box);
+    if (pruning()) {
+      build_pairs(p, box, candidates_);
+      select_pruned(p, box);
+    } else {
+      candidates_.clear(), candidate_of_.clear(), x1_.clear(), y1_.clear(), z1_.clear();
+      build_pairs(p, box, pairs);
+    }
+    finish_pairs(p);
     build_planes(p, walls);
     pair_history_.give(pairs, p.id, true), plane_history_.give(planes, p.id, false);
 
     x0_ = p.x, y0_ = p.y, z0_ = p.z;
+    if (pruning()) x1_ = p.x, y1_ = p.y, z1_ = p.z;
     ++rebuilds_;
   }
 
+  // Selects `pairs` again from the candidates at the particles' present positions (no
+  // re-ordering): each selected candidate keeps the history it had in the old pruned list (both
+  // lists are in candidate order, so one merge finds it); a candidate newly selected was beyond
+  // the range since the last prune, so its history is zero.
+  void prune(const Particles<T>& p, const Box<T>& box) {
+    old_candidate_of_.swap(candidate_of_);
+    old_hx_.swap(pairs.hx), old_hy_.swap(pairs.hy), old_hz_.swap(pairs.hz);
+    select_pruned(p, box);
+    finish_pairs(p);
+    std::size_t i = 0;
+    for (std::size_t q = 0; q < pairs.size(); ++q) {
+      while (i < old_candidate_of_.size() && old_candidate_of_[i] < candidate_of_[q])
+        ++i;
+      if (i < old_candidate_of_.size() && old_candidate_of_[i] == candidate_of_[q])
+        pairs.hx[q] = old_hx_[i], pairs.hy[q] = old_hy_[i], pairs.hz[q] = old_hz_[i];
+    }
+    x1_ = p.x, y1_ = p.y, z1_ = p.z;
+    ++prunes_;
+  }
+
 private:
-  void build_pairs(const Particles<T>& p, const Box<T>& box) {
+  // The candidates within range + prune margin at the present positions, in candidate order:
+  // their sides into pairs.a, pairs.b and their candidate indices into candidate_of_. Threads take
+  // contiguous ranges of candidates and concatenate in thread order (the same list for any thread
+  // count).
+  void select_pruned(const Particles<T>& p, const Box<T>& box) {
+    const std::size_t n = candidates_.size();
+    const int threads = omp_get_max_threads();
+    auto& part = thread_selected_;
+    part.resize(static_cast<std::size_t>(threads));
+    const T reach_extra = gap_range_ + prune_margin_;
+#pragma omp parallel num_threads(threads)
+    {
+      auto& mine = part[static_cast<std::size_t>(omp_get_thread_num())];
+      mine.clear();
+#pragma omp for schedule(static)
+      for (std::size_t c = 0; c < n; ++c) {
+        const auto i = std::size_t(candidates_.a[c]), j = std::size_t(candidates_.b[c]);
+        const T dx = box.minimum_image(p.x[i] - p.x[j], 0),
+                dy = box.minimum_image(p.y[i] - p.y[j], 1),
+                dz = box.minimum_image(p.z[i] - p.z[j], 2);
+        const T reach = p.radius[i] + p.radius[j] + reach_extra;
+        if (dx * dx + dy * dy + dz * dz < reach * reach) mine.push_back(ListIndex(c));
+      }
+    }
+    pairs.clear(), candidate_of_.clear();
+    for (const auto& t : part)
+      candidate_of_.insert(candidate_of_.end(), t.begin(), t.end());
+    for (const auto c : candidate_of_)
+      pairs.push(candidates_.a[std::size_t(c)], candidates_.b[std::size_t(c)]);
+  }
+
+  // Indexes the pair list per particle, zero histories, material types.
+  void finish_pairs(const Particles<T>& p) {
+    pairs.finish(p.size(), true);
+    label(pairs, p, [&](std::size_t j) { return p.material[j]; });
+  }
+
+  // Every pair within range + skin into `out` (a, b): the pair list itself, or the candidates.
+  void build_pairs(const Particles<T>& p, const Box<T>& box, Interactions<T>& out) {
     const int n_cells = cells_.cell_count();
     const int threads = omp_get_max_threads();
     // Chunks of consecutive cells holding ~128 particles, split among threads by a static
@@ -123,11 +228,9 @@ private:
           mine.insert(mine.end(), entries.begin(), entries.end());
       }
     }
-    pairs.clear();
+    out.clear();
     for (const auto& t : part)
-      pairs.append(std::span(t));
-    pairs.finish(p.size(), true);
-    label(pairs, p, [&](std::size_t j) { return p.material[j]; });
+      out.append(std::span(t));
   }
 
   // Each entry's material-pair type (none with one material); b_material(b) gives side b's.
@@ -160,15 +263,22 @@ private:
   }
 
   CellList<T> cells_;
-  T gap_range_ = 0, skin_ = 0;
+  T gap_range_ = 0, skin_ = 0, prune_margin_ = 0;
   int n_materials_ = 1;
-  std::int64_t rebuilds_ = 0;
-  std::vector<T> x0_, y0_, z0_;
+  std::int64_t rebuilds_ = 0, prunes_ = 0;
+  std::vector<T> x0_, y0_, z0_; // positions at the last rebuild
+  // Pruning: the candidates (a, b only), each pruned entry's candidate index, the positions at
+  // the last prune; a prune's scratch (the old list's candidate indices and histories).
+  Interactions<T> candidates_;
+  std::vector<typename Interactions<T>::index> candidate_of_, old_candidate_of_;
+  std::vector<T> x1_, y1_, z1_;
+  std::vector<T> old_hx_, old_hy_, old_hz_;
   CarriedHistory<T> pair_history_, plane_history_; // storage of rebuild's carry-over
   // Per-thread entries of build_pairs, in the list's 32-bit indices (the search's are 64-bit in
   // double: 8 B more per listed pair held between rebuilds).
   using ListIndex = typename Interactions<T>::index;
   std::vector<std::vector<std::pair<ListIndex, ListIndex>>> thread_parts_;
+  std::vector<std::vector<ListIndex>> thread_selected_; // per thread, select_pruned's picks
 };
 
 } // namespace dem

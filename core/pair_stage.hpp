@@ -528,11 +528,14 @@ constexpr std::size_t block_width = path == Path::simd ? xsimd::batch<T>::size :
 
 // Evaluates every interaction of `list`: block(B, q, pending) for the blocks of W, split among
 // threads in contiguous ranges (`shares`: their widths; equal without), then finish(pending) on
-// each thread (the entries it queued); the last partial block takes the scalar path, so results
-// depend neither on the thread count nor on the split.
+// each thread (the entries it queued); results depend neither on the thread count nor on the
+// split. The entries past the last full block are queued and finished as one padded batch
+// (`queue_tail`: the SIMD arithmetic of every other entry, so an entry's force does not depend on
+// where the list ends, which a pruned list moves at every prune; the scalar path's multiply-adds
+// contract differently) or take the scalar path.
 template <Path path, class T, int C, bool M, class Block, class Finish>
 void evaluate_all(const Interactions<T>& list, InteractionForces<T, C, M>& out, Block&& block,
-                  Finish&& finish, ThreadShares* shares = nullptr) {
+                  Finish&& finish, ThreadShares* shares = nullptr, bool queue_tail = false) {
   using Batch = xsimd::batch<T>;
   const std::size_t n = list.size();
   out.resize(n);
@@ -555,9 +558,14 @@ void evaluate_all(const Interactions<T>& list, InteractionForces<T, C, M>& out, 
     finish(pending);
     split.done(mine);
   }
-  detail::Pending<Batch> none;
-  for (std::size_t q = full * W; q < n; ++q)
-    block(T{}, q, none);
+  detail::Pending<Batch> tail;
+  for (std::size_t q = full * W; q < n; ++q) {
+    if (queue_tail)
+      tail.q[tail.n++] = index_t<T>(q);
+    else
+      block(T{}, q, tail);
+  }
+  finish(tail);
 }
 // The same without queued entries.
 template <Path path, class T, int C, bool M, class Block>
@@ -581,7 +589,7 @@ void evaluate_pairs(const Model& model, const Particles<T>& p, const Box<T>& box
         while (pending.n > 0)
           detail::evaluate_pending(model, p, box, list, out, dt, pending);
       },
-      shares);
+      shares, true);
 }
 
 template <Path path = Path::simd, PairModel Model, class T, int C, bool M>

@@ -117,6 +117,11 @@ struct DenseRun {
   // measured speeds); split_seen: thread 0's share of the pair stage at the end.
   std::vector<std::vector<double>> splits;
   double split_seen = 0;
+  // The prune margin as a fraction of the skin (negative: the engine's default); what the run
+  // did: prunes, rebuilds, and the sums over steps of the pruned pairs and of the candidates.
+  double prune_of_skin = -1;
+  std::int64_t prunes = 0, rebuilds = 0;
+  std::size_t pair_steps = 0, candidate_steps = 0;
 };
 
 template <class T>
@@ -146,6 +151,12 @@ Particles<T> dense_run(int threads, DenseRun* run = nullptr, Model model = dense
   e.planes = {Plane<T>{{0, 0, 0}, {0, 0, 1}, 0}, Plane<T>{{0, 0, e.box.upper[2]}, {0, 0, -1}, 0}};
   e.dt = T(2e-5);
   if (run) e.pair_forces.pick_sparse = e.plane_forces.pick_sparse = run->pick_sparse;
+  if (run && run->prune_of_skin >= 0) {
+    double mean_r = 0;
+    for (auto r : e.particles.radius)
+      mean_r += double(r) / double(e.particles.size());
+    e.prune_margin = T(run->prune_of_skin * 0.4 * mean_r); // the default skin: 0.2 <d>
+  }
   const auto fix_split = [&](int s) {
     if (run && !run->splits.empty())
       for (auto* split : {&e.particle_shares, &e.pair_shares})
@@ -163,6 +174,9 @@ Particles<T> dense_run(int threads, DenseRun* run = nullptr, Model model = dense
     e.step();
     if (!run) continue;
     run->split_seen = e.pair_shares.bounds()[1];
+    run->pair_steps += e.neighbors.pairs.size();
+    run->candidate_steps += e.neighbors.candidate_count();
+    run->prunes = e.neighbors.prune_count(), run->rebuilds = e.neighbors.rebuild_count();
     if constexpr (Model::channels > 1) {
       if (s % 140 == 0)
         for (const auto& f :
@@ -281,6 +295,32 @@ TEST_CASE_TEMPLATE("the zero-lane skip gives bit-identical trajectories", T, flo
   CHECK(with.zero_to_active > 100);
   CHECK(without.zero_to_active == 0);
   check_bit_identical(a, b);
+}
+
+// The same scenes, dry and lubricated, with the pair list not pruned, pruned with the default
+// margin (a quarter of the skin) and with a twentieth of the skin (a prune every few steps).
+// Claim: pruning changes nothing, bit for bit (a candidate left out stays beyond the range until
+// the next prune, its history zero; the pruned list keeps the candidates' order, so each sum
+// adds the same non-zero terms in the same order). Power: the runs pruned and rebuilt (the
+// history crosses both), and the pruned lists held fewer pairs than the candidates.
+template <class T, class Model>
+void check_pruning(Model model) {
+  DenseRun off, quarter, twentieth;
+  off.prune_of_skin = 0, quarter.prune_of_skin = 0.25, twentieth.prune_of_skin = 0.05;
+  const auto a = dense_run<T>(1, &off, model);
+  for (auto* run : {&quarter, &twentieth}) {
+    check_bit_identical(a, dense_run<T>(1, run, model));
+    CHECK(run->prunes >= 3);
+    CHECK(run->rebuilds >= 2);
+    CHECK(run->pair_steps < run->candidate_steps);
+  }
+  CHECK(twentieth.prunes > quarter.prunes);
+  CHECK(off.prunes == 0);
+  CHECK(off.pair_steps == off.candidate_steps);
+}
+TEST_CASE_TEMPLATE("a pruned pair list gives bit-identical trajectories", T, float, double) {
+  check_pruning<T>(dense_springs<T>());
+  check_pruning<T>(dense_lubricated<T>());
 }
 
 // The lubricated scene with the channel forces kept at every step and at every 7th only (a step
