@@ -1,6 +1,7 @@
 // Whole-step benchmarks: Engine::step() (kicks, drift, the rebuild when the skin is used up, pair
 // and plane kernels, per-particle sums) on the shared scene of bench_scene.hpp.
 //   step/<model>/<real>/n:N/threads:T
+//   prune/<model>/double/n:6400/threads:1/margin_percent:P   (the prune margin, P % of the skin)
 // Each run starts from a copy of the relaxed scene (from N = 1e6 on, the scene itself:
 // bench::relaxed_for_run) and steps on from there, so list rebuilds are
 // included at the rate the dynamics calls for (reported as rebuilds/step).
@@ -14,8 +15,10 @@ using namespace dem;
 
 // `channels`: every step keeps the force of each channel (contact, viscous) per interaction; the
 // shear-cell driver keeps them only at the steps it measures, as the other runs here do.
+// `margin_arg`: a third argument sets the prune margin in percent of the skin (0: no pruning;
+// the other runs use the engine's default, a tenth).
 template <class T, class M, DampingScheme scheme = DampingScheme::explicit_verlet,
-          bool channels = false>
+          bool channels = false, bool margin_arg = false>
 void BM_Step(benchmark::State& state) {
   const auto n = std::size_t(state.range(0));
   const auto scene = bench::relaxed_for_run<T, M>(n);
@@ -26,14 +29,16 @@ void BM_Step(benchmark::State& state) {
   const double relax_rebuilds = double(e.neighbors.rebuild_count() - 1),
                relax_steps = double(e.step_count);
   if (scheme != e.damping_scheme) e.damping_scheme = scheme, e.setup(); // with damping terms
+  if (margin_arg) e.prune_margin_of_skin = T(state.range(2)) / 100, e.setup();
   e.keep_channel_forces(channels);
-  const auto rebuilds0 = e.neighbors.rebuild_count();
+  const auto rebuilds0 = e.neighbors.rebuild_count(), prunes0 = e.neighbors.prune_count();
   for (auto _ : state) {
     e.step();
     benchmark::ClobberMemory();
   }
   const double steps = double(state.iterations());
   state.counters["rebuilds/step"] = double(e.neighbors.rebuild_count() - rebuilds0) / steps;
+  state.counters["prunes/step"] = double(e.neighbors.prune_count() - prunes0) / steps;
   // The memory scenes (peak RSS): two more rebuilds, untimed, so the peak includes what a long
   // run's rebuild holds beside its lists (these runs are too short to rebuild on their own).
   if (n >= bench::memory_scene_n)
@@ -45,6 +50,7 @@ void BM_Step(benchmark::State& state) {
   state.counters["ns/particle-step"] = benchmark::Counter(
       steps * double(n) * 1e-9, benchmark::Counter::kIsRate | benchmark::Counter::kInvert);
   state.counters["pairs/particle"] = double(e.neighbors.pairs.size()) / double(n);
+  state.counters["candidates/particle"] = double(e.neighbors.candidate_count()) / double(n);
   if (scheme == DampingScheme::backward_euler)
     state.counters["cg_iterations"] = double(e.implicit.iterations); // of the last half-kick
   state.counters["relax_rebuilds"] = relax_rebuilds;
@@ -76,6 +82,20 @@ benchmark::internal::Benchmark* reg(const std::string& name, Fn fn) {
     reg("step/lubricated_implicit/double",
         BM_Step<double, Lubricated<double>, DampingScheme::backward_euler>)
         ->Args({6400, threads});
+  }
+  // The prune margin (percent of the skin; 0: the skin's list unpruned), N = 6400, 1 thread.
+  const auto reg_margin = [](const std::string& name, auto fn, int percent) {
+    benchmark::RegisterBenchmark(name.c_str(), fn)
+        ->ArgNames({"n", "threads", "margin_percent"})
+        ->Args({6400, 1, percent})
+        ->UseRealTime()
+        ->Unit(benchmark::kMillisecond);
+  };
+  for (int percent : {0, 5, 10, 25}) {
+    using EV = std::integral_constant<DampingScheme, DampingScheme::explicit_verlet>;
+    reg_margin("prune/dry/double", BM_Step<double, Dry<double>, EV::value, false, true>, percent);
+    reg_margin("prune/lubricated/double",
+               BM_Step<double, Lubricated<double>, EV::value, false, true>, percent);
   }
   // Cost per particle-step against N (dry, double, 1 thread). The 1e6 scene takes a while to
   // build (and relaxes only 20 steps), so it runs a fixed, small number of steps.

@@ -26,9 +26,11 @@ public:
   std::array<T, 3> gravity{0, 0, 0}; // m/s^2, on free particles
   T dt = T(1e-6);                    // s
   T skin = T(-1);                    // m; negative = 0.2 <d> at setup
-  // m: how far past the model's range the pruned pair list reaches (NeighborList, pruning);
-  // negative = skin / 4 at setup; 0 (or >= skin): no pruning, the pair list is the skin's.
-  T prune_margin = T(-1);
+  // How far past the model's range the pruned pair list reaches (NeighborList, pruning), as a
+  // fraction of the skin; 0 (or >= 1): no pruning, the pair list is the skin's. The default is
+  // the fastest of 0, 3, 5, 10, 25 and 50% on the dense dry and lubricated layers at N = 6400
+  // (BENCHMARKS.md, session 13).
+  T prune_margin_of_skin = T(0.1);
   double time = 0; // s
   std::int64_t step_count = 0;
   Path path = Path::simd; // scalar: the reference path, for checks
@@ -76,10 +78,9 @@ public:
     pair_forces.keep_damping = plane_forces.keep_damping =
         damping_scheme == DampingScheme::backward_euler;
     implicit.terms_changed();
-    if (prune_margin < 0) prune_margin = skin / 4;
-    if (!std::isfinite(prune_margin))
-      reject("prune_margin", prune_margin, "finite, >= 0 (m); 0 = no pruning");
-    neighbors.configure(model.max_gap(), skin, model.material_count(), prune_margin);
+    if (!(prune_margin_of_skin >= 0) || !std::isfinite(prune_margin_of_skin))
+      reject("prune_margin_of_skin", prune_margin_of_skin, "finite, >= 0 (0 or >= 1: no pruning)");
+    neighbors.configure(model.max_gap(), skin, model.material_count(), prune_margin_of_skin * skin);
     plane_arrays_ = PlaneArrays<T>(planes);
     find_body_particles();
     if (restored) {

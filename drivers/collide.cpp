@@ -75,6 +75,7 @@ int simulate(const toml::table& root, Model model, const fs::path& dir, const Ru
   if (!(checkpoint_interval >= 0))
     reject("[run] checkpoint_interval", checkpoint_interval, ">= 0 s (0: only on a signal)");
   e.skin = T(number(run, "[run]", "skin", -1.0));
+  e.prune_margin_of_skin = T(number(run, "[run]", "prune_margin_of_skin", 0.1));
   const auto g = vec3(run, "[run]", "gravity", std::array<double, 3>{0, 0, 0});
   e.gravity = {T(g[0]), T(g[1]), T(g[2])};
   if constexpr (LinearDamping<Model>)
@@ -232,9 +233,9 @@ int run_scene(const std::string& scene, const fs::path& dir, const RunText& run_
              {"run", "model", "material", "pair", "particle", "plane", "box", "lubrication"});
   const auto* run = root["run"].as_table();
   if (!run) throw InputError("the scene needs a [run] table with dt, duration, output_interval");
-  check_keys(
-      *run, "[run]",
-      {"dt", "duration", "output_interval", "checkpoint_interval", "precision", "skin", "gravity"});
+  check_keys(*run, "[run]",
+             {"dt", "duration", "output_interval", "checkpoint_interval", "precision", "skin",
+              "prune_margin_of_skin", "gravity"});
   const std::string precision = text(*run, "[run]", "precision", "double");
   if (precision == "double") return dispatch_model<double>(root, dir, run_text);
   if (precision == "float") return dispatch_model<float>(root, dir, run_text);

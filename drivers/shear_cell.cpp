@@ -439,6 +439,7 @@ void build_scene(const Params& prm, Engine<T, Model>& e, const Cell& cell, RunSt
 
   e.dt = T(choose_dt(prm, d_mean, e.model.max_gap() > 0));
   e.skin = T(prm["skin"] > 0 ? prm["skin"] : 0.2 * d_mean);
+  e.prune_margin_of_skin = T(prm["prune_margin_of_skin"]);
   const double reach = NeighborList<T>::cell_range(T(dmax / 2), e.model.max_gap(), e.skin);
   if (cell.lx < 2 * reach || cell.ly < 2 * reach)
     throw InputError(
@@ -869,7 +870,8 @@ int main(int argc, char** argv) {
                                                         "checkpoint_strain",
                                                         "plots",
                                                         "implicit_tolerance",
-                                                        "max_overlap"};
+                                                        "max_overlap",
+                                                        "prune_margin_of_skin"};
       for (const auto& s : sets) {
         const auto eq = s.find('=');
         const std::string key = s.substr(0, eq);

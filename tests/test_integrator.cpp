@@ -151,12 +151,7 @@ Particles<T> dense_run(int threads, DenseRun* run = nullptr, Model model = dense
   e.planes = {Plane<T>{{0, 0, 0}, {0, 0, 1}, 0}, Plane<T>{{0, 0, e.box.upper[2]}, {0, 0, -1}, 0}};
   e.dt = T(2e-5);
   if (run) e.pair_forces.pick_sparse = e.plane_forces.pick_sparse = run->pick_sparse;
-  if (run && run->prune_of_skin >= 0) {
-    double mean_r = 0;
-    for (auto r : e.particles.radius)
-      mean_r += double(r) / double(e.particles.size());
-    e.prune_margin = T(run->prune_of_skin * 0.4 * mean_r); // the default skin: 0.2 <d>
-  }
+  if (run && run->prune_of_skin >= 0) e.prune_margin_of_skin = T(run->prune_of_skin);
   const auto fix_split = [&](int s) {
     if (run && !run->splits.empty())
       for (auto* split : {&e.particle_shares, &e.pair_shares})
@@ -297,8 +292,8 @@ TEST_CASE_TEMPLATE("the zero-lane skip gives bit-identical trajectories", T, flo
   check_bit_identical(a, b);
 }
 
-// The same scenes, dry and lubricated, with the pair list not pruned, pruned with the default
-// margin (a quarter of the skin) and with a twentieth of the skin (a prune every few steps).
+// The same scenes, dry and lubricated, with the pair list not pruned, pruned with a quarter of the
+// skin as margin and with a twentieth (a prune every few steps; the default is a tenth).
 // Claim: pruning changes nothing, bit for bit (a candidate left out stays beyond the range until
 // the next prune, its history zero; the pruned list keeps the candidates' order, so each sum
 // adds the same non-zero terms in the same order). Power: the runs pruned and rebuilt (the
