@@ -8,6 +8,7 @@
 #include "bench/bench_scene.hpp"
 #include <benchmark/benchmark.h>
 #include <string>
+#include <vector>
 
 namespace {
 
@@ -58,9 +59,10 @@ void BM_Step(benchmark::State& state) {
 }
 
 template <class Fn>
-benchmark::internal::Benchmark* reg(const std::string& name, Fn fn) {
+benchmark::internal::Benchmark* reg(const std::string& name, Fn fn,
+                                    const std::vector<std::string>& args = {"n", "threads"}) {
   return benchmark::RegisterBenchmark(name.c_str(), fn)
-      ->ArgNames({"n", "threads"})
+      ->ArgNames(args)
       ->UseRealTime()
       ->Unit(benchmark::kMillisecond);
 }
@@ -84,18 +86,14 @@ benchmark::internal::Benchmark* reg(const std::string& name, Fn fn) {
         ->Args({6400, threads});
   }
   // The prune margin (percent of the skin; 0: the skin's list unpruned), N = 6400, 1 thread.
-  const auto reg_margin = [](const std::string& name, auto fn, int percent) {
-    benchmark::RegisterBenchmark(name.c_str(), fn)
-        ->ArgNames({"n", "threads", "margin_percent"})
-        ->Args({6400, 1, percent})
-        ->UseRealTime()
-        ->Unit(benchmark::kMillisecond);
-  };
   for (int percent : {0, 5, 10, 25}) {
-    using EV = std::integral_constant<DampingScheme, DampingScheme::explicit_verlet>;
-    reg_margin("prune/dry/double", BM_Step<double, Dry<double>, EV::value, false, true>, percent);
-    reg_margin("prune/lubricated/double",
-               BM_Step<double, Lubricated<double>, EV::value, false, true>, percent);
+    constexpr auto ev = DampingScheme::explicit_verlet;
+    reg("prune/dry/double", BM_Step<double, Dry<double>, ev, false, true>,
+        {"n", "threads", "margin_percent"})
+        ->Args({6400, 1, percent});
+    reg("prune/lubricated/double", BM_Step<double, Lubricated<double>, ev, false, true>,
+        {"n", "threads", "margin_percent"})
+        ->Args({6400, 1, percent});
   }
   // Cost per particle-step against N (dry, double, 1 thread). The 1e6 scene takes a while to
   // build (and relaxes only 20 steps), so it runs a fixed, small number of steps.

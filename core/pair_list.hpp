@@ -58,29 +58,18 @@ public:
   // Cell width: the longest centre distance a listed pair can have.
   static T cell_range(T r_max, T gap_range, T skin) { return 2 * r_max + gap_range + skin; }
 
-  // Largest squared displacement of particles [begin, end) since the last rebuild (0 if the list
-  // was not built for these particles): above (skin/2)^2 a pair may have come within range
-  // unseen. Over restrict pointers, which GCC vectorises.
-  T max_displacement2(const Particles<T>& p, std::size_t begin, std::size_t end) const {
-    if (!built_for(p)) return 0;
-    const T* __restrict x = p.x.data(), * __restrict y = p.y.data(), * __restrict z = p.z.data();
-    const T* __restrict x0 = x0_.data(), * __restrict y0 = y0_.data(), * __restrict z0 = z0_.data();
-    T m = 0;
-#pragma omp simd reduction(max : m)
-    for (std::size_t k = begin; k < end; ++k) {
-      const T dx = x[k] - x0[k], dy = y[k] - y0[k], dz = z[k] - z0[k];
-      m = std::max(m, dx * dx + dy * dy + dz * dz);
-    }
-    return m;
-  }
-  // The same since the last prune (0 without pruning), from the same pass over the positions.
+  // Largest squared displacements of particles [begin, end) since the last rebuild and since the
+  // last prune (without pruning: the first twice); 0 if the list was not built for these
+  // particles. Above (skin/2)^2 a pair may have come within range + skin unseen, above
+  // (margin/2)^2 a candidate left out of the pruned list may have come within range. One pass
+  // over restrict pointers, which GCC vectorises.
   std::pair<T, T> max_displacements2(const Particles<T>& p, std::size_t begin,
                                      std::size_t end) const {
-    if (!pruning() || x1_.size() != p.size()) return {max_displacement2(p, begin, end), T(0)};
     if (!built_for(p)) return {T(0), T(0)};
+    const bool pruned = pruned_build();
     const T* __restrict x = p.x.data(), * __restrict y = p.y.data(), * __restrict z = p.z.data();
     const T* __restrict x0 = x0_.data(), * __restrict y0 = y0_.data(), * __restrict z0 = z0_.data();
-    const T* __restrict x1 = x1_.data(), * __restrict y1 = y1_.data(), * __restrict z1 = z1_.data();
+    const T* __restrict x1 = pruned ? x1_.data() : x0, * __restrict y1 = pruned ? y1_.data() : y0, * __restrict z1 = pruned ? z1_.data() : z0;
     T m0 = 0, m1 = 0;
 #pragma omp simd reduction(max : m0, m1)
     for (std::size_t k = begin; k < end; ++k) {
@@ -95,10 +84,12 @@ public:
   bool exceeds_skin(T max_displacement2) const { return max_displacement2 > skin_ * skin_ / 4; }
   // Above (margin/2)^2 since the last prune a candidate left out may have come within range.
   bool exceeds_prune_margin(T max_displacement2) const {
-    return pruning() && max_displacement2 > prune_margin_ * prune_margin_ / 4;
+    return pruned_build() && max_displacement2 > prune_margin_ * prune_margin_ / 4;
   }
+  // Whether the skin is used up (a caller that also prunes checks exceeds_prune_margin, as
+  // Engine::step does).
   bool needs_rebuild(const Particles<T>& p) const {
-    return !built_for(p) || exceeds_skin(max_displacement2(p, 0, p.size()));
+    return !built_for(p) || exceeds_skin(max_displacements2(p, 0, p.size()).first);
   }
 
   // Wraps positions into the box, sorts particles by cell, rebuilds both lists and carries the
@@ -138,22 +129,29 @@ public:
   // lists are in candidate order, so one merge finds it); a candidate newly selected was beyond
   // the range since the last prune, so its history is zero.
   void prune(const Particles<T>& p, const Box<T>& box) {
-    old_candidate_of_.swap(candidate_of_);
-    old_hx_.swap(pairs.hx), old_hy_.swap(pairs.hy), old_hz_.swap(pairs.hz);
+    if (!pruned_build()) throw std::logic_error("NeighborList::prune: the list is not pruned");
+    // Only the entries with a history (in contact: a few per particle) are kept aside.
+    live_.clear();
+    for (std::size_t q = 0; q < pairs.size(); ++q)
+      if (pairs.hx[q] != 0 || pairs.hy[q] != 0 || pairs.hz[q] != 0)
+        live_.push_back({candidate_of_[q], {pairs.hx[q], pairs.hy[q], pairs.hz[q]}});
     select_pruned(p, box);
     finish_pairs(p);
     std::size_t i = 0;
-    for (std::size_t q = 0; q < pairs.size(); ++q) {
-      while (i < old_candidate_of_.size() && old_candidate_of_[i] < candidate_of_[q])
+    for (std::size_t q = 0; q < pairs.size() && i < live_.size(); ++q) {
+      while (i < live_.size() && live_[i].candidate < candidate_of_[q])
         ++i;
-      if (i < old_candidate_of_.size() && old_candidate_of_[i] == candidate_of_[q])
-        pairs.hx[q] = old_hx_[i], pairs.hy[q] = old_hy_[i], pairs.hz[q] = old_hz_[i];
+      if (i < live_.size() && live_[i].candidate == candidate_of_[q])
+        pairs.hx[q] = live_[i].h[0], pairs.hy[q] = live_[i].h[1], pairs.hz[q] = live_[i].h[2];
     }
     x1_ = p.x, y1_ = p.y, z1_ = p.z;
     ++prunes_;
   }
 
 private:
+  // Whether the present lists were built pruned (the candidates and the prune positions exist).
+  bool pruned_build() const { return pruning() && x1_.size() == x0_.size(); }
+
   // The candidates within range + prune margin at the present positions, in candidate order:
   // their sides into pairs.a, pairs.b and their candidate indices into candidate_of_. Threads take
   // contiguous ranges of candidates and concatenate in thread order (the same list for any thread
@@ -268,11 +266,15 @@ private:
   std::int64_t rebuilds_ = 0, prunes_ = 0;
   std::vector<T> x0_, y0_, z0_; // positions at the last rebuild
   // Pruning: the candidates (a, b only), each pruned entry's candidate index, the positions at
-  // the last prune; a prune's scratch (the old list's candidate indices and histories).
+  // the last prune; a prune's scratch (the old list's entries with a history).
   Interactions<T> candidates_;
-  std::vector<typename Interactions<T>::index> candidate_of_, old_candidate_of_;
+  std::vector<typename Interactions<T>::index> candidate_of_;
   std::vector<T> x1_, y1_, z1_;
-  std::vector<T> old_hx_, old_hy_, old_hz_;
+  struct Live {
+    typename Interactions<T>::index candidate;
+    T h[3];
+  };
+  std::vector<Live> live_;
   CarriedHistory<T> pair_history_, plane_history_; // storage of rebuild's carry-over
   // Per-thread entries of build_pairs, in the list's 32-bit indices (the search's are 64-bit in
   // double: 8 B more per listed pair held between rebuilds).

@@ -213,8 +213,8 @@ inline void with_side_a(const Interactions<T>& list, std::size_t q, F&& f) {
     f(Gathered<B>{idx});
 }
 
-// The zero lanes of the block starting at q, if its width is the one tracked (the SIMD path's
-// scalar tail is not).
+// The zero lanes of the block starting at q, if its width is the one tracked (the entries past
+// the last full block are not).
 template <class B, class T, int C, bool M>
 inline std::uint32_t* zero_lanes_of(InteractionForces<T, C, M>& out, std::size_t q) {
   constexpr std::size_t W = lanes<B>::width;

@@ -494,6 +494,7 @@ int run(const Params& prm, Model model, const fs::path& dir, const std::string& 
     // not bit-identical with, a continuation).
     e.dt = T(choose_dt(prm, cell.d_mean, e.model.max_gap() > 0));
     e.bodies[1].velocity[0] = T(prm["wall_speed"]); // at speed, even if the state was mid-ramp
+    e.prune_margin_of_skin = T(prm["prune_margin_of_skin"]); // the lists are rebuilt
     e.setup();
     st = RunState{};
     st.phase = "new shear";

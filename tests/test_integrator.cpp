@@ -120,6 +120,7 @@ struct DenseRun {
   // The prune margin as a fraction of the skin (negative: the engine's default); what the run
   // did: prunes, rebuilds, and the sums over steps of the pruned pairs and of the candidates.
   double prune_of_skin = -1;
+  bool implicit = false; // lubrication by backward Euler
   std::int64_t prunes = 0, rebuilds = 0;
   std::size_t pair_steps = 0, candidate_steps = 0;
 };
@@ -152,6 +153,8 @@ Particles<T> dense_run(int threads, DenseRun* run = nullptr, Model model = dense
   e.dt = T(2e-5);
   if (run) e.pair_forces.pick_sparse = e.plane_forces.pick_sparse = run->pick_sparse;
   if (run && run->prune_of_skin >= 0) e.prune_margin_of_skin = T(run->prune_of_skin);
+  if constexpr (LinearDamping<Model>)
+    if (run && run->implicit) e.damping_scheme = DampingScheme::backward_euler;
   const auto fix_split = [&](int s) {
     if (run && !run->splits.empty())
       for (auto* split : {&e.particle_shares, &e.pair_shares})
@@ -296,12 +299,15 @@ TEST_CASE_TEMPLATE("the zero-lane skip gives bit-identical trajectories", T, flo
 // skin as margin and with a twentieth (a prune every few steps; the default is a tenth).
 // Claim: pruning changes nothing, bit for bit (a candidate left out stays beyond the range until
 // the next prune, its history zero; the pruned list keeps the candidates' order, so each sum
-// adds the same non-zero terms in the same order). Power: the runs pruned and rebuilt (the
-// history crosses both), and the pruned lists held fewer pairs than the candidates.
+// adds the same non-zero terms in the same order), with lubrication explicit and (double) by
+// backward Euler (300 steps: the solve is dear). Power: the runs pruned and rebuilt (the history
+// crosses both), and the pruned lists held fewer pairs than the candidates.
 template <class T, class Model>
-void check_pruning(Model model) {
+void check_pruning(Model model, bool implicit = false) {
   DenseRun off, quarter, twentieth;
   off.prune_of_skin = 0, quarter.prune_of_skin = 0.25, twentieth.prune_of_skin = 0.05;
+  for (auto* run : {&off, &quarter, &twentieth})
+    run->implicit = implicit, run->steps = implicit ? 300 : run->steps;
   const auto a = dense_run<T>(1, &off, model);
   for (auto* run : {&quarter, &twentieth}) {
     check_bit_identical(a, dense_run<T>(1, run, model));
@@ -316,6 +322,11 @@ void check_pruning(Model model) {
 TEST_CASE_TEMPLATE("a pruned pair list gives bit-identical trajectories", T, float, double) {
   check_pruning<T>(dense_springs<T>());
   check_pruning<T>(dense_lubricated<T>());
+  // The backward-Euler solve runs on the pruned list too; its pass over the list takes the scalar
+  // path for the entries past the last full block, which moves with the list's length, and in
+  // float GCC contracts that path's multiply-adds differently from the SIMD one: the trajectories
+  // part at round-off there (measured), so the bit-for-bit claim is checked in double.
+  if constexpr (std::is_same_v<T, double>) check_pruning<T>(dense_lubricated<T>(), true);
 }
 
 // The lubricated scene with the channel forces kept at every step and at every 7th only (a step

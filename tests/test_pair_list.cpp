@@ -4,7 +4,10 @@
 // pairs of one rigid body (seed 2 glues a third of the spheres to each of two bodies).
 #include "scenes.hpp"
 #include <algorithm>
+#include <array>
+#include <cmath>
 #include <doctest/doctest.h>
+#include <random>
 #include <set>
 
 using namespace dem;
@@ -52,6 +55,68 @@ TEST_CASE_TEMPLATE("pair list equals brute-force enumeration with periodic image
       CHECK(listed == brute_force(p, box, gap + skin));
       if (phi > 0.1) CHECK(across_boundary > 0); // the periodic images were exercised
     }
+}
+
+// The same scenes with pruning (margin a quarter of the skin). Claim: after the rebuild and after
+// each prune, the pair list holds exactly the brute-force pairs within R_i + R_j + gap + margin
+// (of the candidates, which are the pairs within the skin), in the candidates' order (each entry
+// i < j once); between prunes, with every particle moved by less than margin/2 in a random
+// direction, every pair within R_i + R_j + gap is still listed (the pruning criterion). Power:
+// the prunes changed the list (pairs came in and left).
+TEST_CASE_TEMPLATE("a pruned pair list holds the pairs within the margin, and every pair in range",
+                   T, float, double) {
+  std::size_t changed = 0;
+  for (double phi : {0.3, 0.6})
+    for (unsigned seed : {1u, 3u}) {
+      Particles<T> p;
+      Box<T> box;
+      test::random_spheres(p, box, 400, phi, seed);
+      const T skin = T(2e-4), margin = skin / 4, gap = T(seed == 3 ? 1.25e-3 : 0.0);
+      NeighborList<T> nl;
+      nl.configure(gap, skin, 1, margin);
+      REQUIRE(nl.pruning());
+      nl.rebuild(p, box, {});
+      const auto listed = [&] {
+        std::set<std::pair<std::int64_t, std::int64_t>> s;
+        for (std::size_t q = 0; q < nl.pairs.size(); ++q) {
+          const auto i = std::size_t(nl.pairs.a[q]), j = std::size_t(nl.pairs.b[q]);
+          CHECK(i < j);
+          CHECK(s.insert(std::minmax(p.id[i], p.id[j])).second);
+        }
+        return s;
+      };
+      CHECK(listed() == brute_force(p, box, gap + margin));
+      CHECK(nl.candidate_count() > nl.pairs.size());
+      std::mt19937_64 rng(seed);
+      std::uniform_real_distribution<double> u(-1, 1);
+      auto before = listed();
+      for (int prune = 0; prune < 3; ++prune) {
+        // Moves of up to 0.99 margin/2 in each of a few sub-steps: below the prune criterion
+        // in total (each particle's displacement since the prune stays below margin/2).
+        std::vector<std::array<double, 3>> dir(p.size());
+        for (auto& d : dir) {
+          d = {u(rng), u(rng), u(rng)};
+          const double len = std::sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
+          for (auto& c : d)
+            c *= 0.99 * double(margin) / 2 / len / 4;
+        }
+        for (int sub = 0; sub < 4; ++sub) {
+          for (std::size_t k = 0; k < p.size(); ++k)
+            p.x[k] += T(dir[k][0]), p.y[k] += T(dir[k][1]), p.z[k] += T(dir[k][2]);
+          const auto [since_rebuild, since_prune] = nl.max_displacements2(p, 0, p.size());
+          CHECK(!nl.exceeds_prune_margin(since_prune));
+          const auto in_range = brute_force(p, box, gap), now = listed();
+          CHECK(std::includes(now.begin(), now.end(), in_range.begin(), in_range.end()));
+          CHECK(!nl.exceeds_skin(since_rebuild));
+        }
+        nl.prune(p, box);
+        const auto after = listed();
+        CHECK(after == brute_force(p, box, gap + margin));
+        changed += after != before;
+        before = after;
+      }
+    }
+  CHECK(changed > 0);
 }
 
 TEST_CASE_TEMPLATE("two cells per periodic axis: -1 and +1 neighbours coincide, no pair twice", T,

@@ -322,9 +322,11 @@ TEST_CASE("SIGTERM writes a checkpoint; --restart continues to a bit-identical r
                 {"wall particles", "compressed to sigma"});
 }
 
+// With a prune margin other than the default, which the checkpoint carries with the pruned list.
 TEST_CASE("implicit lubrication restarts bit-identically (its damping terms are checkpointed)") {
   check_restart("restart_implicit",
                 small + " --set model=lubricated --set viscosity=0.5 --set "
+                        "prune_margin_of_skin=0.05 --set "
                         "lubrication_integrator=implicit --set wall_speed=0.3 --set "
                         "shear_strain=0.3 --set checkpoint_strain=0.1 --set transient_strain=0.1",
                 {"compressed to sigma"});

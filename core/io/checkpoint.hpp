@@ -131,6 +131,7 @@ void save_engine(CheckpointWriter& w, E& e) {
   for (const auto& b : e.bodies)
     w.scalar(b);
   w.scalar(e.time), w.scalar(e.step_count), w.scalar(e.dt), w.scalar(e.skin);
+  w.scalar(e.prune_margin_of_skin);
   e.for_each_state_array([&](auto& v) { w.array(v); });
 }
 
@@ -142,6 +143,7 @@ void load_engine(CheckpointReader& r, E& e) {
     b = r.scalar<std::decay_t<decltype(b)>>();
   e.time = r.scalar<double>(), e.step_count = r.scalar<std::int64_t>();
   e.dt = r.scalar<typename E::real>(), e.skin = r.scalar<typename E::real>();
+  e.prune_margin_of_skin = r.scalar<typename E::real>(); // the restored list was pruned so
   e.for_each_state_array([&](auto& v) { r.array(v); });
 }
 
