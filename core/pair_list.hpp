@@ -177,10 +177,22 @@ private:
       }
     }
     pairs.clear(), candidate_of_.clear();
+    reserve_pairs(pairs, part);
+    candidate_of_.reserve(pairs.a.capacity());
     for (const auto& t : part)
       candidate_of_.insert(candidate_of_.end(), t.begin(), t.end());
     for (const auto c : candidate_of_)
       pairs.push(candidates_.a[std::size_t(c)], candidates_.b[std::size_t(c)]);
+  }
+
+  // Room for the entries of the threads' parts, exactly (pushed one by one, a list would grow by
+  // doubling and keep up to twice its size: at 1e6 particles lubricated, ~0.2 kB per particle).
+  template <class Parts>
+  static void reserve_pairs(Interactions<T>& list, const Parts& parts) {
+    std::size_t total = 0;
+    for (const auto& t : parts)
+      total += t.size();
+    list.a.reserve(total), list.b.reserve(total);
   }
 
   // Indexes the pair list per particle, zero histories, material types.
@@ -227,6 +239,7 @@ private:
       }
     }
     out.clear();
+    reserve_pairs(out, part);
     for (const auto& t : part)
       out.append(std::span(t));
   }
