@@ -17,7 +17,7 @@ using namespace dem;
 // `channels`: every step keeps the force of each channel (contact, viscous) per interaction; the
 // shear-cell driver keeps them only at the steps it measures, as the other runs here do.
 // `margin_arg`: a third argument sets the prune margin in percent of the skin (0: no pruning;
-// the other runs use the engine's default, a tenth).
+// the other runs use the engine's default, a quarter).
 template <class T, class M, DampingScheme scheme = DampingScheme::explicit_verlet,
           bool channels = false, bool margin_arg = false>
 void BM_Step(benchmark::State& state) {

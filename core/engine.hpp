@@ -28,9 +28,10 @@ public:
   T skin = T(-1);                    // m; negative = 0.2 <d> at setup
   // How far past the model's range the pruned pair list reaches (NeighborList, pruning), as a
   // fraction of the skin; 0 (or >= 1): no pruning, the pair list is the skin's. The default is
-  // the fastest of 0, 3, 5, 10, 25 and 50% on the dense dry and lubricated layers at N = 6400
-  // (BENCHMARKS.md, session 13).
-  T prune_margin_of_skin = T(0.1);
+  // the fastest in the sheared cell of issue 5 (its walls move the particles fast, and a small
+  // margin prunes every few steps); a quiet layer runs ~8% faster at 0.1 (BENCHMARKS.md,
+  // session 13).
+  T prune_margin_of_skin = T(0.25);
   double time = 0; // s
   std::int64_t step_count = 0;
   Path path = Path::simd; // scalar: the reference path, for checks

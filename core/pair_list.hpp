@@ -155,26 +155,56 @@ private:
   // The candidates within range + prune margin at the present positions, in candidate order:
   // their sides into pairs.a, pairs.b and their candidate indices into candidate_of_. Threads take
   // contiguous ranges of candidates and concatenate in thread order (the same list for any thread
-  // count).
+  // count). The test runs in SIMD lanes (a sheared cell prunes every few steps: the scalar test
+  // was ~8% of its run, perf); the remainder takes the same arithmetic one candidate at a time.
   void select_pruned(const Particles<T>& p, const Box<T>& box) {
     const std::size_t n = candidates_.size();
     const int threads = omp_get_max_threads();
     auto& part = thread_selected_;
     part.resize(static_cast<std::size_t>(threads));
     const T reach_extra = gap_range_ + prune_margin_;
+    T length[3], inv_length[3];
+    for (int a = 0; a < 3; ++a)
+      length[a] = box.periodic[a] ? box.length(a) : T(0),
+      inv_length[a] = box.periodic[a] ? 1 / length[a] : T(0);
+    // Within reach at separation (dx, dy, dz): nearest images on periodic axes (x - 0 round(0)
+    // = x on the others).
+    const auto within = [&](auto dx, auto dy, auto dz, auto reach) {
+      dx = simd::nearest_image(dx, length[0], inv_length[0]);
+      dy = simd::nearest_image(dy, length[1], inv_length[1]);
+      dz = simd::nearest_image(dz, length[2], inv_length[2]);
+      return simd::lane_bits(dx * dx + dy * dy + dz * dz < reach * reach);
+    };
+    using B = xsimd::batch<T>;
+    using I = index_of<B>;
+    constexpr std::size_t W = B::size;
 #pragma omp parallel num_threads(threads)
     {
       auto& mine = part[static_cast<std::size_t>(omp_get_thread_num())];
       mine.clear();
-#pragma omp for schedule(static)
-      for (std::size_t c = 0; c < n; ++c) {
-        const auto i = std::size_t(candidates_.a[c]), j = std::size_t(candidates_.b[c]);
-        const T dx = box.minimum_image(p.x[i] - p.x[j], 0),
-                dy = box.minimum_image(p.y[i] - p.y[j], 1),
-                dz = box.minimum_image(p.z[i] - p.z[j], 2);
-        const T reach = p.radius[i] + p.radius[j] + reach_extra;
-        if (dx * dx + dy * dy + dz * dz < reach * reach) mine.push_back(ListIndex(c));
+      const int t = omp_get_thread_num(), nt = omp_get_num_threads();
+      const std::size_t blocks = n / W, first = blocks * std::size_t(t) / std::size_t(nt),
+                        last = blocks * std::size_t(t + 1) / std::size_t(nt);
+      for (std::size_t blk = first; blk < last; ++blk) {
+        const std::size_t c = blk * W;
+        const I ia = simd::load_index<I>(candidates_.a.data() + c),
+                ib = simd::load_index<I>(candidates_.b.data() + c);
+        const auto at = [](const std::vector<T>& v, const I& i) {
+          return simd::gather<B>(v.data(), i);
+        };
+        std::uint32_t in =
+            within(at(p.x, ia) - at(p.x, ib), at(p.y, ia) - at(p.y, ib), at(p.z, ia) - at(p.z, ib),
+                   at(p.radius, ia) + at(p.radius, ib) + B(reach_extra));
+        for (; in; in &= in - 1)
+          mine.push_back(ListIndex(c + std::size_t(std::countr_zero(in))));
       }
+      if (t + 1 == nt)
+        for (std::size_t c = blocks * W; c < n; ++c) {
+          const auto i = std::size_t(candidates_.a[c]), j = std::size_t(candidates_.b[c]);
+          if (within(p.x[i] - p.x[j], p.y[i] - p.y[j], p.z[i] - p.z[j],
+                     p.radius[i] + p.radius[j] + reach_extra))
+            mine.push_back(ListIndex(c));
+        }
     }
     pairs.clear(), candidate_of_.clear();
     reserve_pairs(pairs, part);

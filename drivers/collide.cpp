@@ -75,7 +75,7 @@ int simulate(const toml::table& root, Model model, const fs::path& dir, const Ru
   if (!(checkpoint_interval >= 0))
     reject("[run] checkpoint_interval", checkpoint_interval, ">= 0 s (0: only on a signal)");
   e.skin = T(number(run, "[run]", "skin", -1.0));
-  e.prune_margin_of_skin = T(number(run, "[run]", "prune_margin_of_skin", 0.1));
+  e.prune_margin_of_skin = T(number(run, "[run]", "prune_margin_of_skin", 0.25));
   const auto g = vec3(run, "[run]", "gravity", std::array<double, 3>{0, 0, 0});
   e.gravity = {T(g[0]), T(g[1]), T(g[2])};
   if constexpr (LinearDamping<Model>)

@@ -63,7 +63,7 @@ inline const std::vector<Key> numeric_keys = {
     {"snapshot_strain", "", 1.0, 0, inf, true, "strain between VTU snapshots"},
     {"checkpoint_strain", "", 0.5, 0, inf, true, "strain between checkpoints (DIR/checkpoint.bin)"},
     {"skin", "m", 0, 0, inf, false, "pair-list skin; 0 = 0.2 <d>"},
-    {"prune_margin_of_skin", "", 0.1, 0, 1, false,
+    {"prune_margin_of_skin", "", 0.25, 0, 1, false,
      "pruned pair list: reach past the model's range, as a fraction of the skin; 0 or 1 = none"},
     {"gravity", "m/s^2", 0, 0, 1e3, false, "gravity along -z on the free particles (paper: none)"},
     {"implicit_tolerance", "", 0, 0, 0.1, false,

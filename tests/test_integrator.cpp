@@ -296,7 +296,7 @@ TEST_CASE_TEMPLATE("the zero-lane skip gives bit-identical trajectories", T, flo
 }
 
 // The same scenes, dry and lubricated, with the pair list not pruned, pruned with a quarter of the
-// skin as margin and with a twentieth (a prune every few steps; the default is a tenth).
+// skin as margin and with a twentieth (a prune every few steps; a quarter is the default).
 // Claim: pruning changes nothing, bit for bit (a candidate left out stays beyond the range until
 // the next prune, its history zero; the pruned list keeps the candidates' order, so each sum
 // adds the same non-zero terms in the same order), with lubrication explicit and (double) by
