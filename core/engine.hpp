@@ -7,7 +7,6 @@
 #include "core/implicit_damping.hpp"
 #include "core/pair_stage.hpp"
 #include "core/validate.hpp"
-#include <tuple>
 
 namespace dem {
 
@@ -122,19 +121,20 @@ public:
     const bool kick_here = !implicit_damping();
     const T kick_h = kick_here ? h : T(0);
     // The largest squared displacements since the last rebuild and since the last prune.
-    T moved2 = 0, pruned2 = 0;
+    T since_rebuild2 = 0, since_prune2 = 0;
     const bool built = neighbors.built_for(p);
     particle_shares.rebalance(omp_get_max_threads());
-#pragma omp parallel reduction(max : moved2, pruned2)
+#pragma omp parallel reduction(max : since_rebuild2, since_prune2)
     {
       const auto mine = particle_shares.mine(p.size());
       kick_and_drift(p, bodies, kick_h, dt, mine.first, mine.last);
-      std::tie(moved2, pruned2) = neighbors.max_displacements2(p, mine.first, mine.last);
+      const auto moved = neighbors.max_displacements2(p, mine.first, mine.last);
+      since_rebuild2 = moved.since_rebuild, since_prune2 = moved.since_prune;
       particle_shares.done(mine);
     }
-    if (!built || neighbors.exceeds_skin(moved2))
+    if (!built || neighbors.exceeds_skin(since_rebuild2))
       rebuild_lists();
-    else if (neighbors.exceeds_prune_margin(pruned2))
+    else if (neighbors.exceeds_prune_margin(since_prune2))
       neighbors.prune(p, box);
     compute_forces(kick_here ? h : T(0));
     if (implicit_damping()) implicit_kick(h);

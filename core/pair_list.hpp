@@ -11,7 +11,9 @@
 // list holds ~2.5x the pairs in contact, and each listed pair out of range costs the pair stage
 // its screen and the per-particle sum a record (BENCHMARKS.md, session 13). Forces do not change:
 // a candidate left out stays beyond the range until the next prune, and the pruned list keeps the
-// candidates' order, so every particle's sum adds the same non-zero terms in the same order.
+// candidates' order, so every particle's sum adds the same non-zero terms in the same order (bit
+// for bit, tested; under backward Euler in float to round-off: the damping solve's pass takes
+// the scalar path past its last full block, whose end moves with the list's length).
 #include "core/carried_history.hpp"
 #include "core/cell_list.hpp"
 #include "core/pair_search.hpp"
@@ -36,14 +38,18 @@ public:
   // range: the largest surface gap at which any model acts (0 for contact-only models);
   // prune_margin (m): how far past the range the pruned list reaches (pruning only for
   // 0 < prune_margin < skin).
+  // A configuration other than the present lists were built with (a restored checkpoint's
+  // included) makes them stale: the next check rebuilds them (built_for is false).
   void configure(T range, T skin, int n_materials, T prune_margin = 0) {
     gap_range_ = range, skin_ = skin, n_materials_ = n_materials, prune_margin_ = prune_margin;
+    if (built_with_ != std::vector<T>{range, skin, prune_margin}) x0_.clear();
   }
   template <class F>
   void for_each_array(F&& f) {
     pairs.for_each_array(f), planes.for_each_array(f);
     f(x0_), f(y0_), f(z0_);
-    f(candidates_.a), f(candidates_.b), f(candidate_of_), f(x1_), f(y1_), f(z1_);
+    f(candidates_.a), f(candidates_.b), f(candidate_of_), f(x_pruned_), f(y_pruned_), f(z_pruned_);
+    f(built_with_);
   }
   T skin() const { return skin_; }
   T gap_range() const { return gap_range_; }
@@ -52,7 +58,7 @@ public:
   std::int64_t rebuild_count() const { return rebuilds_; }
   std::int64_t prune_count() const { return prunes_; }
   // The pairs listed at the last rebuild (with pruning; else `pairs` itself).
-  std::size_t candidate_count() const { return pruning() ? candidates_.size() : pairs.size(); }
+  std::size_t candidate_count() const { return pruned_build() ? candidates_.size() : pairs.size(); }
   const CellList<T>& cells() const { return cells_; }
 
   // Cell width: the longest centre distance a listed pair can have.
@@ -63,22 +69,25 @@ public:
   // particles. Above (skin/2)^2 a pair may have come within range + skin unseen, above
   // (margin/2)^2 a candidate left out of the pruned list may have come within range. One pass
   // over restrict pointers, which GCC vectorises.
-  std::pair<T, T> max_displacements2(const Particles<T>& p, std::size_t begin,
-                                     std::size_t end) const {
-    if (!built_for(p)) return {T(0), T(0)};
+  struct Displacements2 {
+    T since_rebuild = 0, since_prune = 0; // m^2
+  };
+  Displacements2 max_displacements2(const Particles<T>& p, std::size_t begin,
+                                    std::size_t end) const {
+    if (!built_for(p)) return {};
     const bool pruned = pruned_build();
     const T* __restrict x = p.x.data(), * __restrict y = p.y.data(), * __restrict z = p.z.data();
     const T* __restrict x0 = x0_.data(), * __restrict y0 = y0_.data(), * __restrict z0 = z0_.data();
-    const T* __restrict x1 = pruned ? x1_.data() : x0, * __restrict y1 = pruned ? y1_.data() : y0, * __restrict z1 = pruned ? z1_.data() : z0;
-    T m0 = 0, m1 = 0;
-#pragma omp simd reduction(max : m0, m1)
+    const T* __restrict x1 = pruned ? x_pruned_.data() : x0, * __restrict y1 = pruned ? y_pruned_.data() : y0, * __restrict z1 = pruned ? z_pruned_.data() : z0;
+    T since_rebuild2 = 0, since_prune2 = 0;
+#pragma omp simd reduction(max : since_rebuild2, since_prune2)
     for (std::size_t k = begin; k < end; ++k) {
       const T dx = x[k] - x0[k], dy = y[k] - y0[k], dz = z[k] - z0[k];
       const T ex = x[k] - x1[k], ey = y[k] - y1[k], ez = z[k] - z1[k];
-      m0 = std::max(m0, dx * dx + dy * dy + dz * dz);
-      m1 = std::max(m1, ex * ex + ey * ey + ez * ez);
+      since_rebuild2 = std::max(since_rebuild2, dx * dx + dy * dy + dz * dz);
+      since_prune2 = std::max(since_prune2, ex * ex + ey * ey + ez * ez);
     }
-    return {m0, m1};
+    return {since_rebuild2, since_prune2};
   }
   bool built_for(const Particles<T>& p) const { return x0_.size() == p.size(); }
   bool exceeds_skin(T max_displacement2) const { return max_displacement2 > skin_ * skin_ / 4; }
@@ -89,7 +98,7 @@ public:
   // Whether the skin is used up (a caller that also prunes checks exceeds_prune_margin, as
   // Engine::step does).
   bool needs_rebuild(const Particles<T>& p) const {
-    return !built_for(p) || exceeds_skin(max_displacements2(p, 0, p.size()).first);
+    return !built_for(p) || exceeds_skin(max_displacements2(p, 0, p.size()).since_rebuild);
   }
 
   // Wraps positions into the box, sorts particles by cell, rebuilds both lists and carries the
@@ -110,9 +119,15 @@ public:
     // which cost page faults and zeroing at every rebuild: perf, ~15%).
     if (pruning()) {
       build_pairs(p, box, candidates_);
+      if (candidates_.size() > std::size_t(std::numeric_limits<ListIndex>::max()))
+        throw std::length_error(fmt::format("{} candidate pairs: more than 32-bit list indices "
+                                            "hold (at most {})",
+                                            candidates_.size(),
+                                            std::numeric_limits<ListIndex>::max()));
       select_pruned(p, box);
     } else {
-      candidates_.clear(), candidate_of_.clear(), x1_.clear(), y1_.clear(), z1_.clear();
+      candidates_.clear(), candidate_of_.clear(), x_pruned_.clear(), y_pruned_.clear(),
+          z_pruned_.clear();
       build_pairs(p, box, pairs);
     }
     finish_pairs(p);
@@ -120,7 +135,8 @@ public:
     pair_history_.give(pairs, p.id, true), plane_history_.give(planes, p.id, false);
 
     x0_ = p.x, y0_ = p.y, z0_ = p.z;
-    if (pruning()) x1_ = p.x, y1_ = p.y, z1_ = p.z;
+    if (pruning()) x_pruned_ = p.x, y_pruned_ = p.y, z_pruned_ = p.z;
+    built_with_ = {gap_range_, skin_, prune_margin_};
     ++rebuilds_;
   }
 
@@ -144,13 +160,13 @@ public:
       if (i < live_.size() && live_[i].candidate == candidate_of_[q])
         pairs.hx[q] = live_[i].h[0], pairs.hy[q] = live_[i].h[1], pairs.hz[q] = live_[i].h[2];
     }
-    x1_ = p.x, y1_ = p.y, z1_ = p.z;
+    x_pruned_ = p.x, y_pruned_ = p.y, z_pruned_ = p.z;
     ++prunes_;
   }
 
 private:
   // Whether the present lists were built pruned (the candidates and the prune positions exist).
-  bool pruned_build() const { return pruning() && x1_.size() == x0_.size(); }
+  bool pruned_build() const { return pruning() && x_pruned_.size() == x0_.size(); }
 
   // The candidates within range + prune margin at the present positions, in candidate order:
   // their sides into pairs.a, pairs.b and their candidate indices into candidate_of_. Threads take
@@ -162,6 +178,8 @@ private:
     const int threads = omp_get_max_threads();
     auto& part = thread_selected_;
     part.resize(static_cast<std::size_t>(threads));
+    for (auto& t : part) // all of them: a team may come with fewer threads than asked
+      t.clear();
     const T reach_extra = gap_range_ + prune_margin_;
     T length[3], inv_length[3];
     for (int a = 0; a < 3; ++a)
@@ -181,7 +199,6 @@ private:
 #pragma omp parallel num_threads(threads)
     {
       auto& mine = part[static_cast<std::size_t>(omp_get_thread_num())];
-      mine.clear();
       const int t = omp_get_thread_num(), nt = omp_get_num_threads();
       const std::size_t blocks = n / W, first = blocks * std::size_t(t) / std::size_t(nt),
                         last = blocks * std::size_t(t + 1) / std::size_t(nt);
@@ -243,13 +260,14 @@ private:
     const int n_chunks = (n_cells + cells_per_chunk - 1) / cells_per_chunk;
     auto& part = thread_parts_;
     part.resize(static_cast<std::size_t>(threads));
+    for (auto& t : part) // all of them: a team may come with fewer threads than asked
+      t.clear();
 #pragma omp parallel num_threads(threads)
     {
       // Per thread (a local, not a shared variable): the pushes below store to memory, after which
       // the compiler would reload every array address and 1/L of anything it cannot prove private.
       const PairSearch<T> search(p, box, gap_range_ + skin_);
       auto& mine = part[static_cast<std::size_t>(omp_get_thread_num())];
-      mine.clear();
       std::array<typename PairSearch<T>::Entries, 2> chunk; // near, far
       std::array<typename CellList<T>::Run, CellList<T>::max_runs> runs{};
 #pragma omp for schedule(static)
@@ -308,11 +326,12 @@ private:
   int n_materials_ = 1;
   std::int64_t rebuilds_ = 0, prunes_ = 0;
   std::vector<T> x0_, y0_, z0_; // positions at the last rebuild
+  std::vector<T> built_with_;   // range, skin and prune margin of the present lists (m)
   // Pruning: the candidates (a, b only), each pruned entry's candidate index, the positions at
   // the last prune; a prune's scratch (the old list's entries with a history).
   Interactions<T> candidates_;
   std::vector<typename Interactions<T>::index> candidate_of_;
-  std::vector<T> x1_, y1_, z1_;
+  std::vector<T> x_pruned_, y_pruned_, z_pruned_;
   struct Live {
     typename Interactions<T>::index candidate;
     T h[3];

@@ -433,7 +433,9 @@ inline void pair_evaluate(const Model& model, const Particles<T>& p, Interaction
 // blocks of a dry list hold one or two contacts among W entries (contacts form and break between
 // rebuilds, so they spread over the list): evaluating the model on full batches of picked entries
 // instead of on every lane of those blocks saves most of the model's work. Every lane's arithmetic
-// is its own, so an entry's force is the same bits in either batch, for any thread count.
+// is its own, so an entry's force is the same bits in either batch, for any thread count. The
+// pair list's entries past its last full block go through a queue too (evaluate_all, queue_tail),
+// in range or not: the model gives an entry out of its range zeros (PairModel).
 template <class B>
 struct Pending {
   static constexpr std::size_t W = lanes<B>::width;

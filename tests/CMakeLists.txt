@@ -33,7 +33,10 @@ endfunction()
 # (CMakePresets.json): a new one goes into both lists.
 dem_test(test_pair_list LABELS "core;sanitize")
 dem_test(test_history LABELS "core;sanitize")
-dem_test(test_integrator LABELS "core;sanitize;threads")
+dem_test(test_integrator LABELS "core;sanitize;threads" SHARDS "pruning=a pruned pair list*")
+# 21 dense runs: release only (under ASan it ran past 10 minutes); the other entries prune too
+# (the engine's default), so the sanitizers still see every pruning code path.
+set_tests_properties(test_integrator_pruning PROPERTIES LABELS "core")
 dem_test(test_input LABELS "core;sanitize")
 dem_test(test_hertz LABELS "models")
 dem_test(test_lubrication LABELS "models")

@@ -103,11 +103,11 @@ TEST_CASE_TEMPLATE("a pruned pair list holds the pairs within the margin, and ev
         for (int sub = 0; sub < 4; ++sub) {
           for (std::size_t k = 0; k < p.size(); ++k)
             p.x[k] += T(dir[k][0]), p.y[k] += T(dir[k][1]), p.z[k] += T(dir[k][2]);
-          const auto [since_rebuild, since_prune] = nl.max_displacements2(p, 0, p.size());
-          CHECK(!nl.exceeds_prune_margin(since_prune));
+          const auto moved = nl.max_displacements2(p, 0, p.size());
+          CHECK(!nl.exceeds_prune_margin(moved.since_prune));
           const auto in_range = brute_force(p, box, gap), now = listed();
           CHECK(std::includes(now.begin(), now.end(), in_range.begin(), in_range.end()));
-          CHECK(!nl.exceeds_skin(since_rebuild));
+          CHECK(!nl.exceeds_skin(moved.since_rebuild));
         }
         nl.prune(p, box);
         const auto after = listed();
@@ -117,6 +117,44 @@ TEST_CASE_TEMPLATE("a pruned pair list holds the pairs within the margin, and ev
       }
     }
   CHECK(changed > 0);
+}
+
+// A list restored into a fresh NeighborList (its arrays copied, as a checkpoint does) is kept when
+// configured as it was built, and made stale (rebuilt at the next check) when configured with
+// another prune margin or skin: a pruned list must never be used with a margin it was not pruned
+// with (a larger one would let left-out pairs come within range unseen).
+TEST_CASE("a restored list is kept only under the configuration it was built with") {
+  Particles<double> p;
+  Box<double> box;
+  test::random_spheres(p, box, 400, 0.5, 1);
+  const double skin = 2e-4;
+  NeighborList<double> built;
+  built.configure(0, skin, 1, skin / 4);
+  built.rebuild(p, box, {});
+  std::vector<std::vector<double>> reals;
+  std::vector<std::vector<simd::list_index>> indices;
+  built.for_each_array([&](auto& v) {
+    if constexpr (std::is_same_v<std::decay_t<decltype(v)>, std::vector<double>>)
+      reals.push_back(v);
+    else
+      indices.push_back(v);
+  });
+  const auto restored = [&](double restored_skin, double margin) {
+    NeighborList<double> nl;
+    std::size_t r = 0, i = 0;
+    nl.for_each_array([&](auto& v) {
+      if constexpr (std::is_same_v<std::decay_t<decltype(v)>, std::vector<double>>)
+        v = reals[r++];
+      else
+        v = indices[i++];
+    });
+    nl.configure(0, restored_skin, 1, margin);
+    return nl.built_for(p);
+  };
+  CHECK(restored(skin, skin / 4));
+  CHECK(!restored(skin, skin / 2));
+  CHECK(!restored(skin, 0));
+  CHECK(!restored(2 * skin, skin / 4));
 }
 
 TEST_CASE_TEMPLATE("two cells per periodic axis: -1 and +1 neighbours coincide, no pair twice", T,

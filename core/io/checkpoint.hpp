@@ -143,7 +143,7 @@ void load_engine(CheckpointReader& r, E& e) {
     b = r.scalar<std::decay_t<decltype(b)>>();
   e.time = r.scalar<double>(), e.step_count = r.scalar<std::int64_t>();
   e.dt = r.scalar<typename E::real>(), e.skin = r.scalar<typename E::real>();
-  e.prune_margin_of_skin = r.scalar<typename E::real>(); // the restored list was pruned so
+  e.prune_margin_of_skin = r.scalar<typename E::real>(); // the restored list's margin
   e.for_each_state_array([&](auto& v) { r.array(v); });
 }
 
