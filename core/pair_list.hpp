@@ -53,7 +53,6 @@ public:
   }
   T skin() const { return skin_; }
   T gap_range() const { return gap_range_; }
-  T prune_margin() const { return prune_margin_; }
   bool pruning() const { return prune_margin_ > 0 && prune_margin_ < skin_; }
   std::int64_t rebuild_count() const { return rebuilds_; }
   std::int64_t prune_count() const { return prunes_; }
