@@ -120,22 +120,28 @@ public:
         b.displacement[a] += dt * b.velocity[a];
     const bool kick_here = !implicit_damping();
     const T kick_h = kick_here ? h : T(0);
-    // The largest squared displacements since the last rebuild and since the last prune.
-    T since_rebuild2 = 0, since_prune2 = 0;
-    const bool built = neighbors.built_for(p);
+    // The particles' displacements since the last rebuild and since the last prune.
+    typename NeighborList<T>::Displacements moved;
     particle_shares.rebalance(omp_get_max_threads());
-#pragma omp parallel reduction(max : since_rebuild2, since_prune2)
+#pragma omp parallel
     {
       const auto mine = particle_shares.mine(p.size());
       kick_and_drift(p, bodies, kick_h, dt, mine.first, mine.last);
-      const auto moved = neighbors.max_displacements2(p, mine.first, mine.last);
-      since_rebuild2 = moved.since_rebuild, since_prune2 = moved.since_prune;
+      const auto mine_moved = neighbors.displacements(p, mine.first, mine.last);
       particle_shares.done(mine);
+#pragma omp critical(dem_displacements)
+      moved.merge(mine_moved); // min and max: exact in any order
     }
-    if (!built || neighbors.exceeds_skin(since_rebuild2))
+    switch (neighbors.upkeep(p, moved)) {
+    case NeighborList<T>::Upkeep::rebuild:
       rebuild_lists();
-    else if (neighbors.exceeds_prune_margin(since_prune2))
+      break;
+    case NeighborList<T>::Upkeep::prune:
       neighbors.prune(p, box);
+      break;
+    case NeighborList<T>::Upkeep::none:
+      break;
+    }
     compute_forces(kick_here ? h : T(0));
     if (implicit_damping()) implicit_kick(h);
     kick_bodies(h);

@@ -21,6 +21,7 @@
 #include <algorithm>
 #include <array>
 #include <cstdint>
+#include <limits>
 #include <omp.h>
 #include <span>
 #include <stdexcept>
@@ -42,14 +43,16 @@ public:
   // included) makes them stale: the next check rebuilds them (built_for is false).
   void configure(T range, T skin, int n_materials, T prune_margin = 0) {
     gap_range_ = range, skin_ = skin, n_materials_ = n_materials, prune_margin_ = prune_margin;
-    if (built_with_ != std::vector<T>{range, skin, prune_margin}) x0_.clear();
+    if (built_with_.size() != 3 || built_with_[0] != range || built_with_[1] != skin ||
+        built_with_[2] != prune_margin)
+      x0_.clear();
   }
   template <class F>
   void for_each_array(F&& f) {
     pairs.for_each_array(f), planes.for_each_array(f);
     f(x0_), f(y0_), f(z0_);
     f(candidates_.a), f(candidates_.b), f(candidate_of_), f(x_pruned_), f(y_pruned_), f(z_pruned_);
-    f(built_with_);
+    f(built_with_), f(shift_), f(wall_normals_);
   }
   T skin() const { return skin_; }
   T gap_range() const { return gap_range_; }
@@ -63,41 +66,99 @@ public:
   // Cell width: the longest centre distance a listed pair can have.
   static T cell_range(T r_max, T gap_range, T skin) { return 2 * r_max + gap_range + skin; }
 
-  // Largest squared displacements of particles [begin, end) since the last rebuild and since the
-  // last prune (without pruning: the first twice); 0 if the list was not built for these
-  // particles. Above (skin/2)^2 a pair may have come within range + skin unseen, above
-  // (margin/2)^2 a candidate left out of the pruned list may have come within range. One pass
-  // over restrict pointers, which GCC vectorises.
-  struct Displacements2 {
-    T since_rebuild = 0, since_prune = 0; // m^2
+  // Displacements of particles [begin, end) since the last rebuild (d) and since the last prune
+  // (e; without pruning e = d), the largest measured from the reference shifts c_d, c_e: a pair
+  // (i, j) moves apart or together by at most |d_i - d_j| <= |d_i - c| + |d_j - c| for any
+  // vector c, so 2 max |d - c| bounds it as well as 2 max |d| does. The shifts are the centres of
+  // the displacements' boxes at the previous measurement (upkeep): where the particles drift
+  // together, or a wall carries its neighbours along (a sheared cell: the bounds halve, measured
+  // in BENCHMARKS.md, session 14), the lists last longer. The plain bounds are kept too (the
+  // smaller serves), and the box of d serves the plane list. One pass over restrict
+  // pointers, which GCC vectorises.
+  struct Displacements {
+    T rebuild2 = 0, prune2 = 0;             // max |d - c_d|^2, max |e - c_e|^2 (m^2)
+    T plain_rebuild2 = 0, plain_prune2 = 0; // max |d|^2, max |e|^2 (m^2)
+    std::array<T, 3> lo_d = lowest(), hi_d = highest(), lo_e = lowest(), hi_e = highest(); // m
+    // Of two ranges of particles: the measurement of both (exact, in any order).
+    void merge(const Displacements& o) {
+      rebuild2 = std::max(rebuild2, o.rebuild2), prune2 = std::max(prune2, o.prune2);
+      plain_rebuild2 = std::max(plain_rebuild2, o.plain_rebuild2);
+      plain_prune2 = std::max(plain_prune2, o.plain_prune2);
+      for (int a = 0; a < 3; ++a)
+        lo_d[a] = std::min(lo_d[a], o.lo_d[a]), hi_d[a] = std::max(hi_d[a], o.hi_d[a]),
+        lo_e[a] = std::min(lo_e[a], o.lo_e[a]), hi_e[a] = std::max(hi_e[a], o.hi_e[a]);
+    }
+    static constexpr std::array<T, 3> lowest() { return {big, big, big}; }
+    static constexpr std::array<T, 3> highest() { return {-big, -big, -big}; }
+    static constexpr T big = std::numeric_limits<T>::max();
   };
-  Displacements2 max_displacements2(const Particles<T>& p, std::size_t begin,
-                                    std::size_t end) const {
+  Displacements displacements(const Particles<T>& p, std::size_t begin, std::size_t end) const {
     if (!built_for(p)) return {};
     const bool pruned = pruned_build();
     const T* __restrict x = p.x.data(), * __restrict y = p.y.data(), * __restrict z = p.z.data();
     const T* __restrict x0 = x0_.data(), * __restrict y0 = y0_.data(), * __restrict z0 = z0_.data();
     const T* __restrict x1 = pruned ? x_pruned_.data() : x0, * __restrict y1 = pruned ? y_pruned_.data() : y0, * __restrict z1 = pruned ? z_pruned_.data() : z0;
-    T since_rebuild2 = 0, since_prune2 = 0;
-#pragma omp simd reduction(max : since_rebuild2, since_prune2)
+    const T cdx = shift_[0], cdy = shift_[1], cdz = shift_[2], cex = shift_[3], cey = shift_[4],
+            cez = shift_[5];
+    Displacements m;
+    T r2 = 0, q2 = 0, pr2 = 0, pq2 = 0;
+    T ldx = m.big, ldy = m.big, ldz = m.big, lex = m.big, ley = m.big, lez = m.big;
+    T hdx = -m.big, hdy = -m.big, hdz = -m.big, hex = -m.big, hey = -m.big, hez = -m.big;
+#pragma omp simd reduction(max                                                                     \
+                           : r2, q2, pr2, pq2, hdx, hdy, hdz, hex, hey, hez)                       \
+    reduction(min                                                                                  \
+              : ldx, ldy, ldz, lex, ley, lez)
     for (std::size_t k = begin; k < end; ++k) {
       const T dx = x[k] - x0[k], dy = y[k] - y0[k], dz = z[k] - z0[k];
       const T ex = x[k] - x1[k], ey = y[k] - y1[k], ez = z[k] - z1[k];
-      since_rebuild2 = std::max(since_rebuild2, dx * dx + dy * dy + dz * dz);
-      since_prune2 = std::max(since_prune2, ex * ex + ey * ey + ez * ez);
+      pr2 = std::max(pr2, dx * dx + dy * dy + dz * dz);
+      pq2 = std::max(pq2, ex * ex + ey * ey + ez * ez);
+      const T sx = dx - cdx, sy = dy - cdy, sz = dz - cdz, tx = ex - cex, ty = ey - cey,
+              tz = ez - cez;
+      r2 = std::max(r2, sx * sx + sy * sy + sz * sz);
+      q2 = std::max(q2, tx * tx + ty * ty + tz * tz);
+      ldx = std::min(ldx, dx), ldy = std::min(ldy, dy), ldz = std::min(ldz, dz);
+      hdx = std::max(hdx, dx), hdy = std::max(hdy, dy), hdz = std::max(hdz, dz);
+      lex = std::min(lex, ex), ley = std::min(ley, ey), lez = std::min(lez, ez);
+      hex = std::max(hex, ex), hey = std::max(hey, ey), hez = std::max(hez, ez);
     }
-    return {since_rebuild2, since_prune2};
+    m.rebuild2 = r2, m.prune2 = q2, m.plain_rebuild2 = pr2, m.plain_prune2 = pq2;
+    m.lo_d = {ldx, ldy, ldz}, m.hi_d = {hdx, hdy, hdz}, m.lo_e = {lex, ley, lez},
+    m.hi_e = {hex, hey, hez};
+    return m;
   }
   bool built_for(const Particles<T>& p) const { return x0_.size() == p.size(); }
-  bool exceeds_skin(T max_displacement2) const { return max_displacement2 > skin_ * skin_ / 4; }
-  // Above (margin/2)^2 since the last prune a candidate left out may have come within range.
-  bool exceeds_prune_margin(T max_displacement2) const {
-    return pruned_build() && max_displacement2 > prune_margin_ * prune_margin_ / 4;
+
+  // What the lists need after the move measured by displacements() over all particles: a
+  // rebuild once a pair may have come within range + skin unseen (2 |d - c_d| or 2 |d| above the
+  // skin), or a sphere within range of a plane (a displacement in the box of d moving a skin
+  // toward the plane: a plane does not move, and the box's corner bounds d . n); else a prune once
+  // a candidate left out may have come within range (2 |e - c_e| or 2 |e| above the margin). The
+  // boxes' centres become the next measurement's shifts (a rebuild or a prune zeroes its own).
+  enum class Upkeep { none, prune, rebuild };
+  Upkeep upkeep(const Particles<T>& p, const Displacements& m) {
+    const T half_skin2 = skin_ * skin_ / 4, half_margin2 = prune_margin_ * prune_margin_ / 4;
+    if (!built_for(p) || std::min(m.rebuild2, m.plain_rebuild2) > half_skin2)
+      return Upkeep::rebuild;
+    for (std::size_t w = 0; w < wall_normals_.size(); w += 3) {
+      T toward = 0; // the largest -d . n over the box of d
+      for (std::size_t a = 0; a < 3; ++a)
+        toward += std::max(-wall_normals_[w + a] * m.lo_d[a], -wall_normals_[w + a] * m.hi_d[a]);
+      if (toward > skin_) return Upkeep::rebuild;
+    }
+    const auto centre = [](const std::array<T, 3>& lo, const std::array<T, 3>& hi, int a) {
+      return lo[a] <= hi[a] ? (lo[a] + hi[a]) / 2 : T(0); // no particles: no shift
+    };
+    for (int a = 0; a < 3; ++a)
+      shift_[std::size_t(a)] = centre(m.lo_d, m.hi_d, a),
+      shift_[std::size_t(3 + a)] = centre(m.lo_e, m.hi_e, a);
+    if (!pruned_build() || std::min(m.prune2, m.plain_prune2) <= half_margin2) return Upkeep::none;
+    return Upkeep::prune;
   }
-  // Whether the skin is used up (a caller that also prunes checks exceeds_prune_margin, as
-  // Engine::step does).
-  bool needs_rebuild(const Particles<T>& p) const {
-    return !built_for(p) || exceeds_skin(max_displacements2(p, 0, p.size()).since_rebuild);
+  // Whether the lists are stale after the particles' move since the last check (a caller that
+  // also prunes acts on upkeep, as Engine::step does).
+  bool needs_rebuild(const Particles<T>& p) {
+    return upkeep(p, displacements(p, 0, p.size())) == Upkeep::rebuild;
   }
 
   // Wraps positions into the box, sorts particles by cell, rebuilds both lists and carries the
@@ -136,6 +197,10 @@ public:
     x0_ = p.x, y0_ = p.y, z0_ = p.z;
     if (pruning()) x_pruned_ = p.x, y_pruned_ = p.y, z_pruned_ = p.z;
     built_with_ = {gap_range_, skin_, prune_margin_};
+    wall_normals_.clear();
+    for (const auto& w : walls)
+      wall_normals_.insert(wall_normals_.end(), w.normal.begin(), w.normal.end());
+    shift_.assign(6, T(0));
     ++rebuilds_;
   }
 
@@ -160,6 +225,7 @@ public:
         pairs.hx[q] = live_[i].h[0], pairs.hy[q] = live_[i].h[1], pairs.hz[q] = live_[i].h[2];
     }
     x_pruned_ = p.x, y_pruned_ = p.y, z_pruned_ = p.z;
+    std::fill(shift_.begin() + 3, shift_.end(), T(0));
     ++prunes_;
   }
 
@@ -326,6 +392,8 @@ private:
   std::int64_t rebuilds_ = 0, prunes_ = 0;
   std::vector<T> x0_, y0_, z0_; // positions at the last rebuild
   std::vector<T> built_with_;   // range, skin and prune margin of the present lists (m)
+  std::vector<T> wall_normals_; // the planes' normals at the last rebuild (3 per plane)
+  std::vector<T> shift_;        // reference shifts c_d, c_e of the displacements (m)
   // Pruning: the candidates (a, b only), each pruned entry's candidate index, the positions at
   // the last prune; a prune's scratch (the old list's entries with a history).
   Interactions<T> candidates_;

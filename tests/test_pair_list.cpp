@@ -7,8 +7,10 @@
 #include <array>
 #include <cmath>
 #include <doctest/doctest.h>
+#include <map>
 #include <random>
 #include <set>
+#include <span>
 
 using namespace dem;
 
@@ -103,11 +105,9 @@ TEST_CASE_TEMPLATE("a pruned pair list holds the pairs within the margin, and ev
         for (int sub = 0; sub < 4; ++sub) {
           for (std::size_t k = 0; k < p.size(); ++k)
             p.x[k] += T(dir[k][0]), p.y[k] += T(dir[k][1]), p.z[k] += T(dir[k][2]);
-          const auto moved = nl.max_displacements2(p, 0, p.size());
-          CHECK(!nl.exceeds_prune_margin(moved.since_prune));
+          CHECK(nl.upkeep(p, nl.displacements(p, 0, p.size())) == NeighborList<T>::Upkeep::none);
           const auto in_range = brute_force(p, box, gap), now = listed();
           CHECK(std::includes(now.begin(), now.end(), in_range.begin(), in_range.end()));
-          CHECK(!nl.exceeds_skin(moved.since_rebuild));
         }
         nl.prune(p, box);
         const auto after = listed();
@@ -117,6 +117,115 @@ TEST_CASE_TEMPLATE("a pruned pair list holds the pairs within the margin, and ev
       }
     }
   CHECK(changed > 0);
+}
+
+// Moves every sphere by one sub-step of a displacement field and lets the lists' upkeep act, as
+// Engine::step does; returns whether the lists were rebuilt.
+template <class T, class Field>
+bool move_and_upkeep(Particles<T>& p, const Box<T>& box, NeighborList<T>& nl,
+                     std::span<const Plane<T>> walls, Field field) {
+  for (std::size_t k = 0; k < p.size(); ++k) {
+    const auto d = field(k);
+    p.x[k] += T(d[0]), p.y[k] += T(d[1]), p.z[k] += T(d[2]);
+  }
+  switch (nl.upkeep(p, nl.displacements(p, 0, p.size()))) {
+  case NeighborList<T>::Upkeep::rebuild:
+    nl.rebuild(p, box, walls);
+    return true;
+  case NeighborList<T>::Upkeep::prune:
+    nl.prune(p, box);
+    return false;
+  case NeighborList<T>::Upkeep::none:
+    return false;
+  }
+  return false;
+}
+
+// Scene: the random spheres (dense and dilute; contact range, pruned and not; a lubrication range,
+// pruned) carried for 150 sub-steps by a common drift along x and y of 0.2 skin per sub-step, a
+// shear along x growing with height (0.02 skin per sub-step across the box) and each sphere's own
+// constant velocity (up to 0.02 skin per sub-step, random direction: neighbours close in on each
+// other steadily). Claim: at every sub-step every pair within R_i + R_j + gap is listed (the
+// bounds measured from the shifted reference are sound). Power: the drift alone moves every
+// sphere 30 skins, which the plain bound (max |d| above skin/2) answers with at least 60
+// rebuilds; the shifted one rebuilds fewer than a third of that. (With the bound's factor 2
+// dropped, pairs go missing: checked by hand.)
+TEST_CASE_TEMPLATE("lists measured from a shifted reference follow a drift and a shear", T, float,
+                   double) {
+  struct Config {
+    double phi, gap_of_skin, margin_of_skin;
+  };
+  for (const Config c : {Config{0.3, 0, 0}, Config{0.6, 0, 0.25}, Config{0.6, 5, 0.25}}) {
+    Particles<T> p;
+    Box<T> box;
+    test::random_spheres(p, box, 300, c.phi, 5);
+    const T skin = T(2e-4), gap = T(c.gap_of_skin) * skin;
+    NeighborList<T> nl;
+    nl.configure(gap, skin, 1, T(c.margin_of_skin) * skin);
+    nl.rebuild(p, box, {});
+    const double height = double(box.upper[2] - box.lower[2]), s = double(skin);
+    std::mt19937_64 rng(11);
+    std::normal_distribution<double> g(0, 1);
+    std::map<std::int64_t, std::array<double, 3>> own; // by id: storage order changes
+    for (std::size_t k = 0; k < p.size(); ++k) {
+      std::array<double, 3> v{g(rng), g(rng), g(rng)};
+      const double len = std::sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]);
+      for (auto& vc : v)
+        vc *= 0.02 * s / len;
+      own[p.id[k]] = v;
+    }
+    std::int64_t rebuilds = 0, missing = 0;
+    for (int sub = 0; sub < 150; ++sub) {
+      rebuilds += move_and_upkeep<T>(p, box, nl, {}, [&](std::size_t k) {
+        const auto& v = own[p.id[k]];
+        return std::array<double, 3>{0.16 * s + 0.02 * s * double(p.z[k]) / height + v[0],
+                                     0.12 * s + v[1], v[2]};
+      });
+      std::set<std::pair<std::int64_t, std::int64_t>> listed;
+      for (std::size_t q = 0; q < nl.pairs.size(); ++q)
+        listed.insert(
+            std::minmax(p.id[std::size_t(nl.pairs.a[q])], p.id[std::size_t(nl.pairs.b[q])]));
+      for (const auto& pair : brute_force(p, box, gap))
+        missing += !listed.contains(pair);
+    }
+    CHECK(missing == 0);
+    CHECK(rebuilds < 60 / 3);
+  }
+}
+
+// Scene: the random spheres raised 0.3 mm above a plane at z = 0, all moving together 0.2 skin per
+// sub-step along x and 0.03 skin toward the plane, 100 sub-steps (3 skins in all). Claim: every
+// sphere within R + gap of the plane is in the plane list at every sub-step. Power: no pair moves
+// relative to another, so the pair bounds never ask for a rebuild; the plane's does (its bound is
+// the box of d, not shifted: a plane stays put), at least twice, and fewer times than the plain
+// bound's 40.
+TEST_CASE_TEMPLATE("a plane list follows spheres drifting toward its plane", T, float, double) {
+  Particles<T> p;
+  Box<T> box;
+  test::random_spheres(p, box, 300, 0.5, 6);
+  for (std::size_t k = 0; k < p.size(); ++k)
+    p.z[k] += T(3e-4);
+  box.upper[2] += T(3e-4);
+  const T skin = T(2e-4);
+  const std::vector<Plane<T>> walls{Plane<T>{{0, 0, 0}, {0, 0, 1}, 0}};
+  NeighborList<T> nl;
+  nl.configure(0, skin, 1, skin / 4);
+  nl.rebuild(p, box, walls);
+  std::int64_t rebuilds = 0, missing = 0, near = 0;
+  for (int sub = 0; sub < 100; ++sub) {
+    rebuilds += move_and_upkeep<T>(p, box, nl, walls, [&](std::size_t) {
+      return std::array<double, 3>{0.2 * double(skin), 0, -0.03 * double(skin)};
+    });
+    std::set<std::size_t> listed;
+    for (std::size_t q = 0; q < nl.planes.size(); ++q)
+      listed.insert(std::size_t(nl.planes.a[q]));
+    for (std::size_t k = 0; k < p.size(); ++k)
+      if (p.z[k] < p.radius[k]) ++near, missing += !listed.contains(k);
+  }
+  CHECK(near > 0);
+  CHECK(missing == 0);
+  CHECK(rebuilds >= 2);
+  CHECK(rebuilds < 40);
 }
 
 // A list restored into a fresh NeighborList (its arrays copied, as a checkpoint does) is kept when
