@@ -246,17 +246,11 @@ private:
     for (auto& t : part) // all of them: a team may come with fewer threads than asked
       t.clear();
     const T reach_extra = gap_range_ + prune_margin_;
-    T length[3], inv_length[3];
-    for (int a = 0; a < 3; ++a)
-      length[a] = box.periodic[a] ? box.length(a) : T(0),
-      inv_length[a] = box.periodic[a] ? 1 / length[a] : T(0);
-    // Within reach at separation (dx, dy, dz): nearest images on periodic axes (x - 0 round(0)
-    // = x on the others).
-    const auto within = [&](auto dx, auto dy, auto dz, auto reach) {
-      dx = simd::nearest_image(dx, length[0], inv_length[0]);
-      dy = simd::nearest_image(dy, length[1], inv_length[1]);
-      dz = simd::nearest_image(dz, length[2], inv_length[2]);
-      return simd::lane_bits(dx * dx + dy * dy + dz * dz < reach * reach);
+    const NearestImages<T> image(box);
+    // Within range + margin at separation (dx, dy, dz), contact = the sum of the radii.
+    const auto within = [&](auto dx, auto dy, auto dz, auto contact) {
+      dx = image(dx, 0), dy = image(dy, 1), dz = image(dz, 2);
+      return simd::lane_bits(within_reach(dx * dx + dy * dy + dz * dz, contact, reach_extra));
     };
     using B = xsimd::batch<T>;
     using I = index_of<B>;
@@ -274,17 +268,15 @@ private:
         const auto at = [](const std::vector<T>& v, const I& i) {
           return simd::gather<B>(v.data(), i);
         };
-        std::uint32_t in =
-            within(at(p.x, ia) - at(p.x, ib), at(p.y, ia) - at(p.y, ib), at(p.z, ia) - at(p.z, ib),
-                   at(p.radius, ia) + at(p.radius, ib) + B(reach_extra));
+        std::uint32_t in = within(at(p.x, ia) - at(p.x, ib), at(p.y, ia) - at(p.y, ib),
+                                  at(p.z, ia) - at(p.z, ib), at(p.radius, ia) + at(p.radius, ib));
         for (; in; in &= in - 1)
           mine.push_back(ListIndex(c + std::size_t(std::countr_zero(in))));
       }
       if (t + 1 == nt)
         for (std::size_t c = blocks * W; c < n; ++c) {
           const auto i = std::size_t(candidates_.a[c]), j = std::size_t(candidates_.b[c]);
-          if (within(p.x[i] - p.x[j], p.y[i] - p.y[j], p.z[i] - p.z[j],
-                     p.radius[i] + p.radius[j] + reach_extra))
+          if (within(p.x[i] - p.x[j], p.y[i] - p.y[j], p.z[i] - p.z[j], p.radius[i] + p.radius[j]))
             mine.push_back(ListIndex(c));
         }
     }

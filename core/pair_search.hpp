@@ -21,10 +21,7 @@ public:
   // extra: how far past contact (m) a pair is listed, the model's gap range plus the skin.
   PairSearch(const Particles<T>& p, const Box<T>& box, T extra)
       : x_(p.x.data()), y_(p.y.data()), z_(p.z.data()), radius_(p.radius.data()),
-        body_(p.body.data()), n_(p.size()), extra_(extra) {
-    for (int a = 0; a < 3; ++a)
-      periodic_[a] = box.periodic[a], length_[a] = box.length(a), inv_length_[a] = 1 / length_[a];
-  }
+        body_(p.body.data()), n_(p.size()), extra_(extra), image_(box) {}
 
   // Appends (i, j) for every j in [j0, j1) within reach of i to near (touching: centre distance
   // below r_i + r_j) or far, in increasing j. Particles of one rigid body are never listed.
@@ -38,14 +35,13 @@ public:
     const auto end = std::size_t(j1);
     // Lanes past j1 (or of i's own body) are masked off; a batch never reads past the arrays.
     for (; j < end && j + W <= n_; j += W) {
-      const B dx = image(B(x_[ui]) - B::load_unaligned(x_ + j), 0);
-      const B dy = image(B(y_[ui]) - B::load_unaligned(y_ + j), 1);
-      const B dz = image(B(z_[ui]) - B::load_unaligned(z_ + j), 2);
+      const B dx = image_(B(x_[ui]) - B::load_unaligned(x_ + j), 0);
+      const B dy = image_(B(y_[ui]) - B::load_unaligned(y_ + j), 1);
+      const B dz = image_(B(z_[ui]) - B::load_unaligned(z_ + j), 2);
       const B d2 = dx * dx + dy * dy + dz * dz;
       const B contact = B(radius_[ui]) + B::load_unaligned(radius_ + j);
-      const B reach = contact + B(extra_);
-      std::uint32_t listed = bits(d2 < reach * reach);
-      const std::uint32_t touching = bits(d2 < contact * contact);
+      std::uint32_t listed = bits(within_reach(d2, contact, extra_));
+      const std::uint32_t touching = bits(within_reach(d2, contact, T(0)));
       if (body_[ui] != free_body) listed &= ~bits(I::load_unaligned(body_ + j) == I(body_[ui]));
       if (end - j < W) listed &= (std::uint32_t(1) << (end - j)) - 1;
       for (; listed; listed &= listed - 1) {
@@ -55,20 +51,15 @@ public:
     }
     for (; j < end; ++j) {
       if (body_[ui] != free_body && body_[ui] == body_[j]) continue;
-      const T dx = image(x_[ui] - x_[j], 0), dy = image(y_[ui] - y_[j], 1),
-              dz = image(z_[ui] - z_[j], 2);
+      const T dx = image_(x_[ui] - x_[j], 0), dy = image_(y_[ui] - y_[j], 1),
+              dz = image_(z_[ui] - z_[j], 2);
       const T d2 = dx * dx + dy * dy + dz * dz, contact = radius_[ui] + radius_[j];
-      const T reach = contact + extra_;
-      if (d2 < reach * reach) (d2 < contact * contact ? near : far).emplace_back(i, index(j));
+      if (within_reach(d2, contact, extra_))
+        (within_reach(d2, contact, T(0)) ? near : far).emplace_back(i, index(j));
     }
   }
 
 private:
-  // The minimum image of a separation component (Box::minimum_image, with 1/L kept).
-  template <class V>
-  V image(V d, int a) const {
-    return periodic_[a] ? simd::nearest_image(d, length_[a], inv_length_[a]) : d;
-  }
   // Lane k of a comparison as bit k.
   template <class C>
   static std::uint32_t bits(const C& c) {
@@ -86,8 +77,7 @@ private:
   const index* body_;
   std::size_t n_;
   T extra_;
-  bool periodic_[3];
-  T length_[3], inv_length_[3];
+  NearestImages<T> image_;
 };
 
 } // namespace dem

@@ -367,16 +367,11 @@ struct PairSeparation {
   B r2, ra, rb;
 };
 template <class B, class T, class SideA, class SideB>
-inline PairSeparation<B> pair_separation(const Particles<T>& p, const Box<T>& box, const SideA& a,
-                                         const SideB& b) {
+inline PairSeparation<B> pair_separation(const Particles<T>& p, const NearestImages<T>& image,
+                                         const SideA& a, const SideB& b) {
   PairSeparation<B> s;
   s.r = read3(a, p.x, p.y, p.z) - read3(b, p.x, p.y, p.z);
-  B* comp[3] = {&s.r.x, &s.r.y, &s.r.z};
-  for (int ax = 0; ax < 3; ++ax)
-    if (box.periodic[ax]) {
-      const T L = box.length(ax);
-      *comp[ax] = simd::nearest_image(*comp[ax], L, T(1) / L);
-    }
+  s.r = {image(s.r.x, 0), image(s.r.y, 1), image(s.r.z, 2)};
   s.r2 = norm2(s.r);
   s.ra = a(p.radius), s.rb = b(p.radius);
   return s;
@@ -386,8 +381,7 @@ inline PairSeparation<B> pair_separation(const Particles<T>& p, const Box<T>& bo
 // no history (PairModel) if it is evaluated with gap >= max_gap.
 template <class B, class T>
 inline std::uint32_t lanes_within(const PairSeparation<B>& s, T max_gap) {
-  const B reach = s.ra + s.rb + B(max_gap);
-  return simd::lane_bits(s.r2 < reach * reach);
+  return simd::lane_bits(within_reach(s.r2, s.ra + s.rb, max_gap));
 }
 
 // A separation with its distance and gap.
@@ -450,10 +444,10 @@ struct Pending {
 // first (a copy computes and stores the same values again). Out of line (and the model inlined
 // here): pair_block, flattened, would otherwise hold a second copy of the model's code.
 template <class B, PairModel Model, class T, int C, bool M>
-[[gnu::noinline, gnu::flatten]] void evaluate_pending(const Model& model, const Particles<T>& p,
-                                                      const Box<T>& box, Interactions<T>& list,
-                                                      InteractionForces<T, C, M>& out, T dt,
-                                                      Pending<B>& pending) {
+[[gnu::noinline, gnu::flatten]] void
+evaluate_pending(const Model& model, const Particles<T>& p, const NearestImages<T>& image,
+                 Interactions<T>& list, InteractionForces<T, C, M>& out, T dt,
+                 Pending<B>& pending) {
   constexpr std::size_t W = Pending<B>::W;
   Picked<B> e;
   const std::size_t taken = std::min(pending.n, W);
@@ -462,26 +456,28 @@ template <class B, PairModel Model, class T, int C, bool M>
   std::copy(pending.q + taken, pending.q + pending.n, pending.q);
   pending.n -= taken;
   const Gathered<B> a{e.load_index(list.a)}, b{e.load_index(list.b)};
-  pair_evaluate(model, p, list, out, dt, e, a, b, pair_geometry(pair_separation<B>(p, box, a, b)));
+  pair_evaluate(model, p, list, out, dt, e, a, b,
+                pair_geometry(pair_separation<B>(p, image, a, b)));
 }
 
 // Sphere-sphere: interactions [q, q + width(B)). `flatten` inlines the model into the block: left
 // to itself GCC calls HertzMindlin::evaluate out of line in some translation units (perf: ~15% of
 // the step in bench_step), passing the kinematics through memory.
 template <class B, PairModel Model, class T, int C, bool M, class P>
-[[gnu::flatten]] inline void
-pair_block(const Model& model, const Particles<T>& p, const Box<T>& box, Interactions<T>& list,
-           InteractionForces<T, C, M>& out, T dt, std::size_t q, Pending<P>& pending) {
+[[gnu::flatten]] inline void pair_block(const Model& model, const Particles<T>& p,
+                                        const NearestImages<T>& image, Interactions<T>& list,
+                                        InteractionForces<T, C, M>& out, T dt, std::size_t q,
+                                        Pending<P>& pending) {
   const Gathered<B> b{simd::load_index<index_of<B>>(list.b.data() + q)};
   with_side_a<B>(list, q, [&](const auto& a) {
-    const PairSeparation<B> s = pair_separation<B>(p, box, a, b);
+    const PairSeparation<B> s = pair_separation<B>(p, image, a, b);
     const std::uint32_t lanes_in_range = lanes_within(s, model.max_gap());
     if (!settle_out_of_range<B, Model>(list, out, q, lanes_in_range)) return;
     if constexpr (std::is_same_v<B, P>)
       if (out.pick_sparse && unsigned(std::popcount(lanes_in_range)) < Pending<P>::sparse_below) {
         for (std::size_t l = 0; l < Pending<P>::W; ++l) // branch-free append of the lanes in range
           pending.q[pending.n] = index_t<T>(q + l), pending.n += (lanes_in_range >> l) & 1u;
-        if (pending.n >= Pending<P>::W) evaluate_pending(model, p, box, list, out, dt, pending);
+        if (pending.n >= Pending<P>::W) evaluate_pending(model, p, image, list, out, dt, pending);
         return;
       }
     pair_evaluate(model, p, list, out, dt, Run<B>{q}, a, b, pair_geometry(s));
@@ -582,14 +578,15 @@ void evaluate_pairs(const Model& model, const Particles<T>& p, const Box<T>& box
                     Interactions<T>& list, InteractionForces<T, C, M>& out, T dt,
                     ThreadShares* shares = nullptr) {
   out.track_zeros(list, block_width<path, T>);
+  const NearestImages<T> image(box);
   evaluate_all<path>(
       list, out,
       [&]<class B>(B, std::size_t q, auto& pending) {
-        detail::pair_block<B>(model, p, box, list, out, dt, q, pending);
+        detail::pair_block<B>(model, p, image, list, out, dt, q, pending);
       },
       [&](auto& pending) {
         while (pending.n > 0)
-          detail::evaluate_pending(model, p, box, list, out, dt, pending);
+          detail::evaluate_pending(model, p, image, list, out, dt, pending);
       },
       shares, true);
 }
