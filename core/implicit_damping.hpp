@@ -187,22 +187,23 @@ private:
   // the contact point u = x_a - x_b - (l_a w_a + l_b w_b) x n, F_a = -c_n u_n n - c_t u_t,
   // moment n x F_t (core/pair_stage.hpp, InteractionForces). Planes are fixed: x_b = 0.
   // Written once for B = T (the scalar reference) and B = xsimd::batch<T>, like the pair stage.
-  template <class B>
+  // `entries`: a run of the list or picked entries (evaluate_all).
+  template <class E>
   static void damping_block(const Particles<T>& p, const Interactions<T>& list,
                             const DampingTerms<T>& d, const Twist<T>& x, Forces& out, bool plane,
-                            std::size_t q) {
-    using I = index_of<B>;
+                            const E& entries) {
+    using B = typename E::batch;
     const auto& X = x.c;
-    auto at = [q](const std::vector<T>& v) { return simd::load<B>(v.data() + q); };
+    auto at = [&](const std::vector<T>& v) { return entries.load(v); };
     const Vec3<B> n{at(d.nx), at(d.ny), at(d.nz)};
     const B half_gap = at(d.half_gap), ct = at(d.ct);
     Vec3<B> u, spin = Vec3<B>::zero();
-    detail::with_side_a<B>(list, q, [&](const auto& a) {
+    detail::with_side_a(list, entries, [&](const auto& a) {
       u = detail::read3(a, X[0], X[1], X[2]);
       if constexpr (rotation) spin = (a(p.radius) + half_gap) * detail::read3(a, X[3], X[4], X[5]);
     });
     if (!plane) {
-      const detail::Gathered<B> b{simd::load_index<I>(list.b.data() + q)};
+      const detail::Gathered<B> b{entries.load_index(list.b)};
       u -= detail::read3(b, X[0], X[1], X[2]);
       if constexpr (rotation) spin += (b(p.radius) + half_gap) * detail::read3(b, X[3], X[4], X[5]);
     }
@@ -210,13 +211,13 @@ private:
     const B un = dot(u, n);
     const Vec3<B> ft = -ct * (u - un * n);
     const Vec3<B> f = (-at(d.cn) * un) * n + ft;
-    detail::store_record(out, detail::Run<B>{q}, f, cross(n, ft), half_gap);
+    detail::store_record(out, entries, f, cross(n, ft), half_gap);
   }
 
   void interaction_forces(const Particles<T>& p, const Interactions<T>& list,
                           const DampingTerms<T>& d, const Twist<T>& x, Forces& out,
                           bool plane) const {
-    auto block = [&]<class B>(B, std::size_t q) { damping_block<B>(p, list, d, x, out, plane, q); };
+    auto block = [&](const auto& entries) { damping_block(p, list, d, x, out, plane, entries); };
     if (path == Path::simd)
       evaluate_all<Path::simd>(list, out, block);
     else

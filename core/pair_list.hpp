@@ -12,8 +12,8 @@
 // its screen and the per-particle sum a record (BENCHMARKS.md, session 13). Forces do not change:
 // a candidate left out stays beyond the range until the next prune, and the pruned list keeps the
 // candidates' order, so every particle's sum adds the same non-zero terms in the same order (bit
-// for bit, tested; under backward Euler in float to round-off: the damping solve's pass takes
-// the scalar path past its last full block, whose end moves with the list's length).
+// for bit, tested; every pass over the list takes its entries past the last full block as one
+// padded SIMD batch, so the list's end, which moves at every prune, changes no entry's arithmetic).
 #include "core/carried_history.hpp"
 #include "core/cell_list.hpp"
 #include "core/pair_search.hpp"

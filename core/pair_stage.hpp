@@ -229,6 +229,7 @@ constexpr std::uint32_t all_lanes = std::uint32_t((std::uint64_t(1) << lanes<B>:
 // Per-entry arrays are read and written through them, so one kernel serves both.
 template <class B>
 struct Run {
+  using batch = B;
   std::size_t q;
   template <class T>
   B load(const std::vector<T>& v) const {
@@ -245,6 +246,7 @@ struct Run {
 };
 template <class B>
 struct Picked {
+  using batch = B;
   using I = index_of<B>;
   alignas(64) index_t<scalar_of<B>> q[lanes<B>::width];
   I lanes_q() const { return I::load_aligned(q); }
@@ -264,6 +266,20 @@ struct Picked {
   }
   std::size_t entry(std::size_t lane) const { return std::size_t(q[lane]); }
 };
+
+// Side a of a batch: of a run, as with_side_a(list, q); of picked entries, gathered.
+template <class B, class T, class F>
+inline void with_side_a(const Interactions<T>& list, const Run<B>& run, F&& f) {
+  with_side_a<B>(list, run.q, f);
+}
+template <class B, class T, class F>
+inline void with_side_a(const Interactions<T>& list, const Picked<B>& picked, F&& f) {
+  f(Gathered<B>{picked.load_index(list.a)});
+}
+template <class E>
+constexpr bool is_run = false;
+template <class B>
+constexpr bool is_run<Run<B>> = true;
 
 // The records of a batch's interactions (InteractionForces::record): force on side a, and with
 // moments the moment n x F_t and the half gap.
@@ -427,9 +443,7 @@ inline void pair_evaluate(const Model& model, const Particles<T>& p, Interaction
 // blocks of a dry list hold one or two contacts among W entries (contacts form and break between
 // rebuilds, so they spread over the list): evaluating the model on full batches of picked entries
 // instead of on every lane of those blocks saves most of the model's work. Every lane's arithmetic
-// is its own, so an entry's force is the same bits in either batch, for any thread count. The
-// pair list's entries past its last full block go through a queue too (evaluate_all, queue_tail),
-// in range or not: the model gives an entry out of its range zeros (PairModel).
+// is its own, so an entry's force is the same bits in either batch, for any thread count.
 template <class B>
 struct Pending {
   static constexpr std::size_t W = lanes<B>::width;
@@ -440,24 +454,38 @@ struct Pending {
   std::size_t n = 0;
 };
 
-// Evaluates the first W queued entries, or all of them when fewer, padded with copies of the
-// first (a copy computes and stores the same values again). Out of line (and the model inlined
-// here): pair_block, flattened, would otherwise hold a second copy of the model's code.
+// The first W of the n entries q[0..n) as a batch, or all of them when fewer, padded with copies
+// of the first (a copy computes and stores the same values again).
+template <class B, class I>
+inline Picked<B> pick(const I* q, std::size_t n) {
+  Picked<B> e;
+  for (std::size_t l = 0; l < lanes<B>::width; ++l)
+    e.q[l] = q[l < n ? l : 0];
+  return e;
+}
+
+// Sphere-sphere: a batch of picked entries, every lane evaluated (one out of range gets the
+// model's zeros, PairModel). Out of line (and the model inlined here): pair_block, flattened,
+// would otherwise hold a second copy of the model's code.
 template <class B, PairModel Model, class T, int C, bool M>
 [[gnu::noinline, gnu::flatten]] void
-evaluate_pending(const Model& model, const Particles<T>& p, const NearestImages<T>& image,
-                 Interactions<T>& list, InteractionForces<T, C, M>& out, T dt,
-                 Pending<B>& pending) {
-  constexpr std::size_t W = Pending<B>::W;
-  Picked<B> e;
-  const std::size_t taken = std::min(pending.n, W);
-  for (std::size_t l = 0; l < W; ++l)
-    e.q[l] = pending.q[l < taken ? l : 0];
-  std::copy(pending.q + taken, pending.q + pending.n, pending.q);
-  pending.n -= taken;
+pair_picked(const Model& model, const Particles<T>& p, const NearestImages<T>& image,
+            Interactions<T>& list, InteractionForces<T, C, M>& out, T dt, const Picked<B>& e) {
   const Gathered<B> a{e.load_index(list.a)}, b{e.load_index(list.b)};
   pair_evaluate(model, p, list, out, dt, e, a, b,
                 pair_geometry(pair_separation<B>(p, image, a, b)));
+}
+
+// Evaluates the first W queued entries, or all of them when fewer (pick).
+template <class B, PairModel Model, class T, int C, bool M>
+void evaluate_pending(const Model& model, const Particles<T>& p, const NearestImages<T>& image,
+                      Interactions<T>& list, InteractionForces<T, C, M>& out, T dt,
+                      Pending<B>& pending) {
+  const std::size_t taken = std::min(pending.n, Pending<B>::W);
+  const Picked<B> e = pick<B>(pending.q, pending.n);
+  std::copy(pending.q + taken, pending.q + pending.n, pending.q);
+  pending.n -= taken;
+  pair_picked(model, p, image, list, out, dt, e);
 }
 
 // Sphere-sphere: interactions [q, q + width(B)). `flatten` inlines the model into the block: left
@@ -484,13 +512,14 @@ template <class B, PairModel Model, class T, int C, bool M, class P>
   });
 }
 
-// Sphere-plane: the plane is fixed, has R* = R and m* = m (PHYSICS.md, sphere-plane).
-template <class B, PairModel Model, class T, int C, bool M>
+// Sphere-plane: the plane is fixed, has R* = R and m* = m (PHYSICS.md, sphere-plane). A run of
+// the list settles its lanes out of range first (zero lanes); picked entries are all evaluated.
+template <class B, PairModel Model, class T, int C, bool M, class E>
 [[gnu::flatten]] inline void plane_block(const Model& model, const Particles<T>& p,
                                          const PlaneArrays<T>& w, Interactions<T>& list,
-                                         InteractionForces<T, C, M>& out, T dt, std::size_t q) {
-  const Gathered<B> b{simd::load_index<index_of<B>>(list.b.data() + q)};
-  with_side_a<B>(list, q, [&](const auto& a) {
+                                         InteractionForces<T, C, M>& out, T dt, const E& entries) {
+  const Gathered<B> b{entries.load_index(list.b)};
+  with_side_a(list, entries, [&](const auto& a) {
     const Vec3<B> nrm = read3(b, w.nx, w.ny, w.nz);
     const Vec3<B> r = read3(a, p.x, p.y, p.z) - read3(b, w.px, w.py, w.pz);
     const B dist = dot(r, nrm);
@@ -498,20 +527,22 @@ template <class B, PairModel Model, class T, int C, bool M>
     PairKinematics<B> kin;
     kin.n = nrm;
     kin.gap = dist - ra;
-    if (!settle_out_of_range<B, Model>(list, out, q, simd::lane_bits(kin.gap < B(model.max_gap()))))
-      return;
+    if constexpr (is_run<E>)
+      if (!settle_out_of_range<B, Model>(list, out, entries.q,
+                                         simd::lane_bits(kin.gap < B(model.max_gap()))))
+        return;
     kin.r_eff = ra;
     kin.m_eff = a(p.mass);
     const Vec3<B> v = read3(a, p.vx, p.vy, p.vz);
     kin.v_n = dot(v, kin.n);
     kin.v_t = v - kin.v_n * kin.n;
-    kin.type = pair_type<B>(model, list, Run<B>{q});
+    kin.type = pair_type<B>(model, list, entries);
     kin.dt = B(dt);
     Vec3<B> wa = Vec3<B>::zero();
     if constexpr (Model::needs_rotation) wa = read3(a, p.wx, p.wy, p.wz);
     const B half_gap = kin.gap * B(0.5);
     evaluate_and_store(model, kin, wa, Vec3<B>::zero(), ra + half_gap, B(0), half_gap, list, out,
-                       Run<B>{q});
+                       entries);
   });
 }
 
@@ -524,17 +555,18 @@ enum class Path { simd, scalar };
 template <Path path, class T>
 constexpr std::size_t block_width = path == Path::simd ? xsimd::batch<T>::size : 1;
 
-// Evaluates every interaction of `list`: block(B, q, pending) for the blocks of W, split among
-// threads in contiguous ranges (`shares`: their widths; equal without), then finish(pending) on
-// each thread (the entries it queued); results depend neither on the thread count nor on the
-// split. The entries past the last full block are queued and finished as one padded batch
-// (`queue_tail`: the SIMD arithmetic of every other entry, so an entry's force does not depend on
-// where the list ends, which a pruned list moves at every prune; the scalar path's multiply-adds
-// contract differently) or take the scalar path.
+// Evaluates every interaction of `list`: block(entries, pending) for the runs of W entries
+// (detail::Run), split among threads in contiguous ranges (`shares`: their widths; equal
+// without), then finish(pending) on each thread (the entries it queued); results depend neither
+// on the thread count nor on the split. The SIMD path takes the entries past the last full run as
+// one padded batch of picked entries (detail::pick): the SIMD arithmetic of every other entry, so
+// an entry's result does not depend on where the list ends, which a pruned list moves at every
+// prune (the scalar path's multiply-adds contract differently).
 template <Path path, class T, int C, bool M, class Block, class Finish>
 void evaluate_all(const Interactions<T>& list, InteractionForces<T, C, M>& out, Block&& block,
-                  Finish&& finish, ThreadShares* shares = nullptr, bool queue_tail = false) {
+                  Finish&& finish, ThreadShares* shares = nullptr) {
   using Batch = xsimd::batch<T>;
+  using B = std::conditional_t<path == Path::simd, Batch, T>;
   const std::size_t n = list.size();
   out.resize(n);
   constexpr std::size_t W = block_width<path, T>;
@@ -547,29 +579,26 @@ void evaluate_all(const Interactions<T>& list, InteractionForces<T, C, M>& out, 
   {
     const auto mine = split.mine(full);
     detail::Pending<Batch> pending;
-    for (std::size_t blk = mine.first; blk < mine.last; ++blk) {
-      if constexpr (path == Path::simd)
-        block(Batch{}, blk * W, pending);
-      else
-        block(T{}, blk * W, pending);
-    }
+    for (std::size_t blk = mine.first; blk < mine.last; ++blk)
+      block(detail::Run<B>{blk * W}, pending);
     finish(pending);
     split.done(mine);
   }
   detail::Pending<Batch> tail;
-  for (std::size_t q = full * W; q < n; ++q) {
-    if (queue_tail)
-      tail.q[tail.n++] = index_t<T>(q);
-    else
-      block(T{}, q, tail);
-  }
+  if constexpr (path == Path::simd)
+    if (full * W < n) {
+      std::array<index_t<T>, lanes<Batch>::width> q{};
+      for (std::size_t e = full * W; e < n; ++e)
+        q[e - full * W] = index_t<T>(e);
+      block(detail::pick<Batch>(q.data(), n - full * W), tail);
+    }
   finish(tail);
 }
 // The same without queued entries.
 template <Path path, class T, int C, bool M, class Block>
 void evaluate_all(const Interactions<T>& list, InteractionForces<T, C, M>& out, Block&& block) {
   evaluate_all<path>(
-      list, out, [&]<class B>(B, std::size_t q, auto&) { block(B{}, q); }, [](auto&) {});
+      list, out, [&](const auto& entries, auto&) { block(entries); }, [](auto&) {});
 }
 
 // `shares`: how the threads divide the list (by default equally).
@@ -581,22 +610,25 @@ void evaluate_pairs(const Model& model, const Particles<T>& p, const Box<T>& box
   const NearestImages<T> image(box);
   evaluate_all<path>(
       list, out,
-      [&]<class B>(B, std::size_t q, auto& pending) {
-        detail::pair_block<B>(model, p, image, list, out, dt, q, pending);
+      [&]<class E>(const E& entries, auto& pending) {
+        if constexpr (detail::is_run<E>)
+          detail::pair_block<typename E::batch>(model, p, image, list, out, dt, entries.q, pending);
+        else
+          detail::pair_picked(model, p, image, list, out, dt, entries);
       },
       [&](auto& pending) {
         while (pending.n > 0)
           detail::evaluate_pending(model, p, image, list, out, dt, pending);
       },
-      shares, true);
+      shares);
 }
 
 template <Path path = Path::simd, PairModel Model, class T, int C, bool M>
 void evaluate_planes(const Model& model, const Particles<T>& p, const PlaneArrays<T>& w,
                      Interactions<T>& list, InteractionForces<T, C, M>& out, T dt) {
   out.track_zeros(list, block_width<path, T>);
-  evaluate_all<path>(list, out, [&]<class B>(B, std::size_t q) {
-    detail::plane_block<B>(model, p, w, list, out, dt, q);
+  evaluate_all<path>(list, out, [&]<class E>(const E& entries) {
+    detail::plane_block<typename E::batch>(model, p, w, list, out, dt, entries);
   });
 }
 

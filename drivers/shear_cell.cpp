@@ -231,6 +231,7 @@ struct RunState {
   // Wall time of the run so far: what earlier processes spent (from the checkpoint) plus this one.
   double wall_before_s = 0;
   std::int64_t rebuilds_before = 0; // list rebuilds of earlier processes (from the checkpoint)
+  std::int64_t prunes_before = 0;   // and prunes
   std::chrono::steady_clock::time_point wall_start = std::chrono::steady_clock::now();
   double wall_s() const {
     return wall_before_s +
@@ -273,7 +274,8 @@ void write_checkpoint(const fs::path& dir, const Params& prm, E& e, const RunSta
                 {"shear_step", st.shear_step},
                 {"snapshots", st.snapshots},
                 {"wall_s", st.wall_s()},
-                {"list_rebuilds", st.rebuilds_before + e.neighbors.rebuild_count()}};
+                {"list_rebuilds", st.rebuilds_before + e.neighbors.rebuild_count()},
+                {"list_prunes", st.prunes_before + e.neighbors.prune_count()}};
   w.save(dir / "checkpoint.bin", h);
 }
 
@@ -301,6 +303,7 @@ void read_checkpoint(io::CheckpointReader& r, E& e, RunState& st) {
   st.snapshots = s["snapshots"].get<std::vector<std::pair<double, std::string>>>();
   st.wall_before_s = s.value("wall_s", 0.0);
   st.rebuilds_before = s.value("list_rebuilds", std::int64_t(0));
+  st.prunes_before = s.value("list_prunes", std::int64_t(0));
 }
 
 void write_sample(std::ostream& ts, const Sample& smp) {
@@ -713,6 +716,7 @@ int run(const Params& prm, Model model, const fs::path& dir, const std::string& 
   summary["samples_averaged"] = samples.size() - from;
   summary["steps"] = e.step_count;
   summary["list_rebuilds"] = st.rebuilds_before + e.neighbors.rebuild_count(); // restarts included
+  summary["list_prunes"] = st.prunes_before + e.neighbors.prune_count();
   summary["dt"] = double(e.dt);
   summary["wall_time_s"] = st.wall_s(); // all processes of the run, restarts included
   summary["parameters"] = prm.to_json();

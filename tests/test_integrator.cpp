@@ -299,7 +299,7 @@ TEST_CASE_TEMPLATE("the zero-lane skip gives bit-identical trajectories", T, flo
 // skin as margin and with a twentieth (a prune every few steps; a quarter is the default).
 // Claim: pruning changes nothing, bit for bit (a candidate left out stays beyond the range until
 // the next prune, its history zero; the pruned list keeps the candidates' order, so each sum
-// adds the same non-zero terms in the same order), with lubrication explicit and (double) by
+// adds the same non-zero terms in the same order), with lubrication explicit and by
 // backward Euler (300 steps: the solve is dear). Power: the runs pruned and rebuilt (the history
 // crosses both), and the pruned lists held fewer pairs than the candidates.
 template <class T, class Model>
@@ -322,11 +322,10 @@ void check_pruning(Model model, bool implicit = false) {
 TEST_CASE_TEMPLATE("a pruned pair list gives bit-identical trajectories", T, float, double) {
   check_pruning<T>(dense_springs<T>());
   check_pruning<T>(dense_lubricated<T>());
-  // The backward-Euler solve runs on the pruned list too; its pass over the list takes the scalar
-  // path for the entries past the last full block, which moves with the list's length, and in
-  // float GCC contracts that path's multiply-adds differently from the SIMD one: the trajectories
-  // part at round-off there (measured), so the bit-for-bit claim is checked in double.
-  if constexpr (std::is_same_v<T, double>) check_pruning<T>(dense_lubricated<T>(), true);
+  // The backward-Euler solve runs on the pruned list too (its pass takes the entries past the
+  // last full block as a padded SIMD batch, like the pair stage: the list's end moves at every
+  // prune, and a scalar pass there contracted multiply-adds differently in float).
+  check_pruning<T>(dense_lubricated<T>(), true);
 }
 
 // The lubricated scene with the channel forces kept at every step and at every 7th only (a step
