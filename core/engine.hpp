@@ -80,7 +80,8 @@ public:
     implicit.terms_changed();
     if (!(prune_margin_of_skin >= 0) || !std::isfinite(prune_margin_of_skin))
       reject("prune_margin_of_skin", prune_margin_of_skin, "finite, >= 0 (0 or >= 1: no pruning)");
-    neighbors.configure(model.max_gap(), skin, model.material_count(), prune_margin_of_skin * skin);
+    neighbors.configure(model.max_gap(), skin, model.material_count(), prune_margin_of_skin * skin,
+                        planes);
     plane_arrays_ = PlaneArrays<T>(planes);
     find_body_particles();
     if (restored) {

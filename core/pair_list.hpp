@@ -6,14 +6,15 @@
 //
 // Pruning (a dual list, as GROMACS's dynamic pruning): with a prune margin between 0 and the skin,
 // the rebuild lists every pair within range + skin as a candidate, and `pairs` holds only the
-// candidates within range + margin, selected again whenever a particle has moved half the margin
-// since (prune). Each step then screens and sums the pruned list: in a dense dry layer a skin's
-// list holds ~2.5x the pairs in contact, and each listed pair out of range costs the pair stage
-// its screen and the per-particle sum a record (BENCHMARKS.md, session 13). Forces do not change:
-// a candidate left out stays beyond the range until the next prune, and the pruned list keeps the
-// candidates' order, so every particle's sum adds the same non-zero terms in the same order (bit
-// for bit, tested; every pass over the list takes its entries past the last full block as one
-// padded SIMD batch, so the list's end, which moves at every prune, changes no entry's arithmetic).
+// candidates within range + margin, selected again whenever two particles may have moved the
+// margin relative to each other since (prune). Each step then screens and sums the pruned list: in
+// a dense dry layer a skin's list holds ~2.5x the pairs in contact, and each listed pair out of
+// range costs the pair stage its screen and the per-particle sum a record (BENCHMARKS.md, session
+// 13). Forces do not change: a candidate left out stays beyond the range until the next prune, and
+// the pruned list keeps the candidates' order, so every particle's sum adds the same non-zero terms
+// in the same order (bit for bit, tested; every pass over the list takes its entries past the last
+// full block as one padded SIMD batch, so the list's end, which moves at every prune, changes no
+// entry's arithmetic).
 #include "core/carried_history.hpp"
 #include "core/cell_list.hpp"
 #include "core/pair_search.hpp"
@@ -40,11 +41,13 @@ public:
   // prune_margin (m): how far past the range the pruned list reaches (pruning only for
   // 0 < prune_margin < skin).
   // A configuration other than the present lists were built with (a restored checkpoint's
-  // included) makes them stale: the next check rebuilds them (built_for is false).
-  void configure(T range, T skin, int n_materials, T prune_margin = 0) {
+  // included), or other planes, makes them stale: the next check rebuilds them (built_for is
+  // false).
+  void configure(T range, T skin, int n_materials, T prune_margin = 0,
+                 std::span<const Plane<T>> walls = {}) {
     gap_range_ = range, skin_ = skin, n_materials_ = n_materials, prune_margin_ = prune_margin;
     if (built_with_.size() != 3 || built_with_[0] != range || built_with_[1] != skin ||
-        built_with_[2] != prune_margin)
+        built_with_[2] != prune_margin || built_walls_ != flattened(walls))
       x0_.clear();
   }
   template <class F>
@@ -52,7 +55,7 @@ public:
     pairs.for_each_array(f), planes.for_each_array(f);
     f(x0_), f(y0_), f(z0_);
     f(candidates_.a), f(candidates_.b), f(candidate_of_), f(x_pruned_), f(y_pruned_), f(z_pruned_);
-    f(built_with_), f(shift_), f(wall_normals_);
+    f(built_with_), f(shift_), f(built_walls_), f(half_period_);
   }
   T skin() const { return skin_; }
   T gap_range() const { return gap_range_; }
@@ -127,25 +130,37 @@ public:
     m.hi_e = {hex, hey, hez};
     return m;
   }
-  bool built_for(const Particles<T>& p) const { return x0_.size() == p.size(); }
+  // Whether the lists were built for these particles (a restored list: with whole arrays).
+  bool built_for(const Particles<T>& p) const {
+    return x0_.size() == p.size() && shift_.size() == 6 && half_period_.size() == 3 &&
+           built_walls_.size() % 6 == 0;
+  }
 
   // What the lists need after the move measured by displacements() over all particles: a
-  // rebuild once a pair may have come within range + skin unseen (2 |d - c_d| or 2 |d| above the
-  // skin), or a sphere within range of a plane (a displacement in the box of d moving a skin
-  // toward the plane: a plane does not move, and the box's corner bounds d . n); else a prune once
-  // a candidate left out may have come within range (2 |e - c_e| or 2 |e| above the margin). The
-  // boxes' centres become the next measurement's shifts (a rebuild or a prune zeroes its own).
+  // rebuild once a pair may have come within range + skin unseen (2 |d - c_d| and 2 |d| above
+  // the skin), or a sphere within range of a plane (a displacement in the box of d moving a skin
+  // toward the plane: a plane does not move, and the box's corner bounds d . n), or a particle
+  // half a period past where the rebuild wrapped it (a common drift along a periodic axis uses up
+  // no skin: coordinates would otherwise grow without bound and, in float, lose the steps'
+  // moves to rounding); else a prune once a candidate left out may have come within range
+  // (2 |e - c_e| and 2 |e| above the margin). The boxes' centres become the next measurement's
+  // shifts (a rebuild or a prune zeroes its own).
   enum class Upkeep { none, prune, rebuild };
   Upkeep upkeep(const Particles<T>& p, const Displacements& m) {
     const T half_skin2 = skin_ * skin_ / 4, half_margin2 = prune_margin_ * prune_margin_ / 4;
     if (!built_for(p) || std::min(m.rebuild2, m.plain_rebuild2) > half_skin2)
       return Upkeep::rebuild;
-    for (std::size_t w = 0; w < wall_normals_.size(); w += 3) {
+    const bool moved = m.lo_d[0] <= m.hi_d[0]; // else no particles: nothing to bound
+    for (std::size_t w = 0; moved && w < built_walls_.size(); w += 6) {
+      const T* normal = built_walls_.data() + w + 3;
       T toward = 0; // the largest -d . n over the box of d
       for (std::size_t a = 0; a < 3; ++a)
-        toward += std::max(-wall_normals_[w + a] * m.lo_d[a], -wall_normals_[w + a] * m.hi_d[a]);
+        toward += std::max(-normal[a] * m.lo_d[a], -normal[a] * m.hi_d[a]);
       if (toward > skin_) return Upkeep::rebuild;
     }
+    for (std::size_t a = 0; moved && a < 3; ++a)
+      if (half_period_[a] > 0 && std::max(-m.lo_d[a], m.hi_d[a]) > half_period_[a])
+        return Upkeep::rebuild;
     const auto centre = [](const std::array<T, 3>& lo, const std::array<T, 3>& hi, int a) {
       return lo[a] <= hi[a] ? (lo[a] + hi[a]) / 2 : T(0); // no particles: no shift
     };
@@ -154,11 +169,6 @@ public:
       shift_[std::size_t(3 + a)] = centre(m.lo_e, m.hi_e, a);
     if (!pruned_build() || std::min(m.prune2, m.plain_prune2) <= half_margin2) return Upkeep::none;
     return Upkeep::prune;
-  }
-  // Whether the lists are stale after the particles' move since the last check (a caller that
-  // also prunes acts on upkeep, as Engine::step does).
-  bool needs_rebuild(const Particles<T>& p) {
-    return upkeep(p, displacements(p, 0, p.size())) == Upkeep::rebuild;
   }
 
   // Wraps positions into the box, sorts particles by cell, rebuilds both lists and carries the
@@ -197,9 +207,10 @@ public:
     x0_ = p.x, y0_ = p.y, z0_ = p.z;
     if (pruning()) x_pruned_ = p.x, y_pruned_ = p.y, z_pruned_ = p.z;
     built_with_ = {gap_range_, skin_, prune_margin_};
-    wall_normals_.clear();
-    for (const auto& w : walls)
-      wall_normals_.insert(wall_normals_.end(), w.normal.begin(), w.normal.end());
+    built_walls_ = flattened(walls);
+    half_period_.resize(3);
+    for (int a = 0; a < 3; ++a)
+      half_period_[std::size_t(a)] = box.periodic[a] ? box.length(a) / 2 : T(0);
     shift_.assign(6, T(0));
     ++rebuilds_;
   }
@@ -230,6 +241,14 @@ public:
   }
 
 private:
+  static std::vector<T> flattened(std::span<const Plane<T>> walls) {
+    std::vector<T> v;
+    for (const auto& w : walls)
+      v.insert(v.end(), w.point.begin(), w.point.end()),
+          v.insert(v.end(), w.normal.begin(), w.normal.end());
+    return v;
+  }
+
   // Whether the present lists were built pruned (the candidates and the prune positions exist).
   bool pruned_build() const { return pruning() && x_pruned_.size() == x0_.size(); }
 
@@ -384,7 +403,8 @@ private:
   std::int64_t rebuilds_ = 0, prunes_ = 0;
   std::vector<T> x0_, y0_, z0_; // positions at the last rebuild
   std::vector<T> built_with_;   // range, skin and prune margin of the present lists (m)
-  std::vector<T> wall_normals_; // the planes' normals at the last rebuild (3 per plane)
+  std::vector<T> built_walls_;  // the planes of the last rebuild: point (m), normal, 6 per plane
+  std::vector<T> half_period_;  // half the box's length on periodic axes, 0 on open ones (m)
   std::vector<T> shift_;        // reference shifts c_d, c_e of the displacements (m)
   // Pruning: the candidates (a, b only), each pruned entry's candidate index, the positions at
   // the last prune; a prune's scratch (the old list's entries with a history).

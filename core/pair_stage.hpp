@@ -584,15 +584,14 @@ void evaluate_all(const Interactions<T>& list, InteractionForces<T, C, M>& out, 
     finish(pending);
     split.done(mine);
   }
-  detail::Pending<Batch> tail;
   if constexpr (path == Path::simd)
     if (full * W < n) {
       std::array<index_t<T>, lanes<Batch>::width> q{};
       for (std::size_t e = full * W; e < n; ++e)
         q[e - full * W] = index_t<T>(e);
-      block(detail::pick<Batch>(q.data(), n - full * W), tail);
+      detail::Pending<Batch> none; // picked entries are evaluated, never queued
+      block(detail::pick<Batch>(q.data(), n - full * W), none);
     }
-  finish(tail);
 }
 // The same without queued entries.
 template <Path path, class T, int C, bool M, class Block>

@@ -147,8 +147,8 @@ bool move_and_upkeep(Particles<T>& p, const Box<T>& box, NeighborList<T>& nl,
 // constant velocity (up to 0.02 skin per sub-step, random direction: neighbours close in on each
 // other steadily). Claim: at every sub-step every pair within R_i + R_j + gap is listed (the
 // bounds measured from the shifted reference are sound). Power: the drift alone moves every
-// sphere 30 skins, which the plain bound (max |d| above skin/2) answers with at least 60
-// rebuilds; the shifted one rebuilds fewer than a third of that. (With the bound's factor 2
+// sphere 0.2 skin per sub-step, so the plain bound (max |d| above skin/2) rebuilds every third
+// sub-step, 50 times; the shifted one, fewer than a third of that. (With the bound's factor 2
 // dropped, pairs go missing: checked by hand.)
 TEST_CASE_TEMPLATE("lists measured from a shifted reference follow a drift and a shear", T, float,
                    double) {
@@ -189,16 +189,17 @@ TEST_CASE_TEMPLATE("lists measured from a shifted reference follow a drift and a
         missing += !listed.contains(pair);
     }
     CHECK(missing == 0);
-    CHECK(rebuilds < 60 / 3);
+    CHECK(rebuilds < 50 / 3);
   }
 }
 
-// Scene: the random spheres raised 0.3 mm above a plane at z = 0, all moving together 0.2 skin per
-// sub-step along x and 0.03 skin toward the plane, 100 sub-steps (3 skins in all). Claim: every
-// sphere within R + gap of the plane is in the plane list at every sub-step. Power: no pair moves
-// relative to another, so the pair bounds never ask for a rebuild; the plane's does (its bound is
-// the box of d, not shifted: a plane stays put), at least twice, and fewer times than the plain
-// bound's 40.
+// Scene: the random spheres raised 0.3 mm above a plane at z = 0 and below one at the top
+// (normal -z), all moving together 0.2 skin per sub-step along x and 0.03 skin toward the bottom
+// plane, 100 sub-steps (3 skins in all). Claim: every sphere within R + gap of the bottom plane is
+// in the plane list at every sub-step. Power: no pair moves relative to another, so the pair
+// bounds never ask for a rebuild (one step's move, 0.2 skin, against half the skin); the bottom
+// plane's does once the spheres have come a skin closer, at sub-steps 34 and 68: 2 rebuilds
+// (the plain bound: every third sub-step, 33; the top plane, which they leave, never asks).
 TEST_CASE_TEMPLATE("a plane list follows spheres drifting toward its plane", T, float, double) {
   Particles<T> p;
   Box<T> box;
@@ -207,7 +208,8 @@ TEST_CASE_TEMPLATE("a plane list follows spheres drifting toward its plane", T, 
     p.z[k] += T(3e-4);
   box.upper[2] += T(3e-4);
   const T skin = T(2e-4);
-  const std::vector<Plane<T>> walls{Plane<T>{{0, 0, 0}, {0, 0, 1}, 0}};
+  const std::vector<Plane<T>> walls{Plane<T>{{0, 0, 0}, {0, 0, 1}, 0},
+                                    Plane<T>{{0, 0, box.upper[2]}, {0, 0, -1}, 0}};
   NeighborList<T> nl;
   nl.configure(0, skin, 1, skin / 4);
   nl.rebuild(p, box, walls);
@@ -218,28 +220,59 @@ TEST_CASE_TEMPLATE("a plane list follows spheres drifting toward its plane", T, 
     });
     std::set<std::size_t> listed;
     for (std::size_t q = 0; q < nl.planes.size(); ++q)
-      listed.insert(std::size_t(nl.planes.a[q]));
+      if (nl.planes.b[q] == 0) listed.insert(std::size_t(nl.planes.a[q]));
     for (std::size_t k = 0; k < p.size(); ++k)
       if (p.z[k] < p.radius[k]) ++near, missing += !listed.contains(k);
   }
   CHECK(near > 0);
   CHECK(missing == 0);
+  CHECK(rebuilds == 2);
+}
+
+// Scene: the random spheres, all moving together 0.4 skin per sub-step along x (periodic), 150
+// sub-steps (60 skins, ~1.4 box lengths). Claim: the pair bounds never ask for a rebuild (one
+// step's move against half the skin), but a sphere half a period past where the last rebuild
+// wrapped it does: every coordinate stays within half a period (plus a step) of the box, so a
+// drift cannot grow the coordinates without bound. Power: the rebuilds come at the first sub-step
+// past half a period, s* = floor(L/2 / step) + 1, and every s* after: floor(150 / s*) = 2 of them.
+TEST_CASE_TEMPLATE("a common drift along a periodic axis is wrapped every half period", T, float,
+                   double) {
+  Particles<T> p;
+  Box<T> box;
+  test::random_spheres(p, box, 300, 0.5, 7);
+  const T skin = T(2e-4), step = T(0.4) * skin, half = box.length(0) / 2;
+  NeighborList<T> nl;
+  nl.configure(0, skin, 1);
+  nl.rebuild(p, box, {});
+  std::int64_t rebuilds = 0, outside = 0;
+  for (int sub = 0; sub < 150; ++sub) {
+    rebuilds += move_and_upkeep<T>(p, box, nl, {}, [&](std::size_t) {
+      return std::array<double, 3>{double(step), 0, 0};
+    });
+    for (std::size_t k = 0; k < p.size(); ++k)
+      outside += p.x[k] < box.lower[0] - half - step || p.x[k] > box.upper[0] + half + step;
+  }
+  CHECK(outside == 0);
+  const int first = int(half / step) + 1;
+  CHECK(rebuilds == 150 / first);
   CHECK(rebuilds >= 2);
-  CHECK(rebuilds < 40);
 }
 
 // A list restored into a fresh NeighborList (its arrays copied, as a checkpoint does) is kept when
 // configured as it was built, and made stale (rebuilt at the next check) when configured with
-// another prune margin or skin: a pruned list must never be used with a margin it was not pruned
-// with (a larger one would let left-out pairs come within range unseen).
+// another prune margin, skin or planes: a pruned list must never be used with a margin it was not
+// pruned with (a larger one would let left-out pairs come within range unseen), nor a plane list
+// with a plane it was not built for (a case edited between a checkpoint and its restart).
 TEST_CASE("a restored list is kept only under the configuration it was built with") {
   Particles<double> p;
   Box<double> box;
   test::random_spheres(p, box, 400, 0.5, 1);
   const double skin = 2e-4;
+  const std::vector<Plane<double>> walls{Plane<double>{{0, 0, 0}, {0, 0, 1}, 0}},
+      moved{Plane<double>{{0, 0, 1e-4}, {0, 0, 1}, 0}};
   NeighborList<double> built;
-  built.configure(0, skin, 1, skin / 4);
-  built.rebuild(p, box, {});
+  built.configure(0, skin, 1, skin / 4, walls);
+  built.rebuild(p, box, walls);
   std::vector<std::vector<double>> reals;
   std::vector<std::vector<simd::list_index>> indices;
   built.for_each_array([&](auto& v) {
@@ -248,7 +281,8 @@ TEST_CASE("a restored list is kept only under the configuration it was built wit
     else
       indices.push_back(v);
   });
-  const auto restored = [&](double restored_skin, double margin) {
+  const auto restored = [&](double restored_skin, double margin,
+                            std::span<const Plane<double>> planes) {
     NeighborList<double> nl;
     std::size_t r = 0, i = 0;
     nl.for_each_array([&](auto& v) {
@@ -257,13 +291,15 @@ TEST_CASE("a restored list is kept only under the configuration it was built wit
       else
         v = indices[i++];
     });
-    nl.configure(0, restored_skin, 1, margin);
+    nl.configure(0, restored_skin, 1, margin, planes);
     return nl.built_for(p);
   };
-  CHECK(restored(skin, skin / 4));
-  CHECK(!restored(skin, skin / 2));
-  CHECK(!restored(skin, 0));
-  CHECK(!restored(2 * skin, skin / 4));
+  CHECK(restored(skin, skin / 4, walls));
+  CHECK(!restored(skin, skin / 2, walls));
+  CHECK(!restored(skin, 0, walls));
+  CHECK(!restored(2 * skin, skin / 4, walls));
+  CHECK(!restored(skin, skin / 4, moved)); // a plane the plane list was not built for
+  CHECK(!restored(skin, skin / 4, {}));
 }
 
 TEST_CASE_TEMPLATE("two cells per periodic axis: -1 and +1 neighbours coincide, no pair twice", T,
