@@ -1,7 +1,9 @@
 #pragma once
 // The entries of a pair list (particle pairs or particle-plane pairs) with their per-pair history,
 // indexed per particle for the per-particle sum, and the stable key of a pair of ids.
+#include "core/overwrite.hpp"
 #include "core/simd.hpp"
+#include <algorithm>
 #include <atomic>
 #include <cstdint>
 #include <fmt/format.h>
@@ -88,7 +90,7 @@ struct Interactions {
     }
     for (std::size_t p = 0; p < n_particles; ++p)
       first[p + 1] += first[p];
-    incident.resize(static_cast<std::size_t>(first[n_particles]));
+    resize_for_overwrite(incident, static_cast<std::size_t>(first[n_particles]));
     std::vector<index> fill(first.begin(), first.end() - 1);
     for (std::size_t q = 0; q < size(); ++q) {
       incident[static_cast<std::size_t>(fill[static_cast<std::size_t>(a[q])]++)] = index(2 * q);
@@ -96,7 +98,8 @@ struct Interactions {
         incident[static_cast<std::size_t>(fill[static_cast<std::size_t>(b[q])]++)] =
             index(2 * q + 1);
     }
-    hx.assign(size(), T(0)), hy.assign(size(), T(0)), hz.assign(size(), T(0));
+    for (auto* h : {&hx, &hy, &hz})
+      resize_for_overwrite(*h, size()), std::fill(h->begin(), h->end(), T(0));
     changed();
   }
 };

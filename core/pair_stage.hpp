@@ -8,6 +8,7 @@
 // particle in a fixed order.
 #include "core/box.hpp"
 #include "core/model.hpp"
+#include "core/overwrite.hpp"
 #include "core/pair_list.hpp"
 #include "core/particles.hpp"
 #include "core/thread_shares.hpp"
@@ -46,10 +47,8 @@ struct ChannelSplit {
   // (zero_lanes), and their channel forces must then hold zeros too.
   void resize(std::size_t n) {
     for_each_stored([&](std::vector<T>& v) {
-      if (kept)
-        v.resize(n);
-      else
-        v.assign(n, T(0));
+      resize_for_overwrite(v, n);
+      if (!kept) std::fill(v.begin(), v.end(), T(0));
     });
     kept = keep;
   }
@@ -110,11 +109,13 @@ struct InteractionForces {
   bool pick_sparse = true;
 
   std::size_t size() const { return record.size() / record_width; }
-  // Sizes the arrays for an evaluation of n interactions.
+  // Sizes the arrays for an evaluation of n interactions. A list of another length is a new
+  // generation, whose first evaluation writes every record, channel force and damping term (the
+  // zero lanes start afresh, track_zeros), so their old contents need not survive.
   void resize(std::size_t n) {
-    record.resize(n * record_width);
+    resize_for_overwrite(record, n * record_width);
     channels.resize(n);
-    if (keep_damping) damping.for_each_array([n](auto& v) { v.resize(n); });
+    if (keep_damping) damping.for_each_array([n](auto& v) { resize_for_overwrite(v, n); });
   }
   // The force on side a of interaction q summed over the channels (N).
   Vec3<T> total_force(std::size_t q) const {
