@@ -1,6 +1,8 @@
 #pragma once
-// Sizing an array whose every element the next pass writes (the pair stage's records, the lists'
-// per-entry arrays): its old contents need not survive a growth.
+// Sizing a per-entry array whose old contents need not survive a growth: a list only grows as a
+// new generation, whose first evaluation writes every record, channel force and damping term
+// (its zero lanes start afresh; an element new here is zero, as a skipped lane's must be), and
+// whose history and incidence are filled anew.
 #include <cstddef>
 
 namespace dem {

@@ -40,14 +40,14 @@ public:
   // range: the largest surface gap at which any model acts (0 for contact-only models);
   // prune_margin (m): how far past the range the pruned list reaches (pruning only for
   // 0 < prune_margin < skin).
-  // A configuration other than the present lists were built with (a restored checkpoint's
-  // included), or other planes, makes them stale: the next check rebuilds them (built_for is
-  // false).
+  // A configuration other than the present lists were built with (range, skin, margin, number
+  // of materials; a restored checkpoint's included), or other planes, makes them stale: the next
+  // check rebuilds them (built_for is false).
   void configure(T range, T skin, int n_materials, T prune_margin = 0,
                  std::span<const Plane<T>> walls = {}) {
     gap_range_ = range, skin_ = skin, n_materials_ = n_materials, prune_margin_ = prune_margin;
-    if (built_with_.size() != 3 || built_with_[0] != range || built_with_[1] != skin ||
-        built_with_[2] != prune_margin || built_walls_ != flattened(walls))
+    if (built_with_ != std::vector<T>{range, skin, prune_margin, T(n_materials)} ||
+        built_walls_ != flattened(walls))
       x0_.clear();
   }
   template <class F>
@@ -133,7 +133,7 @@ public:
   // Whether the lists were built for these particles (a restored list: with whole arrays).
   bool built_for(const Particles<T>& p) const {
     return x0_.size() == p.size() && shift_.size() == 6 && half_period_.size() == 3 &&
-           built_walls_.size() % 6 == 0;
+           built_walls_.size() % 7 == 0;
   }
 
   // What the lists need after the move measured by displacements() over all particles: a
@@ -151,7 +151,7 @@ public:
     if (!built_for(p) || std::min(m.rebuild2, m.plain_rebuild2) > half_skin2)
       return Upkeep::rebuild;
     const bool moved = m.lo_d[0] <= m.hi_d[0]; // else no particles: nothing to bound
-    for (std::size_t w = 0; moved && w < built_walls_.size(); w += 6) {
+    for (std::size_t w = 0; moved && w < built_walls_.size(); w += 7) {
       const T* normal = built_walls_.data() + w + 3;
       T toward = 0; // the largest -d . n over the box of d
       for (std::size_t a = 0; a < 3; ++a)
@@ -206,7 +206,7 @@ public:
 
     x0_ = p.x, y0_ = p.y, z0_ = p.z;
     if (pruning()) x_pruned_ = p.x, y_pruned_ = p.y, z_pruned_ = p.z;
-    built_with_ = {gap_range_, skin_, prune_margin_};
+    built_with_ = {gap_range_, skin_, prune_margin_, T(n_materials_)};
     built_walls_ = flattened(walls);
     half_period_.resize(3);
     for (int a = 0; a < 3; ++a)
@@ -245,7 +245,7 @@ private:
     std::vector<T> v;
     for (const auto& w : walls)
       v.insert(v.end(), w.point.begin(), w.point.end()),
-          v.insert(v.end(), w.normal.begin(), w.normal.end());
+          v.insert(v.end(), w.normal.begin(), w.normal.end()), v.push_back(T(w.material));
     return v;
   }
 
@@ -402,10 +402,11 @@ private:
   int n_materials_ = 1;
   std::int64_t rebuilds_ = 0, prunes_ = 0;
   std::vector<T> x0_, y0_, z0_; // positions at the last rebuild
-  std::vector<T> built_with_;   // range, skin and prune margin of the present lists (m)
-  std::vector<T> built_walls_;  // the planes of the last rebuild: point (m), normal, 6 per plane
-  std::vector<T> half_period_;  // half the box's length on periodic axes, 0 on open ones (m)
-  std::vector<T> shift_;        // reference shifts c_d, c_e of the displacements (m)
+  std::vector<T> built_with_;   // range, skin, prune margin (m) and materials of the present lists
+  // The planes of the last rebuild: point (m), normal and material (the entries' labels), 7 each.
+  std::vector<T> built_walls_;
+  std::vector<T> half_period_; // half the box's length on periodic axes, 0 on open ones (m)
+  std::vector<T> shift_;       // reference shifts c_d, c_e of the displacements (m)
   // Pruning: the candidates (a, b only), each pruned entry's candidate index, the positions at
   // the last prune; a prune's scratch (the old list's entries with a history).
   Interactions<T> candidates_;

@@ -144,7 +144,7 @@ bool move_and_upkeep(Particles<T>& p, const Box<T>& box, NeighborList<T>& nl,
 // Scene: the random spheres (dense and dilute; contact range, pruned and not; a lubrication range,
 // pruned) carried for 150 sub-steps by a common drift along x and y of 0.2 skin per sub-step, a
 // shear along x growing with height (0.02 skin per sub-step across the box) and each sphere's own
-// constant velocity (up to 0.02 skin per sub-step, random direction: neighbours close in on each
+// constant velocity (0.02 skin per sub-step, random direction: neighbours close in on each
 // other steadily). Claim: at every sub-step every pair within R_i + R_j + gap is listed (the
 // bounds measured from the shifted reference are sound). Power: the drift alone moves every
 // sphere 0.2 skin per sub-step, so the plain bound (max |d| above skin/2) rebuilds every third
@@ -193,40 +193,49 @@ TEST_CASE_TEMPLATE("lists measured from a shifted reference follow a drift and a
   }
 }
 
-// Scene: the random spheres raised 0.3 mm above a plane at z = 0 and below one at the top
-// (normal -z), all moving together 0.2 skin per sub-step along x and 0.03 skin toward the bottom
-// plane, 100 sub-steps (3 skins in all). Claim: every sphere within R + gap of the bottom plane is
-// in the plane list at every sub-step. Power: no pair moves relative to another, so the pair
-// bounds never ask for a rebuild (one step's move, 0.2 skin, against half the skin); the bottom
-// plane's does once the spheres have come a skin closer, at sub-steps 34 and 68: 2 rebuilds
-// (the plain bound: every third sub-step, 33; the top plane, which they leave, never asks).
+// Scene: the random spheres raised 0.3 mm above a plane at z = 0, all moving together 0.2 skin
+// per sub-step along x and 0.03 skin toward that plane, 100 sub-steps (3 skins in all); then the
+// same with only a plane at the top (normal -z), which they leave. Claim: every sphere within
+// R + gap of the bottom plane is in the plane list at every sub-step. Power: no pair moves
+// relative to another, so the pair bounds never ask for a rebuild (one step's move, 0.2 skin,
+// against half the skin); the bottom plane's does once the spheres have come a skin closer, at
+// sub-steps 34 and 68: 2 rebuilds (the plain bound: every third sub-step, 33), and the top
+// plane's never (a sign error in its corner bound would swap the two counts). (The margin, a
+// quarter of the skin, is below two steps' move: the list prunes every sub-step.)
 TEST_CASE_TEMPLATE("a plane list follows spheres drifting toward its plane", T, float, double) {
-  Particles<T> p;
-  Box<T> box;
-  test::random_spheres(p, box, 300, 0.5, 6);
-  for (std::size_t k = 0; k < p.size(); ++k)
-    p.z[k] += T(3e-4);
-  box.upper[2] += T(3e-4);
-  const T skin = T(2e-4);
-  const std::vector<Plane<T>> walls{Plane<T>{{0, 0, 0}, {0, 0, 1}, 0},
-                                    Plane<T>{{0, 0, box.upper[2]}, {0, 0, -1}, 0}};
-  NeighborList<T> nl;
-  nl.configure(0, skin, 1, skin / 4);
-  nl.rebuild(p, box, walls);
-  std::int64_t rebuilds = 0, missing = 0, near = 0;
-  for (int sub = 0; sub < 100; ++sub) {
-    rebuilds += move_and_upkeep<T>(p, box, nl, walls, [&](std::size_t) {
-      return std::array<double, 3>{0.2 * double(skin), 0, -0.03 * double(skin)};
-    });
-    std::set<std::size_t> listed;
-    for (std::size_t q = 0; q < nl.planes.size(); ++q)
-      if (nl.planes.b[q] == 0) listed.insert(std::size_t(nl.planes.a[q]));
+  struct Config {
+    bool bottom;
+    std::int64_t rebuilds;
+  };
+  for (const Config c : {Config{true, 2}, Config{false, 0}}) {
+    Particles<T> p;
+    Box<T> box;
+    test::random_spheres(p, box, 300, 0.5, 6);
     for (std::size_t k = 0; k < p.size(); ++k)
-      if (p.z[k] < p.radius[k]) ++near, missing += !listed.contains(k);
+      p.z[k] += T(3e-4);
+    box.upper[2] += T(3e-4);
+    const T skin = T(2e-4);
+    const std::vector<Plane<T>> walls{c.bottom ? Plane<T>{{0, 0, 0}, {0, 0, 1}, 0}
+                                               : Plane<T>{{0, 0, box.upper[2]}, {0, 0, -1}, 0}};
+    NeighborList<T> nl;
+    nl.configure(0, skin, 1, skin / 4);
+    nl.rebuild(p, box, walls);
+    std::int64_t rebuilds = 0, missing = 0, near = 0;
+    for (int sub = 0; sub < 100; ++sub) {
+      rebuilds += move_and_upkeep<T>(p, box, nl, walls, [&](std::size_t) {
+        return std::array<double, 3>{0.2 * double(skin), 0, -0.03 * double(skin)};
+      });
+      std::set<std::size_t> listed;
+      for (std::size_t q = 0; q < nl.planes.size(); ++q)
+        listed.insert(std::size_t(nl.planes.a[q]));
+      if (c.bottom)
+        for (std::size_t k = 0; k < p.size(); ++k)
+          if (p.z[k] < p.radius[k]) ++near, missing += !listed.contains(k);
+    }
+    CHECK((near > 0) == c.bottom);
+    CHECK(missing == 0);
+    CHECK(rebuilds == c.rebuilds);
   }
-  CHECK(near > 0);
-  CHECK(missing == 0);
-  CHECK(rebuilds == 2);
 }
 
 // Scene: the random spheres, all moving together 0.4 skin per sub-step along x (periodic), 150
@@ -269,7 +278,8 @@ TEST_CASE("a restored list is kept only under the configuration it was built wit
   test::random_spheres(p, box, 400, 0.5, 1);
   const double skin = 2e-4;
   const std::vector<Plane<double>> walls{Plane<double>{{0, 0, 0}, {0, 0, 1}, 0}},
-      moved{Plane<double>{{0, 0, 1e-4}, {0, 0, 1}, 0}};
+      moved{Plane<double>{{0, 0, 1e-4}, {0, 0, 1}, 0}},
+      other_material{Plane<double>{{0, 0, 0}, {0, 0, 1}, 1}};
   NeighborList<double> built;
   built.configure(0, skin, 1, skin / 4, walls);
   built.rebuild(p, box, walls);
@@ -300,6 +310,7 @@ TEST_CASE("a restored list is kept only under the configuration it was built wit
   CHECK(!restored(2 * skin, skin / 4, walls));
   CHECK(!restored(skin, skin / 4, moved)); // a plane the plane list was not built for
   CHECK(!restored(skin, skin / 4, {}));
+  CHECK(!restored(skin, skin / 4, other_material)); // the entries' material labels
 }
 
 TEST_CASE_TEMPLATE("two cells per periodic axis: -1 and +1 neighbours coincide, no pair twice", T,
