@@ -133,7 +133,7 @@ public:
 #pragma omp critical(dem_displacements)
       moved.merge(mine_moved); // min and max: exact in any order
     }
-    switch (neighbors.upkeep(p, moved)) {
+    switch (neighbors.upkeep(p, box, moved)) {
     case NeighborList<T>::Upkeep::rebuild:
       rebuild_lists();
       break;

@@ -55,7 +55,7 @@ public:
     pairs.for_each_array(f), planes.for_each_array(f);
     f(x0_), f(y0_), f(z0_);
     f(candidates_.a), f(candidates_.b), f(candidate_of_), f(x_pruned_), f(y_pruned_), f(z_pruned_);
-    f(built_with_), f(shift_), f(built_walls_), f(half_period_);
+    f(built_with_), f(shift_), f(built_walls_);
   }
   T skin() const { return skin_; }
   T gap_range() const { return gap_range_; }
@@ -70,70 +70,46 @@ public:
   static T cell_range(T r_max, T gap_range, T skin) { return 2 * r_max + gap_range + skin; }
 
   // Displacements of particles [begin, end) since the last rebuild (d) and since the last prune
-  // (e; without pruning e = d), the largest measured from the reference shifts c_d, c_e: a pair
-  // (i, j) moves apart or together by at most |d_i - d_j| <= |d_i - c| + |d_j - c| for any
-  // vector c, so 2 max |d - c| bounds it as well as 2 max |d| does. The shifts are the centres of
-  // the displacements' boxes at the previous measurement (upkeep): where the particles drift
+  // (e; without pruning e = d), each measured from its reference shift c: a pair (i, j) moves
+  // apart or together by at most |d_i - d_j| <= |d_i - c| + |d_j - c| for any vector c, so
+  // 2 max |d - c| bounds it as well as 2 max |d| does. The shifts are the centres of the
+  // displacements' boxes at the previous measurement (upkeep): where the particles drift
   // together, or a wall carries its neighbours along (a sheared cell: the bounds halve, measured
   // in BENCHMARKS.md, session 14), the lists last longer. The plain bounds are kept too (the
-  // smaller serves), and the box of d serves the plane list. One pass over restrict
-  // pointers, which GCC vectorises.
-  struct Displacements {
-    T rebuild2 = 0, prune2 = 0;             // max |d - c_d|^2, max |e - c_e|^2 (m^2)
-    T plain_rebuild2 = 0, plain_prune2 = 0; // max |d|^2, max |e|^2 (m^2)
-    std::array<T, 3> lo_d = lowest(), hi_d = highest(), lo_e = lowest(), hi_e = highest(); // m
+  // smaller serves), and the box of d serves the plane list.
+  struct Moved {
+    T shifted2 = 0, plain2 = 0;                               // max |d - c|^2, max |d|^2 (m^2)
+    std::array<T, 3> lo{big, big, big}, hi{-big, -big, -big}; // the box of d (m)
     // Of two ranges of particles: the measurement of both (exact, in any order).
-    void merge(const Displacements& o) {
-      rebuild2 = std::max(rebuild2, o.rebuild2), prune2 = std::max(prune2, o.prune2);
-      plain_rebuild2 = std::max(plain_rebuild2, o.plain_rebuild2);
-      plain_prune2 = std::max(plain_prune2, o.plain_prune2);
-      for (int a = 0; a < 3; ++a)
-        lo_d[a] = std::min(lo_d[a], o.lo_d[a]), hi_d[a] = std::max(hi_d[a], o.hi_d[a]),
-        lo_e[a] = std::min(lo_e[a], o.lo_e[a]), hi_e[a] = std::max(hi_e[a], o.hi_e[a]);
+    void merge(const Moved& o) {
+      shifted2 = std::max(shifted2, o.shifted2), plain2 = std::max(plain2, o.plain2);
+      for (std::size_t a = 0; a < 3; ++a)
+        lo[a] = std::min(lo[a], o.lo[a]), hi[a] = std::max(hi[a], o.hi[a]);
     }
-    static constexpr std::array<T, 3> lowest() { return {big, big, big}; }
-    static constexpr std::array<T, 3> highest() { return {-big, -big, -big}; }
+    bool any() const { return lo[0] <= hi[0]; } // else no particles were measured
+    T bound2() const { return std::min(shifted2, plain2); }
+    T centre(std::size_t a) const { return any() ? (lo[a] + hi[a]) / 2 : T(0); }
     static constexpr T big = std::numeric_limits<T>::max();
+  };
+  struct Displacements {
+    Moved since_rebuild, since_prune;
+    void merge(const Displacements& o) {
+      since_rebuild.merge(o.since_rebuild), since_prune.merge(o.since_prune);
+    }
   };
   Displacements displacements(const Particles<T>& p, std::size_t begin, std::size_t end) const {
     if (!built_for(p)) return {};
-    const bool pruned = pruned_build();
-    const T* __restrict x = p.x.data(), * __restrict y = p.y.data(), * __restrict z = p.z.data();
-    const T* __restrict x0 = x0_.data(), * __restrict y0 = y0_.data(), * __restrict z0 = z0_.data();
-    const T* __restrict x1 = pruned ? x_pruned_.data() : x0, * __restrict y1 = pruned ? y_pruned_.data() : y0, * __restrict z1 = pruned ? z_pruned_.data() : z0;
-    const T cdx = shift_[0], cdy = shift_[1], cdz = shift_[2], cex = shift_[3], cey = shift_[4],
-            cez = shift_[5];
     Displacements m;
-    T r2 = 0, q2 = 0, pr2 = 0, pq2 = 0;
-    T ldx = m.big, ldy = m.big, ldz = m.big, lex = m.big, ley = m.big, lez = m.big;
-    T hdx = -m.big, hdy = -m.big, hdz = -m.big, hex = -m.big, hey = -m.big, hez = -m.big;
-#pragma omp simd reduction(max                                                                     \
-                           : r2, q2, pr2, pq2, hdx, hdy, hdz, hex, hey, hez)                       \
-    reduction(min                                                                                  \
-              : ldx, ldy, ldz, lex, ley, lez)
-    for (std::size_t k = begin; k < end; ++k) {
-      const T dx = x[k] - x0[k], dy = y[k] - y0[k], dz = z[k] - z0[k];
-      const T ex = x[k] - x1[k], ey = y[k] - y1[k], ez = z[k] - z1[k];
-      pr2 = std::max(pr2, dx * dx + dy * dy + dz * dz);
-      pq2 = std::max(pq2, ex * ex + ey * ey + ez * ez);
-      const T sx = dx - cdx, sy = dy - cdy, sz = dz - cdz, tx = ex - cex, ty = ey - cey,
-              tz = ez - cez;
-      r2 = std::max(r2, sx * sx + sy * sy + sz * sz);
-      q2 = std::max(q2, tx * tx + ty * ty + tz * tz);
-      ldx = std::min(ldx, dx), ldy = std::min(ldy, dy), ldz = std::min(ldz, dz);
-      hdx = std::max(hdx, dx), hdy = std::max(hdy, dy), hdz = std::max(hdz, dz);
-      lex = std::min(lex, ex), ley = std::min(ley, ey), lez = std::min(lez, ez);
-      hex = std::max(hex, ex), hey = std::max(hey, ey), hez = std::max(hez, ez);
-    }
-    m.rebuild2 = r2, m.prune2 = q2, m.plain_rebuild2 = pr2, m.plain_prune2 = pq2;
-    m.lo_d = {ldx, ldy, ldz}, m.hi_d = {hdx, hdy, hdz}, m.lo_e = {lex, ley, lez},
-    m.hi_e = {hex, hey, hez};
+    m.since_rebuild = measure(p, x0_, y0_, z0_, shift_.data(), begin, end);
+    // Without pruning both references are the rebuild's: measured once.
+    m.since_prune = pruned_build()
+                        ? measure(p, x_pruned_, y_pruned_, z_pruned_, shift_.data() + 3, begin, end)
+                        : m.since_rebuild;
     return m;
   }
   // Whether the lists were built for these particles (a restored list: with whole arrays).
   bool built_for(const Particles<T>& p) const {
-    return x0_.size() == p.size() && shift_.size() == 6 && half_period_.size() == 3 &&
-           built_walls_.size() % 7 == 0;
+    return x0_.size() == p.size() && shift_.size() == 6 && built_walls_.size() % 7 == 0;
   }
 
   // What the lists need after the move measured by displacements() over all particles: a
@@ -146,28 +122,23 @@ public:
   // (2 |e - c_e| and 2 |e| above the margin). The boxes' centres become the next measurement's
   // shifts (a rebuild or a prune zeroes its own).
   enum class Upkeep { none, prune, rebuild };
-  Upkeep upkeep(const Particles<T>& p, const Displacements& m) {
-    const T half_skin2 = skin_ * skin_ / 4, half_margin2 = prune_margin_ * prune_margin_ / 4;
-    if (!built_for(p) || std::min(m.rebuild2, m.plain_rebuild2) > half_skin2)
-      return Upkeep::rebuild;
-    const bool moved = m.lo_d[0] <= m.hi_d[0]; // else no particles: nothing to bound
-    for (std::size_t w = 0; moved && w < built_walls_.size(); w += 7) {
+  Upkeep upkeep(const Particles<T>& p, const Box<T>& box, const Displacements& m) {
+    const Moved& d = m.since_rebuild;
+    if (!built_for(p) || d.bound2() > skin_ * skin_ / 4) return Upkeep::rebuild;
+    for (std::size_t w = 0; d.any() && w < built_walls_.size(); w += 7) {
       const T* normal = built_walls_.data() + w + 3;
       T toward = 0; // the largest -d . n over the box of d
       for (std::size_t a = 0; a < 3; ++a)
-        toward += std::max(-normal[a] * m.lo_d[a], -normal[a] * m.hi_d[a]);
+        toward += std::max(-normal[a] * d.lo[a], -normal[a] * d.hi[a]);
       if (toward > skin_) return Upkeep::rebuild;
     }
-    for (std::size_t a = 0; moved && a < 3; ++a)
-      if (half_period_[a] > 0 && std::max(-m.lo_d[a], m.hi_d[a]) > half_period_[a])
+    for (std::size_t a = 0; d.any() && a < 3; ++a)
+      if (box.periodic[a] && std::max(-d.lo[a], d.hi[a]) > box.length(int(a)) / 2)
         return Upkeep::rebuild;
-    const auto centre = [](const std::array<T, 3>& lo, const std::array<T, 3>& hi, int a) {
-      return lo[a] <= hi[a] ? (lo[a] + hi[a]) / 2 : T(0); // no particles: no shift
-    };
-    for (int a = 0; a < 3; ++a)
-      shift_[std::size_t(a)] = centre(m.lo_d, m.hi_d, a),
-      shift_[std::size_t(3 + a)] = centre(m.lo_e, m.hi_e, a);
-    if (!pruned_build() || std::min(m.prune2, m.plain_prune2) <= half_margin2) return Upkeep::none;
+    for (std::size_t a = 0; a < 3; ++a)
+      shift_[a] = d.centre(a), shift_[3 + a] = m.since_prune.centre(a);
+    if (!pruned_build() || m.since_prune.bound2() <= prune_margin_ * prune_margin_ / 4)
+      return Upkeep::none;
     return Upkeep::prune;
   }
 
@@ -208,9 +179,6 @@ public:
     if (pruning()) x_pruned_ = p.x, y_pruned_ = p.y, z_pruned_ = p.z;
     built_with_ = {gap_range_, skin_, prune_margin_, T(n_materials_)};
     built_walls_ = flattened(walls);
-    half_period_.resize(3);
-    for (int a = 0; a < 3; ++a)
-      half_period_[std::size_t(a)] = box.periodic[a] ? box.length(a) / 2 : T(0);
     shift_.assign(6, T(0));
     ++rebuilds_;
   }
@@ -247,6 +215,29 @@ private:
       v.insert(v.end(), w.point.begin(), w.point.end()),
           v.insert(v.end(), w.normal.begin(), w.normal.end()), v.push_back(T(w.material));
     return v;
+  }
+
+  // The displacements of particles [begin, end) from the reference positions (x0, y0, z0), and
+  // from them shifted by c (3 values). One pass over restrict pointers, which GCC vectorises.
+  static Moved measure(const Particles<T>& p, const std::vector<T>& x0, const std::vector<T>& y0,
+                       const std::vector<T>& z0, const T* c, std::size_t begin, std::size_t end) {
+    const T* __restrict x = p.x.data(), * __restrict y = p.y.data(), * __restrict z = p.z.data();
+    const T* __restrict rx = x0.data(), * __restrict ry = y0.data(), * __restrict rz = z0.data();
+    const T cx = c[0], cy = c[1], cz = c[2];
+    Moved m;
+    T s2 = m.shifted2, d2 = m.plain2, lx = m.lo[0], ly = m.lo[1], lz = m.lo[2], hx = m.hi[0],
+      hy = m.hi[1], hz = m.hi[2];
+#pragma omp simd reduction(max : s2, d2, hx, hy, hz) reduction(min : lx, ly, lz)
+    for (std::size_t k = begin; k < end; ++k) {
+      const T dx = x[k] - rx[k], dy = y[k] - ry[k], dz = z[k] - rz[k];
+      const T sx = dx - cx, sy = dy - cy, sz = dz - cz;
+      d2 = std::max(d2, dx * dx + dy * dy + dz * dz);
+      s2 = std::max(s2, sx * sx + sy * sy + sz * sz);
+      lx = std::min(lx, dx), ly = std::min(ly, dy), lz = std::min(lz, dz);
+      hx = std::max(hx, dx), hy = std::max(hy, dy), hz = std::max(hz, dz);
+    }
+    m.shifted2 = s2, m.plain2 = d2, m.lo = {lx, ly, lz}, m.hi = {hx, hy, hz};
+    return m;
   }
 
   // Whether the present lists were built pruned (the candidates and the prune positions exist).
@@ -405,8 +396,7 @@ private:
   std::vector<T> built_with_;   // range, skin, prune margin (m) and materials of the present lists
   // The planes of the last rebuild: point (m), normal and material (the entries' labels), 7 each.
   std::vector<T> built_walls_;
-  std::vector<T> half_period_; // half the box's length on periodic axes, 0 on open ones (m)
-  std::vector<T> shift_;       // reference shifts c_d, c_e of the displacements (m)
+  std::vector<T> shift_; // reference shifts c_d, c_e of the displacements (m)
   // Pruning: the candidates (a, b only), each pruned entry's candidate index, the positions at
   // the last prune; a prune's scratch (the old list's entries with a history).
   Interactions<T> candidates_;

@@ -38,7 +38,7 @@ TEST_CASE_TEMPLATE("history follows its pair through 100+ rebuilds and re-orderi
       p.x[k] += dt * p.vx[k], p.y[k] += dt * p.vy[k];
       p.z[k] = std::clamp(p.z[k] + dt * p.vz[k], p.radius[k], box.upper[2] - p.radius[k]);
     }
-    if (nl.upkeep(p, nl.displacements(p, 0, p.size())) == NeighborList<T>::Upkeep::rebuild)
+    if (nl.upkeep(p, box, nl.displacements(p, 0, p.size())) == NeighborList<T>::Upkeep::rebuild)
       nl.rebuild(p, box, {}); // unpruned: a rebuild or nothing
     evaluate_pairs<Path::scalar>(model, p, box, nl.pairs, forces, dt);
 

@@ -105,7 +105,8 @@ TEST_CASE_TEMPLATE("a pruned pair list holds the pairs within the margin, and ev
         for (int sub = 0; sub < 4; ++sub) {
           for (std::size_t k = 0; k < p.size(); ++k)
             p.x[k] += T(dir[k][0]), p.y[k] += T(dir[k][1]), p.z[k] += T(dir[k][2]);
-          CHECK(nl.upkeep(p, nl.displacements(p, 0, p.size())) == NeighborList<T>::Upkeep::none);
+          CHECK(nl.upkeep(p, box, nl.displacements(p, 0, p.size())) ==
+                NeighborList<T>::Upkeep::none);
           const auto in_range = brute_force(p, box, gap), now = listed();
           CHECK(std::includes(now.begin(), now.end(), in_range.begin(), in_range.end()));
         }
@@ -128,7 +129,7 @@ bool move_and_upkeep(Particles<T>& p, const Box<T>& box, NeighborList<T>& nl,
     const auto d = field(k);
     p.x[k] += T(d[0]), p.y[k] += T(d[1]), p.z[k] += T(d[2]);
   }
-  switch (nl.upkeep(p, nl.displacements(p, 0, p.size()))) {
+  switch (nl.upkeep(p, box, nl.displacements(p, 0, p.size()))) {
   case NeighborList<T>::Upkeep::rebuild:
     nl.rebuild(p, box, walls);
     return true;
