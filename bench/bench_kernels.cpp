@@ -6,6 +6,8 @@
 //   planes/dry/<real>/<path>      evaluate_planes on the particle-wall list
 //   rebuild/<model>/<real>        NeighborList::rebuild (wrap, cell sort, permute, both lists,
 //                                 history carry-over, per-particle incidence)
+//   prune/<model>/<real>          NeighborList::prune (the candidates' test, the pruned list
+//                                 with its history carried, per-particle incidence)
 //   carry_history/<model>/<real>  CarriedHistory::take and give alone (a part of rebuild)
 //   cellsort/<model>/<real>       CellList::sort alone;  permute/<real>: Particles::permute alone
 // The argument is the OpenMP thread count (1 unless stated). Every pair kernel run restores the
@@ -123,6 +125,27 @@ void BM_Rebuild(benchmark::State& state) {
   set_rate_counters(state, double(p.size()), "particles/s", "ns/particle");
 }
 
+// A prune at the relaxed scene's positions selects the same list again: each call does the full
+// work (the test of every candidate, the history merge, the incidence).
+template <class T, class M>
+void BM_Prune(benchmark::State& state) {
+  const auto& e = bench::relaxed<T, M>(n_particles);
+  omp_set_num_threads(int(state.range(0)));
+  NeighborList<T> nl = e.neighbors;
+  if (!nl.pruning()) {
+    state.SkipWithError("the scene's list is not pruned");
+    return;
+  }
+  for (auto _ : state) {
+    nl.prune(e.particles, e.box);
+    benchmark::DoNotOptimize(nl.pairs.a.data());
+    benchmark::ClobberMemory();
+  }
+  state.counters["pairs"] = double(nl.pairs.size());
+  state.counters["candidates"] = double(nl.candidate_count());
+  set_rate_counters(state, double(nl.candidate_count()), "candidates/s", "ns/candidate");
+}
+
 template <class T, class M>
 void BM_CellSort(benchmark::State& state) {
   const auto& e = bench::relaxed<T, M>(n_particles);
@@ -201,6 +224,8 @@ void register_real() {
   reg("planes/dry/" + r + "/simd", BM_Planes<T, Path::simd>)->Arg(1);
   reg("rebuild/dry/" + r, BM_Rebuild<T, Dry<T>>)->Arg(1)->Arg(2);
   reg("rebuild/lubricated/" + r, BM_Rebuild<T, Lubricated<T>>)->Arg(1)->Arg(2);
+  reg("prune/dry/" + r, BM_Prune<T, Dry<T>>)->Arg(1)->Arg(2);
+  reg("prune/lubricated/" + r, BM_Prune<T, Lubricated<T>>)->Arg(1)->Arg(2);
   reg("carry_history/dry/" + r, BM_CarryHistory<T, Dry<T>>)->Arg(1);
   reg("carry_history/lubricated/" + r, BM_CarryHistory<T, Lubricated<T>>)->Arg(1);
   reg("cellsort/dry/" + r, BM_CellSort<T, Dry<T>>)->Arg(1);

@@ -8,6 +8,7 @@
 #include <cstdint>
 #include <fmt/format.h>
 #include <limits>
+#include <omp.h>
 #include <span>
 #include <stdexcept>
 #include <utility>
@@ -77,29 +78,66 @@ struct Interactions {
       push(index(i), index(j));
   }
   // Indexes the entries per particle (b_is_particle: b is a particle index, not a plane's) and
-  // starts every history at zero.
+  // starts every history at zero. A counting sort on all threads (a sheared cell prunes every ~25
+  // steps, and the serial one had the second thread wait): thread t counts its range of entries
+  // per particle, and its entries of particle k go after those of threads t' < t, so each
+  // particle's entries stay in increasing order, the same for any thread count.
   void finish(std::size_t n_particles, bool b_is_particle) {
     if (2 * size() + 1 > std::size_t(std::numeric_limits<index>::max()))
       throw std::length_error(fmt::format("{} interactions: more than 32-bit list indices hold "
                                           "(at most {})",
                                           size(), std::numeric_limits<index>::max() / 2));
-    first.assign(n_particles + 1, 0);
-    for (std::size_t q = 0; q < size(); ++q) {
-      ++first[static_cast<std::size_t>(a[q]) + 1];
-      if (b_is_particle) ++first[static_cast<std::size_t>(b[q]) + 1];
-    }
-    for (std::size_t p = 0; p < n_particles; ++p)
-      first[p + 1] += first[p];
-    resize_for_overwrite(incident, static_cast<std::size_t>(first[n_particles]));
-    std::vector<index> fill(first.begin(), first.end() - 1);
-    for (std::size_t q = 0; q < size(); ++q) {
-      incident[static_cast<std::size_t>(fill[static_cast<std::size_t>(a[q])]++)] = index(2 * q);
-      if (b_is_particle)
-        incident[static_cast<std::size_t>(fill[static_cast<std::size_t>(b[q])]++)] =
-            index(2 * q + 1);
-    }
+    const std::size_t m = size(), n = n_particles;
+    resize_for_overwrite(first, n + 1);
+    resize_for_overwrite(incident, b_is_particle ? 2 * m : m);
     for (auto* h : {&hx, &hy, &hz})
-      resize_for_overwrite(*h, size()), std::fill(h->begin(), h->end(), T(0));
+      resize_for_overwrite(*h, m);
+    const auto threads = std::size_t(omp_get_max_threads());
+    // Per thread: its entries of each particle, then where the next of them goes in incident.
+    std::vector<std::vector<index>> at(threads);
+    std::vector<std::size_t> particles_before(threads + 1, 0); // entries of earlier ranges
+#pragma omp parallel num_threads(int(threads))
+    {
+      const auto t = std::size_t(omp_get_thread_num()), nt = std::size_t(omp_get_num_threads());
+      const std::size_t q0 = m * t / nt, q1 = m * (t + 1) / nt, k0 = n * t / nt,
+                        k1 = n * (t + 1) / nt;
+      auto& mine = at[t];
+      mine.assign(n, 0);
+      for (std::size_t q = q0; q < q1; ++q) {
+        ++mine[std::size_t(a[q])];
+        if (b_is_particle) ++mine[std::size_t(b[q])];
+      }
+#pragma omp barrier
+      // Offsets within this range of particles: particle by particle, thread by thread.
+      std::size_t run = 0;
+      for (std::size_t k = k0; k < k1; ++k) {
+        for (std::size_t u = 0; u < nt; ++u) {
+          const std::size_t c = at[u][k];
+          at[u][k] = index(run), run += c;
+        }
+        first[k + 1] = index(run);
+      }
+      particles_before[t + 1] = run;
+#pragma omp barrier
+#pragma omp single
+      {
+        first[0] = 0;
+        for (std::size_t u = 0; u < nt; ++u)
+          particles_before[u + 1] += particles_before[u];
+      }
+      const std::size_t base = particles_before[t];
+      for (std::size_t k = k0; k < k1; ++k) {
+        first[k + 1] = index(first[k + 1] + base);
+        for (std::size_t u = 0; u < nt; ++u)
+          at[u][k] = index(at[u][k] + base);
+      }
+#pragma omp barrier
+      for (std::size_t q = q0; q < q1; ++q) {
+        incident[std::size_t(mine[std::size_t(a[q])]++)] = index(2 * q);
+        if (b_is_particle) incident[std::size_t(mine[std::size_t(b[q])]++)] = index(2 * q + 1);
+        hx[q] = hy[q] = hz[q] = T(0);
+      }
+    }
     changed();
   }
 };

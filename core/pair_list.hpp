@@ -165,7 +165,7 @@ public:
                                             "hold (at most {})",
                                             candidates_.size(),
                                             std::numeric_limits<ListIndex>::max()));
-      select_pruned(p, box);
+      select_pruned(p, box, false);
     } else {
       candidates_.clear(), candidate_of_.clear(), x_pruned_.clear(), y_pruned_.clear(),
           z_pruned_.clear();
@@ -185,23 +185,25 @@ public:
 
   // Selects `pairs` again from the candidates at the particles' present positions (no
   // re-ordering): each selected candidate keeps the history it had in the old pruned list (both
-  // lists are in candidate order, so one merge finds it); a candidate newly selected was beyond
-  // the range since the last prune, so its history is zero.
+  // lists are in candidate order, so one merge per thread's range of candidates finds it); a
+  // candidate newly selected was beyond the range since the last prune, so its history is zero.
+  // Every part runs on all threads (a sheared cell prunes every ~25 steps: the serial history
+  // merge and indexing had the second thread wait, BENCHMARKS.md session 15).
   void prune(const Particles<T>& p, const Box<T>& box) {
     if (!pruned_build()) throw std::logic_error("NeighborList::prune: the list is not pruned");
-    // Only the entries with a history (in contact: a few per particle) are kept aside.
-    live_.clear();
-    for (std::size_t q = 0; q < pairs.size(); ++q)
-      if (pairs.hx[q] != 0 || pairs.hy[q] != 0 || pairs.hz[q] != 0)
-        live_.push_back({candidate_of_[q], {pairs.hx[q], pairs.hy[q], pairs.hz[q]}});
-    select_pruned(p, box);
+    select_pruned(p, box, true);
     finish_pairs(p);
-    std::size_t i = 0;
-    for (std::size_t q = 0; q < pairs.size() && i < live_.size(); ++q) {
-      while (i < live_.size() && live_[i].candidate < candidate_of_[q])
-        ++i;
-      if (i < live_.size() && live_[i].candidate == candidate_of_[q])
-        pairs.hx[q] = live_[i].h[0], pairs.hy[q] = live_[i].h[1], pairs.hz[q] = live_[i].h[2];
+    const std::size_t parts = thread_selected_.size();
+#pragma omp parallel for schedule(static)
+    for (std::size_t t = 0; t < parts; ++t) {
+      const auto& live = thread_live_[t];
+      std::size_t i = 0;
+      for (std::size_t q = selected_from_[t]; q < selected_from_[t + 1] && i < live.size(); ++q) {
+        while (i < live.size() && live[i].candidate < candidate_of_[q])
+          ++i;
+        if (i < live.size() && live[i].candidate == candidate_of_[q])
+          pairs.hx[q] = live[i].h[0], pairs.hy[q] = live[i].h[1], pairs.hz[q] = live[i].h[2];
+      }
     }
     x_pruned_ = p.x, y_pruned_ = p.y, z_pruned_ = p.z;
     std::fill(shift_.begin() + 3, shift_.end(), T(0));
@@ -245,16 +247,20 @@ private:
 
   // The candidates within range + prune margin at the present positions, in candidate order:
   // their sides into pairs.a, pairs.b and their candidate indices into candidate_of_. Threads take
-  // contiguous ranges of candidates and concatenate in thread order (the same list for any thread
-  // count). The test runs in SIMD lanes (a sheared cell prunes every few steps: the scalar test
-  // was ~8% of its run, perf); the remainder takes the same arithmetic one candidate at a time.
-  void select_pruned(const Particles<T>& p, const Box<T>& box) {
+  // contiguous ranges of candidates and write them in thread order (the same list for any thread
+  // count); `carry`: each thread first keeps aside the old pruned list's entries of its range that
+  // have a history (in contact: a few per particle), for prune's merge. The test runs in SIMD
+  // lanes (a sheared cell prunes every few steps: the scalar test was ~8% of its run, perf); the
+  // remainder takes the same arithmetic one candidate at a time.
+  void select_pruned(const Particles<T>& p, const Box<T>& box, bool carry) {
     const std::size_t n = candidates_.size();
     const int threads = omp_get_max_threads();
     auto& part = thread_selected_;
-    part.resize(static_cast<std::size_t>(threads));
-    for (auto& t : part) // all of them: a team may come with fewer threads than asked
-      t.clear();
+    // All of them cleared: a team may come with fewer threads than asked.
+    part.resize(static_cast<std::size_t>(threads)), thread_live_.resize(part.size());
+    for (std::size_t t = 0; t < part.size(); ++t)
+      part[t].clear(), thread_live_[t].clear();
+    selected_from_.assign(part.size() + 1, 0);
     const T reach_extra = gap_range_ + prune_margin_;
     const NearestImages<T> image(box);
     // Within range + margin at separation (dx, dy, dz), contact = the sum of the radii.
@@ -267,10 +273,20 @@ private:
     constexpr std::size_t W = B::size;
 #pragma omp parallel num_threads(threads)
     {
-      auto& mine = part[static_cast<std::size_t>(omp_get_thread_num())];
-      const int t = omp_get_thread_num(), nt = omp_get_num_threads();
-      const std::size_t blocks = n / W, first = blocks * std::size_t(t) / std::size_t(nt),
-                        last = blocks * std::size_t(t + 1) / std::size_t(nt);
+      const auto t = static_cast<std::size_t>(omp_get_thread_num());
+      const auto nt = static_cast<std::size_t>(omp_get_num_threads());
+      auto& mine = part[t];
+      const std::size_t blocks = n / W, first = blocks * t / nt, last = blocks * (t + 1) / nt;
+      if (carry) {
+        const auto from = [&](std::size_t c) {
+          return std::size_t(std::lower_bound(candidate_of_.begin(), candidate_of_.end(), c) -
+                             candidate_of_.begin());
+        };
+        for (std::size_t q = from(first * W), end = t + 1 == nt ? pairs.size() : from(last * W);
+             q < end; ++q)
+          if (pairs.hx[q] != 0 || pairs.hy[q] != 0 || pairs.hz[q] != 0)
+            thread_live_[t].push_back({candidate_of_[q], {pairs.hx[q], pairs.hy[q], pairs.hz[q]}});
+      }
       for (std::size_t blk = first; blk < last; ++blk) {
         const std::size_t c = blk * W;
         const I ia = simd::load_index<I>(candidates_.a.data() + c),
@@ -289,14 +305,21 @@ private:
           if (within(p.x[i] - p.x[j], p.y[i] - p.y[j], p.z[i] - p.z[j], p.radius[i] + p.radius[j]))
             mine.push_back(ListIndex(c));
         }
+        // The old list is read (carry) before any thread writes the new one in its storage.
+#pragma omp barrier
+#pragma omp single
+      {
+        for (std::size_t u = 0; u < part.size(); ++u)
+          selected_from_[u + 1] = selected_from_[u] + part[u].size();
+        const std::size_t total = selected_from_.back();
+        for (auto* v : {&pairs.a, &pairs.b, &candidate_of_})
+          resize_for_overwrite(*v, total);
+      }
+      for (std::size_t k = 0, q = selected_from_[t]; k < mine.size(); ++k, ++q) {
+        const auto c = std::size_t(mine[k]);
+        candidate_of_[q] = mine[k], pairs.a[q] = candidates_.a[c], pairs.b[q] = candidates_.b[c];
+      }
     }
-    pairs.clear(), candidate_of_.clear();
-    reserve_pairs(pairs, part);
-    candidate_of_.reserve(pairs.a.capacity());
-    for (const auto& t : part)
-      candidate_of_.insert(candidate_of_.end(), t.begin(), t.end());
-    for (const auto c : candidate_of_)
-      pairs.push(candidates_.a[std::size_t(c)], candidates_.b[std::size_t(c)]);
   }
 
   // Room for the entries of the threads' parts, exactly (pushed one by one, a list would grow by
@@ -402,11 +425,14 @@ private:
   Interactions<T> candidates_;
   std::vector<typename Interactions<T>::index> candidate_of_;
   std::vector<T> x_pruned_, y_pruned_, z_pruned_;
+  // A prune's scratch: per thread, the old list's entries with a history and the count of
+  // entries the threads before it selected.
   struct Live {
     typename Interactions<T>::index candidate;
     T h[3];
   };
-  std::vector<Live> live_;
+  std::vector<std::vector<Live>> thread_live_;
+  std::vector<std::size_t> selected_from_;
   CarriedHistory<T> pair_history_, plane_history_; // storage of rebuild's carry-over
   // Per-thread entries of build_pairs, in the list's 32-bit indices (the search's are 64-bit in
   // double: 8 B more per listed pair held between rebuilds).
