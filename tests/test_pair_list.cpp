@@ -8,6 +8,7 @@
 #include <cmath>
 #include <doctest/doctest.h>
 #include <map>
+#include <omp.h>
 #include <random>
 #include <set>
 #include <span>
@@ -118,6 +119,84 @@ TEST_CASE_TEMPLATE("a pruned pair list holds the pairs within the margin, and ev
       }
     }
   CHECK(changed > 0);
+}
+
+// Scene: 400 random spheres (phi 0.6), a pruned dry list with a history on every third entry,
+// then every sphere moved by up to a margin per axis, so candidates enter and leave the pruned
+// list. Claim: a prune on 1, 2 or 3 threads gives the same list, per-particle incidence and
+// histories (each thread prunes and indexes its own range, core/pair_list.hpp and
+// core/interactions.hpp), and those are what the definitions give: a selected candidate keeps the
+// history it had in the old list (zero if it was not listed), and particle k's incidence holds
+// exactly its entries (2q as side a, 2q + 1 as side b) in increasing order. Exact: nothing is
+// computed, only copied and indexed.
+TEST_CASE_TEMPLATE("a prune gives the same list, incidence and histories on any thread count", T,
+                   float, double) {
+  using index = typename Interactions<T>::index;
+  Particles<T> p;
+  Box<T> box;
+  test::random_spheres(p, box, 400, 0.6, 5);
+  const T skin = T(2e-4), margin = skin / 4;
+  NeighborList<T> built;
+  built.configure(T(0), skin, 1, margin);
+  REQUIRE(built.pruning());
+  built.rebuild(p, box, {});
+  std::map<std::pair<index, index>, T> history; // by storage slots: a prune does not re-order
+  for (std::size_t q = 0; q < built.pairs.size(); q += 3) {
+    const T h = T(q + 1);
+    built.pairs.hx[q] = h, built.pairs.hy[q] = -h, built.pairs.hz[q] = h / 2;
+    history[{built.pairs.a[q], built.pairs.b[q]}] = h;
+  }
+  std::mt19937_64 rng(5);
+  std::uniform_real_distribution<double> u(-1, 1);
+  for (std::size_t k = 0; k < p.size(); ++k)
+    p.x[k] += T(u(rng) * margin), p.y[k] += T(u(rng) * margin), p.z[k] += T(u(rng) * margin);
+
+  const int saved = omp_get_max_threads();
+  std::vector<NeighborList<T>> pruned;
+  for (int threads : {1, 2, 3}) {
+    omp_set_num_threads(threads);
+    pruned.push_back(built);
+    pruned.back().prune(p, box);
+  }
+  omp_set_num_threads(saved);
+  const auto& ref = pruned.front().pairs;
+  for (const auto& nl : pruned) {
+    CHECK(nl.pairs.a == ref.a);
+    CHECK(nl.pairs.b == ref.b);
+    CHECK(nl.pairs.first == ref.first);
+    CHECK(nl.pairs.incident == ref.incident);
+    CHECK(nl.pairs.hx == ref.hx);
+    CHECK(nl.pairs.hy == ref.hy);
+    CHECK(nl.pairs.hz == ref.hz);
+  }
+
+  std::size_t carried = 0, entered = 0;
+  std::set<std::pair<index, index>> old_entries;
+  for (std::size_t q = 0; q < built.pairs.size(); ++q)
+    old_entries.insert({built.pairs.a[q], built.pairs.b[q]});
+  std::vector<std::vector<index>> expected(p.size());
+  for (std::size_t q = 0; q < ref.size(); ++q) {
+    const auto it = history.find({ref.a[q], ref.b[q]});
+    const T h = it == history.end() ? T(0) : it->second;
+    CHECK(ref.hx[q] == h);
+    CHECK(ref.hy[q] == -h);
+    CHECK(ref.hz[q] == h / 2);
+    carried += h != 0;
+    entered += !old_entries.count({ref.a[q], ref.b[q]});
+    expected[std::size_t(ref.a[q])].push_back(index(2 * q));
+    expected[std::size_t(ref.b[q])].push_back(index(2 * q + 1));
+  }
+  // Per particle, in increasing order: a's and b's entries of one particle interleave in q.
+  for (std::size_t k = 0; k < p.size(); ++k) {
+    std::sort(expected[k].begin(), expected[k].end());
+    const std::vector<index> got(ref.incident.begin() + ref.first[k],
+                                 ref.incident.begin() + ref.first[k + 1]);
+    CHECK(got == expected[k]);
+  }
+  // The scene tests the merge: histories carried, candidates newly selected, entries dropped.
+  CHECK(carried > 0);
+  CHECK(entered > 0);
+  CHECK(carried < history.size());
 }
 
 // Moves every sphere by one sub-step of a displacement field and lets the lists' upkeep act, as
