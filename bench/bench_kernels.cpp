@@ -132,7 +132,7 @@ void BM_Prune(benchmark::State& state) {
   const auto& e = bench::relaxed<T, M>(n_particles);
   omp_set_num_threads(int(state.range(0)));
   NeighborList<T> nl = e.neighbors;
-  if (!nl.pruning()) {
+  if (!nl.pruning() || nl.candidate_count() <= nl.pairs.size()) {
     state.SkipWithError("the scene's list is not pruned");
     return;
   }

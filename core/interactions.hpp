@@ -93,7 +93,8 @@ struct Interactions {
     for (auto* h : {&hx, &hy, &hz})
       resize_for_overwrite(*h, m);
     const auto threads = std::size_t(omp_get_max_threads());
-    // Per thread: its entries of each particle, then where the next of them goes in incident.
+    // Per thread: its entries of each particle, then where the next of them goes in incident
+    // (threads x particles x 4 B, transient: at 1e6 particles 4 MB per thread).
     std::vector<std::vector<index>> at(threads);
     std::vector<std::size_t> particles_before(threads + 1, 0); // entries of earlier ranges
 #pragma omp parallel num_threads(int(threads))

@@ -42,7 +42,8 @@ public:
   // 0 < prune_margin < skin).
   // A configuration other than the present lists were built with (range, skin, margin, number
   // of materials; a restored checkpoint's included), or other planes, makes them stale: the next
-  // check rebuilds them (built_for is false).
+  // check rebuilds them (built_for is false); so does another box (upkeep: the cells and the
+  // wrapped positions are the box's).
   void configure(T range, T skin, int n_materials, T prune_margin = 0,
                  std::span<const Plane<T>> walls = {}) {
     gap_range_ = range, skin_ = skin, n_materials_ = n_materials, prune_margin_ = prune_margin;
@@ -55,7 +56,7 @@ public:
     pairs.for_each_array(f), planes.for_each_array(f);
     f(x0_), f(y0_), f(z0_);
     f(candidates_.a), f(candidates_.b), f(candidate_of_), f(x_pruned_), f(y_pruned_), f(z_pruned_);
-    f(built_with_), f(shift_), f(built_walls_);
+    f(built_with_), f(shift_), f(built_walls_), f(built_box_);
   }
   T skin() const { return skin_; }
   T gap_range() const { return gap_range_; }
@@ -124,7 +125,7 @@ public:
   enum class Upkeep { none, prune, rebuild };
   Upkeep upkeep(const Particles<T>& p, const Box<T>& box, const Displacements& m) {
     const Moved& d = m.since_rebuild;
-    if (!built_for(p) || d.bound2() > skin_ * skin_ / 4) return Upkeep::rebuild;
+    if (!built_for(p) || !built_in(box) || d.bound2() > skin_ * skin_ / 4) return Upkeep::rebuild;
     for (std::size_t w = 0; d.any() && w < built_walls_.size(); w += 7) {
       const T* normal = built_walls_.data() + w + 3;
       T toward = 0; // the largest -d . n over the box of d
@@ -179,6 +180,7 @@ public:
     if (pruning()) x_pruned_ = p.x, y_pruned_ = p.y, z_pruned_ = p.z;
     built_with_ = {gap_range_, skin_, prune_margin_, T(n_materials_)};
     built_walls_ = flattened(walls);
+    built_box_ = flattened(box);
     shift_.assign(6, T(0));
     ++rebuilds_;
   }
@@ -211,6 +213,12 @@ public:
   }
 
 private:
+  static std::vector<T> flattened(const Box<T>& box) {
+    std::vector<T> v(9);
+    for (std::size_t a = 0; a < 3; ++a)
+      v[a] = box.lower[a], v[3 + a] = box.upper[a], v[6 + a] = T(box.periodic[a]);
+    return v;
+  }
   static std::vector<T> flattened(std::span<const Plane<T>> walls) {
     std::vector<T> v;
     for (const auto& w : walls)
@@ -240,6 +248,17 @@ private:
     }
     m.shifted2 = s2, m.plain2 = d2, m.lo = {lx, ly, lz}, m.hi = {hx, hy, hz};
     return m;
+  }
+
+  // Whether the lists were built in this box (compared without building its flattened copy: this
+  // runs every step).
+  bool built_in(const Box<T>& box) const {
+    if (built_box_.size() != 9) return false;
+    for (std::size_t a = 0; a < 3; ++a)
+      if (built_box_[a] != box.lower[a] || built_box_[3 + a] != box.upper[a] ||
+          built_box_[6 + a] != T(box.periodic[a]))
+        return false;
+    return true;
   }
 
   // Whether the present lists were built pruned (the candidates and the prune positions exist).
@@ -322,16 +341,6 @@ private:
     }
   }
 
-  // Room for the entries of the threads' parts, exactly (pushed one by one, a list would grow by
-  // doubling and keep up to twice its size: at 1e6 particles lubricated, ~0.2 kB per particle).
-  template <class Parts>
-  static void reserve_pairs(Interactions<T>& list, const Parts& parts) {
-    std::size_t total = 0;
-    for (const auto& t : parts)
-      total += t.size();
-    list.a.reserve(total), list.b.reserve(total);
-  }
-
   // Indexes the pair list per particle, zero histories, material types.
   void finish_pairs(const Particles<T>& p) {
     pairs.finish(p.size(), true);
@@ -376,8 +385,12 @@ private:
           mine.insert(mine.end(), entries.begin(), entries.end());
       }
     }
-    out.clear();
-    reserve_pairs(out, part);
+    // Room for the threads' parts, exactly (pushed one by one, a list would grow by doubling and
+    // keep up to twice its size: at 1e6 particles lubricated, ~0.2 kB per particle).
+    std::size_t total = 0;
+    for (const auto& t : part)
+      total += t.size();
+    out.clear(), out.a.reserve(total), out.b.reserve(total);
     for (const auto& t : part)
       out.append(std::span(t));
   }
@@ -419,9 +432,10 @@ private:
   std::vector<T> built_with_;   // range, skin, prune margin (m) and materials of the present lists
   // The planes of the last rebuild: point (m), normal and material (the entries' labels), 7 each.
   std::vector<T> built_walls_;
-  std::vector<T> shift_; // reference shifts c_d, c_e of the displacements (m)
+  std::vector<T> built_box_; // the box of the last rebuild: lower, upper (m), periodic (0 or 1)
+  std::vector<T> shift_;     // reference shifts c_d, c_e of the displacements (m)
   // Pruning: the candidates (a, b only), each pruned entry's candidate index, the positions at
-  // the last prune; a prune's scratch (the old list's entries with a history).
+  // the last prune.
   Interactions<T> candidates_;
   std::vector<typename Interactions<T>::index> candidate_of_;
   std::vector<T> x_pruned_, y_pruned_, z_pruned_;

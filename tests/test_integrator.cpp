@@ -214,9 +214,13 @@ void check_bit_identical(const Particles<T>& a, const Particles<T>& b) {
   CHECK(a.wz == b.wz);
 }
 
+// Power: the 2-thread run pruned and rebuilt its lists (both run on all threads).
 TEST_CASE_TEMPLATE("1 and 2 threads give bit-identical positions after 1000 steps", T, float,
                    double) {
-  check_bit_identical(dense_run<T>(1), dense_run<T>(2));
+  DenseRun two;
+  check_bit_identical(dense_run<T>(1), dense_run<T>(2, &two));
+  CHECK(two.prunes >= 3);
+  CHECK(two.rebuilds >= 2);
 }
 
 // The same scene with the threads' ranges fixed far from equal, both ways, and switching between

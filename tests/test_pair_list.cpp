@@ -371,8 +371,8 @@ TEST_CASE("a restored list is kept only under the configuration it was built wit
     else
       indices.push_back(v);
   });
-  const auto restored = [&](double restored_skin, double margin,
-                            std::span<const Plane<double>> planes) {
+  const auto restore = [&](double restored_skin, double margin,
+                           std::span<const Plane<double>> planes) {
     NeighborList<double> nl;
     std::size_t r = 0, i = 0;
     nl.for_each_array([&](auto& v) {
@@ -382,7 +382,11 @@ TEST_CASE("a restored list is kept only under the configuration it was built wit
         v = indices[i++];
     });
     nl.configure(0, restored_skin, 1, margin, planes);
-    return nl.built_for(p);
+    return nl;
+  };
+  const auto restored = [&](double restored_skin, double margin,
+                            std::span<const Plane<double>> planes) {
+    return restore(restored_skin, margin, planes).built_for(p);
   };
   CHECK(restored(skin, skin / 4, walls));
   CHECK(!restored(skin, skin / 2, walls));
@@ -391,6 +395,21 @@ TEST_CASE("a restored list is kept only under the configuration it was built wit
   CHECK(!restored(skin, skin / 4, moved)); // a plane the plane list was not built for
   CHECK(!restored(skin, skin / 4, {}));
   CHECK(!restored(skin, skin / 4, other_material)); // the entries' material labels
+  // Another box: the cells and the wrapped positions are the box's. The particles have not
+  // moved, so in the box it was built in the list needs nothing.
+  using Upkeep = NeighborList<double>::Upkeep;
+  const auto upkeep_in = [&](const Box<double>& b) {
+    auto nl = restore(skin, skin / 4, walls);
+    return nl.upkeep(p, b, nl.displacements(p, 0, p.size()));
+  };
+  CHECK(upkeep_in(box) == Upkeep::none);
+  for (int change = 0; change < 3; ++change) {
+    Box<double> other = box;
+    if (change == 0) other.upper[0] *= 1.5;
+    if (change == 1) other.lower[2] -= 1e-3;
+    if (change == 2) other.periodic[1] = !other.periodic[1];
+    CHECK(upkeep_in(other) == Upkeep::rebuild);
+  }
 }
 
 TEST_CASE_TEMPLATE("two cells per periodic axis: -1 and +1 neighbours coincide, no pair twice", T,
