@@ -361,6 +361,7 @@ private:
     part.resize(static_cast<std::size_t>(threads));
     for (auto& t : part) // all of them: a team may come with fewer threads than asked
       t.clear();
+    std::vector<std::size_t> part_from(part.size() + 1, 0); // entries of the parts before
 #pragma omp parallel num_threads(threads)
     {
       // Per thread (a local, not a shared variable): the pushes below store to memory, after which
@@ -384,15 +385,21 @@ private:
         for (const auto& entries : chunk)
           mine.insert(mine.end(), entries.begin(), entries.end());
       }
+      // Each thread writes its part at its offset (a serial copy had the other thread wait:
+      // perf of the 2-thread rebuild, BENCHMARKS.md session 15). Sized, not pushed: a list grown
+      // by doubling would keep up to twice its size (at 1e6 lubricated, ~0.2 kB per particle).
+#pragma omp single
+      {
+        for (std::size_t u = 0; u < part.size(); ++u)
+          part_from[u + 1] = part_from[u] + part[u].size();
+        out.clear();
+        resize_for_overwrite(out.a, part_from.back()),
+            resize_for_overwrite(out.b, part_from.back());
+      }
+      for (std::size_t k = 0, q = part_from[std::size_t(omp_get_thread_num())]; k < mine.size();
+           ++k, ++q)
+        out.a[q] = ListIndex(mine[k].first), out.b[q] = ListIndex(mine[k].second);
     }
-    // Room for the threads' parts, exactly (pushed one by one, a list would grow by doubling and
-    // keep up to twice its size: at 1e6 particles lubricated, ~0.2 kB per particle).
-    std::size_t total = 0;
-    for (const auto& t : part)
-      total += t.size();
-    out.clear(), out.a.reserve(total), out.b.reserve(total);
-    for (const auto& t : part)
-      out.append(std::span(t));
   }
 
   // Each entry's material-pair type (none with one material); b_material(b) gives side b's.
