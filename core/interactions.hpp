@@ -78,7 +78,7 @@ struct Interactions {
       push(index(i), index(j));
   }
   // Indexes the entries per particle (b_is_particle: b is a particle index, not a plane's) and
-  // starts every history at zero. A counting sort on all threads (a sheared cell prunes every ~25
+  // starts every history at zero. A counting sort on all threads (a sheared cell prunes every ~26
   // steps, and the serial one had the second thread wait): thread t counts its range of entries
   // per particle, and its entries of particle k go after those of threads t' < t, so each
   // particle's entries stay in increasing order, the same for any thread count.
@@ -92,17 +92,22 @@ struct Interactions {
     resize_for_overwrite(incident, b_is_particle ? 2 * m : m);
     for (auto* h : {&hx, &hy, &hz})
       resize_for_overwrite(*h, m);
+    if (m == 0) { // a plane list without planes: no counts to make
+      std::fill(first.begin(), first.end(), index(0));
+      changed();
+      return;
+    }
     const auto threads = std::size_t(omp_get_max_threads());
     // Per thread: its entries of each particle, then where the next of them goes in incident
     // (threads x particles x 4 B, transient: at 1e6 particles 4 MB per thread).
-    std::vector<std::vector<index>> at(threads);
-    std::vector<std::size_t> particles_before(threads + 1, 0); // entries of earlier ranges
+    std::vector<std::vector<index>> next_slot(threads);
+    std::vector<std::size_t> entries_before(threads + 1, 0); // of the earlier particle ranges
 #pragma omp parallel num_threads(int(threads))
     {
       const auto t = std::size_t(omp_get_thread_num()), nt = std::size_t(omp_get_num_threads());
       const std::size_t q0 = m * t / nt, q1 = m * (t + 1) / nt, k0 = n * t / nt,
                         k1 = n * (t + 1) / nt;
-      auto& mine = at[t];
+      auto& mine = next_slot[t];
       mine.assign(n, 0);
       for (std::size_t q = q0; q < q1; ++q) {
         ++mine[std::size_t(a[q])];
@@ -113,24 +118,24 @@ struct Interactions {
       std::size_t run = 0;
       for (std::size_t k = k0; k < k1; ++k) {
         for (std::size_t u = 0; u < nt; ++u) {
-          const std::size_t c = at[u][k];
-          at[u][k] = index(run), run += c;
+          const std::size_t c = next_slot[u][k];
+          next_slot[u][k] = index(run), run += c;
         }
         first[k + 1] = index(run);
       }
-      particles_before[t + 1] = run;
+      entries_before[t + 1] = run;
 #pragma omp barrier
 #pragma omp single
       {
         first[0] = 0;
         for (std::size_t u = 0; u < nt; ++u)
-          particles_before[u + 1] += particles_before[u];
+          entries_before[u + 1] += entries_before[u];
       }
-      const std::size_t base = particles_before[t];
+      const std::size_t base = entries_before[t];
       for (std::size_t k = k0; k < k1; ++k) {
         first[k + 1] = index(first[k + 1] + base);
         for (std::size_t u = 0; u < nt; ++u)
-          at[u][k] = index(at[u][k] + base);
+          next_slot[u][k] = index(next_slot[u][k] + base);
       }
 #pragma omp barrier
       for (std::size_t q = q0; q < q1; ++q) {

@@ -2,8 +2,8 @@
 // Sizing a per-entry array whose old contents need not survive a growth: a list only grows as a
 // new generation, whose first evaluation writes every record, channel force and damping term
 // (its zero lanes start afresh; an element new here is zero, as a skipped lane's must be), and
-// whose history, incidence and (a pruned list) entries and their candidate indices are filled
-// anew.
+// whose entries (a, b; a pruned list's candidate indices), history and incidence (first,
+// incident) are filled anew.
 #include <cstddef>
 
 namespace dem {

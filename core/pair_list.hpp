@@ -108,7 +108,8 @@ public:
                         : m.since_rebuild;
     return m;
   }
-  // Whether the lists were built for these particles (a restored list: with whole arrays).
+  // Whether the lists were built for these particles (a restored list: with whole arrays); the
+  // box they were built in is upkeep's check (built_in).
   bool built_for(const Particles<T>& p) const {
     return x0_.size() == p.size() && shift_.size() == 6 && built_walls_.size() % 7 == 0;
   }
@@ -180,7 +181,8 @@ public:
     if (pruning()) x_pruned_ = p.x, y_pruned_ = p.y, z_pruned_ = p.z;
     built_with_ = {gap_range_, skin_, prune_margin_, T(n_materials_)};
     built_walls_ = flattened(walls);
-    built_box_ = flattened(box);
+    const auto b = flattened(box);
+    built_box_.assign(b.begin(), b.end());
     shift_.assign(6, T(0));
     ++rebuilds_;
   }
@@ -189,7 +191,7 @@ public:
   // re-ordering): each selected candidate keeps the history it had in the old pruned list (both
   // lists are in candidate order, so one merge per thread's range of candidates finds it); a
   // candidate newly selected was beyond the range since the last prune, so its history is zero.
-  // Every part runs on all threads (a sheared cell prunes every ~25 steps: the serial history
+  // Every part runs on all threads (a sheared cell prunes every ~26 steps: the serial history
   // merge and indexing had the second thread wait, BENCHMARKS.md session 15).
   void prune(const Particles<T>& p, const Box<T>& box) {
     if (!pruned_build()) throw std::logic_error("NeighborList::prune: the list is not pruned");
@@ -213,8 +215,8 @@ public:
   }
 
 private:
-  static std::vector<T> flattened(const Box<T>& box) {
-    std::vector<T> v(9);
+  static std::array<T, 9> flattened(const Box<T>& box) {
+    std::array<T, 9> v;
     for (std::size_t a = 0; a < 3; ++a)
       v[a] = box.lower[a], v[3 + a] = box.upper[a], v[6 + a] = T(box.periodic[a]);
     return v;
@@ -229,10 +231,11 @@ private:
 
   // The displacements of particles [begin, end) from the reference positions (x0, y0, z0), and
   // from them shifted by c (3 values). One pass over restrict pointers, which GCC vectorises.
-  static Moved measure(const Particles<T>& p, const std::vector<T>& x0, const std::vector<T>& y0,
-                       const std::vector<T>& z0, const T* c, std::size_t begin, std::size_t end) {
+  static Moved measure(const Particles<T>& p, const std::vector<T>& ref_x,
+                       const std::vector<T>& ref_y, const std::vector<T>& ref_z, const T* c,
+                       std::size_t begin, std::size_t end) {
     const T* __restrict x = p.x.data(), * __restrict y = p.y.data(), * __restrict z = p.z.data();
-    const T* __restrict rx = x0.data(), * __restrict ry = y0.data(), * __restrict rz = z0.data();
+    const T* __restrict rx = ref_x.data(), * __restrict ry = ref_y.data(), * __restrict rz = ref_z.data();
     const T cx = c[0], cy = c[1], cz = c[2];
     Moved m;
     T s2 = m.shifted2, d2 = m.plain2, lx = m.lo[0], ly = m.lo[1], lz = m.lo[2], hx = m.hi[0],
@@ -250,15 +253,27 @@ private:
     return m;
   }
 
-  // Whether the lists were built in this box (compared without building its flattened copy: this
-  // runs every step).
+  // Whether the lists were built in this box (no allocation: this runs every step).
   bool built_in(const Box<T>& box) const {
-    if (built_box_.size() != 9) return false;
-    for (std::size_t a = 0; a < 3; ++a)
-      if (built_box_[a] != box.lower[a] || built_box_[3 + a] != box.upper[a] ||
-          built_box_[6 + a] != T(box.periodic[a]))
-        return false;
-    return true;
+    const auto b = flattened(box);
+    return built_box_.size() == b.size() && std::equal(b.begin(), b.end(), built_box_.begin());
+  }
+
+  // Per-thread parts of a parallel pass: one per thread asked for, all cleared (a team may come
+  // with fewer threads than asked).
+  template <class Part>
+  static void fresh_parts(std::vector<Part>& parts, int threads) {
+    parts.resize(static_cast<std::size_t>(threads));
+    for (auto& t : parts)
+      t.clear();
+  }
+  // Where each part starts when the parts are written one after the other, in thread order (the
+  // same list for any thread count): from[u] = the sizes of the parts before u; from.back() = all.
+  template <class Part>
+  static void part_offsets(const std::vector<Part>& parts, std::vector<std::size_t>& from) {
+    from.assign(parts.size() + 1, 0);
+    for (std::size_t u = 0; u < parts.size(); ++u)
+      from[u + 1] = from[u] + parts[u].size();
   }
 
   // Whether the present lists were built pruned (the candidates and the prune positions exist).
@@ -269,17 +284,14 @@ private:
   // contiguous ranges of candidates and write them in thread order (the same list for any thread
   // count); `carry`: each thread first keeps aside the old pruned list's entries of its range that
   // have a history (in contact: a few per particle), for prune's merge. The test runs in SIMD
-  // lanes (a sheared cell prunes every few steps: the scalar test was ~8% of its run, perf); the
+  // lanes (the sheared cell of issue 5 prunes every ~26 steps: the scalar test was ~8% of its run
+  // at a margin of a tenth, perf); the
   // remainder takes the same arithmetic one candidate at a time.
   void select_pruned(const Particles<T>& p, const Box<T>& box, bool carry) {
     const std::size_t n = candidates_.size();
     const int threads = omp_get_max_threads();
     auto& part = thread_selected_;
-    // All of them cleared: a team may come with fewer threads than asked.
-    part.resize(static_cast<std::size_t>(threads)), thread_live_.resize(part.size());
-    for (std::size_t t = 0; t < part.size(); ++t)
-      part[t].clear(), thread_live_[t].clear();
-    selected_from_.assign(part.size() + 1, 0);
+    fresh_parts(part, threads), fresh_parts(thread_live_, threads);
     const T reach_extra = gap_range_ + prune_margin_;
     const NearestImages<T> image(box);
     // Within range + margin at separation (dx, dy, dz), contact = the sum of the radii.
@@ -318,21 +330,20 @@ private:
         for (; in; in &= in - 1)
           mine.push_back(ListIndex(c + std::size_t(std::countr_zero(in))));
       }
-      if (t + 1 == nt)
+      if (t + 1 == nt) {
         for (std::size_t c = blocks * W; c < n; ++c) {
           const auto i = std::size_t(candidates_.a[c]), j = std::size_t(candidates_.b[c]);
           if (within(p.x[i] - p.x[j], p.y[i] - p.y[j], p.z[i] - p.z[j], p.radius[i] + p.radius[j]))
             mine.push_back(ListIndex(c));
         }
-        // The old list is read (carry) before any thread writes the new one in its storage.
+      }
+      // The old list is read (carry) before any thread writes the new one in its storage.
 #pragma omp barrier
 #pragma omp single
       {
-        for (std::size_t u = 0; u < part.size(); ++u)
-          selected_from_[u + 1] = selected_from_[u] + part[u].size();
-        const std::size_t total = selected_from_.back();
+        part_offsets(part, selected_from_);
         for (auto* v : {&pairs.a, &pairs.b, &candidate_of_})
-          resize_for_overwrite(*v, total);
+          resize_for_overwrite(*v, selected_from_.back());
       }
       for (std::size_t k = 0, q = selected_from_[t]; k < mine.size(); ++k, ++q) {
         const auto c = std::size_t(mine[k]);
@@ -358,10 +369,8 @@ private:
         std::max(1, int(128 * std::size_t(n_cells) / std::max<std::size_t>(p.size(), 1)));
     const int n_chunks = (n_cells + cells_per_chunk - 1) / cells_per_chunk;
     auto& part = thread_parts_;
-    part.resize(static_cast<std::size_t>(threads));
-    for (auto& t : part) // all of them: a team may come with fewer threads than asked
-      t.clear();
-    std::vector<std::size_t> part_from(part.size() + 1, 0); // entries of the parts before
+    fresh_parts(part, threads);
+    std::vector<std::size_t> part_from;
 #pragma omp parallel num_threads(threads)
     {
       // Per thread (a local, not a shared variable): the pushes below store to memory, after which
@@ -390,9 +399,7 @@ private:
       // by doubling would keep up to twice its size (at 1e6 lubricated, ~0.2 kB per particle).
 #pragma omp single
       {
-        for (std::size_t u = 0; u < part.size(); ++u)
-          part_from[u + 1] = part_from[u] + part[u].size();
-        out.clear();
+        part_offsets(part, part_from);
         resize_for_overwrite(out.a, part_from.back()),
             resize_for_overwrite(out.b, part_from.back());
       }

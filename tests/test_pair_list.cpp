@@ -123,8 +123,9 @@ TEST_CASE_TEMPLATE("a pruned pair list holds the pairs within the margin, and ev
 
 // Scene: 400 random spheres (phi 0.6), a pruned dry list with a history on every third entry,
 // then every sphere moved by up to a margin per axis, so candidates enter and leave the pruned
-// list. Claim: a prune on 1, 2 or 3 threads gives the same list, per-particle incidence and
-// histories (each thread prunes and indexes its own range, core/pair_list.hpp and
+// list. Claim: a prune on 1, 2 or 3 threads, and on a team of 1 where 3 are asked for (a nested
+// region), gives the same list, per-particle incidence and histories (each thread prunes and
+// indexes its own range, core/pair_list.hpp and
 // core/interactions.hpp), and those are what the definitions give: a selected candidate keeps the
 // history it had in the old list (zero if it was not listed), and particle k's incidence holds
 // exactly its entries (2q as side a, 2q + 1 as side b) in increasing order. Exact: nothing is
@@ -158,7 +159,21 @@ TEST_CASE_TEMPLATE("a prune gives the same list, incidence and histories on any 
     pruned.push_back(built);
     pruned.back().prune(p, box);
   }
+  // Nested in an active region (one level active), the prune's regions get teams of 1 while
+  // omp_get_max_threads() still says 3: its per-thread parts outnumber the team.
+  const int saved_levels = omp_get_max_active_levels();
+  omp_set_max_active_levels(1);
+  pruned.push_back(built);
+  int team = 0;
+#pragma omp parallel num_threads(2)
+#pragma omp single
+  {
+    team = omp_get_max_threads();
+    pruned.back().prune(p, box);
+  }
+  omp_set_max_active_levels(saved_levels);
   omp_set_num_threads(saved);
+  CHECK(team == 3);
   const auto& ref = pruned.front().pairs;
   for (const auto& nl : pruned) {
     CHECK(nl.pairs.a == ref.a);
