@@ -229,8 +229,8 @@ private:
     return v;
   }
 
-  // The displacements of particles [begin, end) from the reference positions (x0, y0, z0), and
-  // from them shifted by c (3 values). One pass over restrict pointers, which GCC vectorises.
+  // The displacements of particles [begin, end) from the reference positions (ref_x, ref_y,
+  // ref_z), and from them shifted by c (3 values). One pass over restrict pointers, which GCC vectorises.
   static Moved measure(const Particles<T>& p, const std::vector<T>& ref_x,
                        const std::vector<T>& ref_y, const std::vector<T>& ref_z, const T* c,
                        std::size_t begin, std::size_t end) {
@@ -285,8 +285,7 @@ private:
   // count); `carry`: each thread first keeps aside the old pruned list's entries of its range that
   // have a history (in contact: a few per particle), for prune's merge. The test runs in SIMD
   // lanes (the sheared cell of issue 5 prunes every ~26 steps: the scalar test was ~8% of its run
-  // at a margin of a tenth, perf); the
-  // remainder takes the same arithmetic one candidate at a time.
+  // at a margin of a tenth, perf); the remainder takes the same arithmetic one candidate at a time.
   void select_pruned(const Particles<T>& p, const Box<T>& box, bool carry) {
     const std::size_t n = candidates_.size();
     const int threads = omp_get_max_threads();
