@@ -230,7 +230,8 @@ private:
   }
 
   // The displacements of particles [begin, end) from the reference positions (ref_x, ref_y,
-  // ref_z), and from them shifted by c (3 values). One pass over restrict pointers, which GCC vectorises.
+  // ref_z), and from them shifted by c (3 values). One pass over restrict pointers, which GCC
+  // vectorises.
   static Moved measure(const Particles<T>& p, const std::vector<T>& ref_x,
                        const std::vector<T>& ref_y, const std::vector<T>& ref_z, const T* c,
                        std::size_t begin, std::size_t end) {
