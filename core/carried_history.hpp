@@ -3,6 +3,10 @@
 // ids of each pair's particles.
 #include "core/interactions.hpp"
 #include <algorithm>
+#include <cstdint>
+#include <span>
+#include <utility>
+#include <vector>
 
 namespace dem {
 

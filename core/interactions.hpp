@@ -3,13 +3,11 @@
 // indexed per particle for the per-particle sum, and the stable key of a pair of ids.
 #include "core/overwrite.hpp"
 #include "core/simd.hpp"
-#include <algorithm>
 #include <atomic>
 #include <cstdint>
 #include <fmt/format.h>
 #include <limits>
 #include <omp.h>
-#include <span>
 #include <stdexcept>
 #include <utility>
 #include <vector>
@@ -64,24 +62,12 @@ struct Interactions {
       f(e >> 1, (e & 1) != 0);
     }
   }
-  void clear() {
-    for (auto* v : {&a, &b, &type})
-      v->clear();
-    for (auto* v : {&hx, &hy, &hz})
-      v->clear();
-  }
-  void push(index ia, index ib) { a.push_back(ia), b.push_back(ib); }
-  // Appends the entries (a, b) of a build.
-  template <class I>
-  void append(std::span<const std::pair<I, I>> entries) {
-    for (auto [i, j] : entries)
-      push(index(i), index(j));
-  }
   // Indexes the entries per particle (b_is_particle: b is a particle index, not a plane's) and
-  // starts every history at zero. A counting sort on all threads (a sheared cell prunes every ~26
-  // steps, and the serial one had the second thread wait): thread t counts its range of entries
-  // per particle, and its entries of particle k go after those of threads t' < t, so each
-  // particle's entries stay in increasing order, the same for any thread count.
+  // starts every history at zero. A counting sort on all threads (a pruned list is indexed at every
+  // prune, and the serial sort had the second thread wait: BENCHMARKS.md session 15): thread t
+  // counts its range of entries per particle, and its entries of particle k go after those of
+  // threads t' < t, so each particle's entries stay in increasing order, the same for any thread
+  // count.
   void finish(std::size_t n_particles, bool b_is_particle) {
     if (2 * size() + 1 > std::size_t(std::numeric_limits<index>::max()))
       throw std::length_error(fmt::format("{} interactions: more than 32-bit list indices hold "
@@ -92,15 +78,9 @@ struct Interactions {
     resize_for_overwrite(incident, b_is_particle ? 2 * m : m);
     for (auto* h : {&hx, &hy, &hz})
       resize_for_overwrite(*h, m);
-    if (m == 0) { // a plane list without planes: no counts to make
-      std::fill(first.begin(), first.end(), index(0));
-      changed();
-      return;
-    }
     const auto threads = std::size_t(omp_get_max_threads());
-    // Per thread: its entries of each particle, then where the next of them goes in incident
-    // (threads x particles x 4 B, transient: at 1e6 particles 4 MB per thread).
-    std::vector<std::vector<index>> next_slot(threads);
+    auto& next_slot = next_slot_;
+    next_slot.resize(threads);
     std::vector<std::size_t> entries_before(threads + 1, 0); // of the earlier particle ranges
 #pragma omp parallel num_threads(int(threads))
     {
@@ -146,6 +126,12 @@ struct Interactions {
     }
     changed();
   }
+
+private:
+  // finish's scratch, kept between calls so that a prune allocates nothing (not state: no
+  // checkpoint holds it): per thread, its entries of each particle, then where the next of them
+  // goes in incident (threads x particles x 4 B: at 1e6 particles 4 MB per thread).
+  std::vector<std::vector<index>> next_slot_;
 };
 
 } // namespace dem

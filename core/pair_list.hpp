@@ -169,8 +169,8 @@ public:
                                             std::numeric_limits<ListIndex>::max()));
       select_pruned(p, box, false);
     } else {
-      candidates_.clear(), candidate_of_.clear(), x_pruned_.clear(), y_pruned_.clear(),
-          z_pruned_.clear();
+      candidates_ = {}, candidate_of_.clear(), x_pruned_.clear(), y_pruned_.clear(),
+      z_pruned_.clear();
       build_pairs(p, box, pairs);
     }
     finish_pairs(p);
@@ -191,8 +191,8 @@ public:
   // re-ordering): each selected candidate keeps the history it had in the old pruned list (both
   // lists are in candidate order, so one merge per thread's range of candidates finds it); a
   // candidate newly selected was beyond the range since the last prune, so its history is zero.
-  // Every part runs on all threads (a sheared cell prunes every ~26 steps: the serial history
-  // merge and indexing had the second thread wait, BENCHMARKS.md session 15).
+  // Every part runs on all threads (the serial history merge and indexing had the second thread
+  // of a sheared cell wait: BENCHMARKS.md session 15).
   void prune(const Particles<T>& p, const Box<T>& box) {
     if (!pruned_build()) throw std::logic_error("NeighborList::prune: the list is not pruned");
     select_pruned(p, box, true);
@@ -285,8 +285,8 @@ private:
   // contiguous ranges of candidates and write them in thread order (the same list for any thread
   // count); `carry`: each thread first keeps aside the old pruned list's entries of its range that
   // have a history (in contact: a few per particle), for prune's merge. The test runs in SIMD
-  // lanes (the sheared cell of issue 5 prunes every ~26 steps: the scalar test was ~8% of its run
-  // at a margin of a tenth, perf); the remainder takes the same arithmetic one candidate at a time.
+  // lanes (the scalar test was ~8% of the sheared cell's run at a margin of a tenth, perf:
+  // BENCHMARKS.md session 13); the remainder takes the same arithmetic one candidate at a time.
   void select_pruned(const Particles<T>& p, const Box<T>& box, bool carry) {
     const std::size_t n = candidates_.size();
     const int threads = omp_get_max_threads();
@@ -419,21 +419,39 @@ private:
           p.material[std::size_t(list.a[q])] * n_materials_ + b_material(std::size_t(list.b[q]));
   }
 
-  // One chunk: the entries touching their plane, then the others (one scan into two buffers, as
-  // build_pairs does per chunk).
+  // The entries touching their plane, then the others, each part in particle order (one chunk,
+  // as build_pairs makes per ~128 particles). Threads take contiguous ranges of particles and
+  // write their near parts in thread order, then their far parts: the same list for any thread
+  // count.
   void build_planes(const Particles<T>& p, std::span<const Plane<T>> walls) {
-    std::array<std::vector<std::pair<index, index>>, 2> part; // near, far
-    for (std::size_t k = 0; k < p.size(); ++k)
-      for (std::size_t w = 0; w < walls.size(); ++w) {
-        const auto& pl = walls[w];
-        const T d = (p.x[k] - pl.point[0]) * pl.normal[0] + (p.y[k] - pl.point[1]) * pl.normal[1] +
-                    (p.z[k] - pl.point[2]) * pl.normal[2];
-        if (d < p.radius[k] + gap_range_ + skin_)
-          part[d < p.radius[k] ? 0 : 1].emplace_back(index(k), index(w));
+    const int threads = omp_get_max_threads();
+    auto& part = thread_plane_parts_; // near of threads 0 .. threads-1, then far of each
+    fresh_parts(part, 2 * threads);
+    std::vector<std::size_t> part_from;
+#pragma omp parallel num_threads(threads)
+    {
+      const auto t = static_cast<std::size_t>(omp_get_thread_num());
+      auto& near = part[t];
+      auto& far = part[std::size_t(threads) + t];
+#pragma omp for schedule(static)
+      for (std::size_t k = 0; k < p.size(); ++k)
+        for (std::size_t w = 0; w < walls.size(); ++w) {
+          const auto& pl = walls[w];
+          const T d = (p.x[k] - pl.point[0]) * pl.normal[0] +
+                      (p.y[k] - pl.point[1]) * pl.normal[1] + (p.z[k] - pl.point[2]) * pl.normal[2];
+          if (d < p.radius[k] + gap_range_ + skin_)
+            (d < p.radius[k] ? near : far).emplace_back(ListIndex(k), ListIndex(w));
+        }
+#pragma omp single
+      {
+        part_offsets(part, part_from);
+        resize_for_overwrite(planes.a, part_from.back()),
+            resize_for_overwrite(planes.b, part_from.back());
       }
-    planes.clear();
-    for (const auto& entries : part)
-      planes.append(std::span(entries));
+      for (const std::size_t u : {t, std::size_t(threads) + t})
+        for (std::size_t k = 0, q = part_from[u]; k < part[u].size(); ++k, ++q)
+          planes.a[q] = part[u][k].first, planes.b[q] = part[u][k].second;
+    }
     planes.finish(p.size(), false);
     label(planes, p, [&](std::size_t w) { return index(walls[w].material); });
   }
@@ -466,6 +484,8 @@ private:
   // double: 8 B more per listed pair held between rebuilds).
   using ListIndex = typename Interactions<T>::index;
   std::vector<std::vector<std::pair<ListIndex, ListIndex>>> thread_parts_;
+  // build_planes' per-thread parts: each thread's near part, then each thread's far part.
+  std::vector<std::vector<std::pair<ListIndex, ListIndex>>> thread_plane_parts_;
   std::vector<std::vector<ListIndex>> thread_selected_; // per thread, select_pruned's picks
 };
 

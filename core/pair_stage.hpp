@@ -16,6 +16,7 @@
 #include <bit>
 #include <cmath>
 #include <memory>
+#include <span>
 #include <vector>
 
 namespace dem {

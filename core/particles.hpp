@@ -6,6 +6,7 @@
 #include <cmath>
 #include <cstdint>
 #include <numbers>
+#include <omp.h>
 #include <span>
 #include <vector>
 
@@ -57,13 +58,20 @@ struct Particles {
     return k;
   }
 
-  // Re-orders every field: new slot k receives old slot order[k].
+  // Re-orders every field: new slot k receives old slot order[k]. The fields are independent:
+  // thread t of nt re-orders fields t, t + nt, ... (each holds one field's copy at a time).
   void permute(std::span<const index> order) {
-    for_each_field([&](auto& v) {
-      auto old = v;
-      for (std::size_t k = 0; k < order.size(); ++k)
-        v[k] = old[static_cast<std::size_t>(order[k])];
-    });
+#pragma omp parallel
+    {
+      const int t = omp_get_thread_num(), nt = omp_get_num_threads();
+      int field = 0;
+      for_each_field([&](auto& v) {
+        if (field++ % nt != t) return;
+        auto old = v;
+        for (std::size_t k = 0; k < order.size(); ++k)
+          v[k] = old[static_cast<std::size_t>(order[k])];
+      });
+    }
   }
 };
 

@@ -68,7 +68,7 @@ TEST_CASE_TEMPLATE("history follows its pair through 100+ rebuilds and re-orderi
     std::sort(entries.begin(), entries.end());
     Interactions<T> list;
     for (auto [a, b] : entries)
-      list.push(a, b);
+      list.a.push_back(a), list.b.push_back(b);
     list.finish(ref.size(), true);
     auto orientation = [&](std::size_t q) { return list.a[q] < list.b[q] ? T(1) : T(-1); };
     for (std::size_t q = 0; q < list.size(); ++q) {

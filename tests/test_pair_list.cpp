@@ -333,6 +333,77 @@ TEST_CASE_TEMPLATE("a plane list follows spheres drifting toward its plane", T, 
   }
 }
 
+// Scene: 400 random spheres between a floor and a ceiling, each moved half a mean radius into the
+// packing so that spheres cut both (the first and the last thread's particles touch a plane).
+// Claim: the plane list is its definition on 1, 2 and 3 threads, and on a team of 1 where 3 threads
+// are asked for (a nested region): the entries touching their plane (d < R), then the others within
+// R + skin, each part in storage order (sphere, then plane), with d the same expression the list
+// build evaluates, so the comparison is exact. Power: near and far parts both non-empty; a thread's
+// parts written in the wrong order, or one near and far part per thread concatenated, differ from
+// it on 2 or 3 threads.
+TEST_CASE_TEMPLATE("a plane list is its definition on any thread count", T, float, double) {
+  using index = typename Interactions<T>::index;
+  Particles<T> p;
+  Box<T> box;
+  test::random_spheres(p, box, 400, 0.5, 7);
+  const T skin = T(2e-4);
+  const std::vector<Plane<T>> walls{Plane<T>{{0, 0, T(3e-4)}, {0, 0, 1}, 0},
+                                    Plane<T>{{0, 0, box.upper[2] - T(3e-4)}, {0, 0, -1}, 0}};
+  const int saved = omp_get_max_threads(), saved_levels = omp_get_max_active_levels();
+  std::vector<Interactions<T>> lists;
+  std::vector<Particles<T>> stored; // each rebuild sorts the spheres: the same order every time
+  for (int threads : {1, 2, 3}) {
+    omp_set_num_threads(threads);
+    Particles<T> q = p;
+    NeighborList<T> nl;
+    nl.configure(0, skin, 1, 0);
+    nl.rebuild(q, box, walls);
+    lists.push_back(nl.planes), stored.push_back(q);
+  }
+  omp_set_max_active_levels(1);
+  int team = 0;
+  {
+    Particles<T> q = p;
+    NeighborList<T> nl;
+#pragma omp parallel num_threads(2)
+#pragma omp single
+    {
+      team = omp_get_max_threads();
+      nl.configure(0, skin, 1, 0);
+      nl.rebuild(q, box, walls);
+    }
+    lists.push_back(nl.planes), stored.push_back(q);
+  }
+  omp_set_max_active_levels(saved_levels);
+  omp_set_num_threads(saved);
+  CHECK(team == 3);
+
+  const auto& q = stored.front();
+  std::array<std::vector<index>, 2> a, b; // near, far
+  for (std::size_t k = 0; k < q.size(); ++k)
+    for (std::size_t w = 0; w < walls.size(); ++w) {
+      const auto& pl = walls[w];
+      const T d = (q.x[k] - pl.point[0]) * pl.normal[0] + (q.y[k] - pl.point[1]) * pl.normal[1] +
+                  (q.z[k] - pl.point[2]) * pl.normal[2];
+      if (d < q.radius[k] + skin) {
+        const std::size_t part = d < q.radius[k] ? 0 : 1;
+        a[part].push_back(index(k)), b[part].push_back(index(w));
+      }
+    }
+  REQUIRE(!a[0].empty());
+  REQUIRE(!a[1].empty());
+  a[0].insert(a[0].end(), a[1].begin(), a[1].end());
+  b[0].insert(b[0].end(), b[1].begin(), b[1].end());
+  for (std::size_t u = 0; u < lists.size(); ++u) {
+    CAPTURE(u);
+    CHECK(stored[u].id == q.id);
+    CHECK(lists[u].a == a[0]);
+    CHECK(lists[u].b == b[0]);
+    CHECK(lists[u].first == lists.front().first);
+    CHECK(lists[u].incident == lists.front().incident);
+  }
+}
+
 // Scene: the random spheres, all moving together 0.4 skin per sub-step along x (periodic), 150
 // sub-steps (60 skins, ~1.4 box lengths). Claim: the pair bounds never ask for a rebuild (one
 // step's move against half the skin), but a sphere half a period past where the last rebuild
