@@ -226,11 +226,11 @@ void register_real() {
   reg("rebuild/lubricated/" + r, BM_Rebuild<T, Lubricated<T>>)->Arg(1)->Arg(2);
   reg("prune/dry/" + r, BM_Prune<T, Dry<T>>)->Arg(1)->Arg(2);
   reg("prune/lubricated/" + r, BM_Prune<T, Lubricated<T>>)->Arg(1)->Arg(2);
-  reg("carry_history/dry/" + r, BM_CarryHistory<T, Dry<T>>)->Arg(1);
-  reg("carry_history/lubricated/" + r, BM_CarryHistory<T, Lubricated<T>>)->Arg(1);
+  reg("carry_history/dry/" + r, BM_CarryHistory<T, Dry<T>>)->Arg(1)->Arg(2);
+  reg("carry_history/lubricated/" + r, BM_CarryHistory<T, Lubricated<T>>)->Arg(1)->Arg(2);
   reg("cellsort/dry/" + r, BM_CellSort<T, Dry<T>>)->Arg(1);
   reg("cellsort/lubricated/" + r, BM_CellSort<T, Lubricated<T>>)->Arg(1);
-  reg("permute/" + r, BM_Permute<T>)->Arg(1);
+  reg("permute/" + r, BM_Permute<T>)->Arg(1)->Arg(2);
 }
 
 // bench/CMakeLists.txt compiles this file once per real type (DEM_BENCH_REAL), so that each kernel
