@@ -3,6 +3,7 @@
 // indexed per particle for the per-particle sum, and the stable key of a pair of ids.
 #include "core/overwrite.hpp"
 #include "core/simd.hpp"
+#include <algorithm>
 #include <atomic>
 #include <cstdint>
 #include <fmt/format.h>
@@ -62,13 +63,21 @@ struct Interactions {
       f(e >> 1, (e & 1) != 0);
     }
   }
+  // finish's per-thread scratch, kept by the caller between calls so that a prune allocates
+  // nothing (not state: no checkpoint holds it): per thread, its entries of each particle, then
+  // where the next of them goes in incident (threads x particles x 4 B: at 1e6 particles 4 MB
+  // per thread), and the entries of the threads' particle ranges before each.
+  struct IndexScratch {
+    std::vector<std::vector<index>> next_slot;
+    std::vector<std::size_t> entries_before;
+  };
   // Indexes the entries per particle (b_is_particle: b is a particle index, not a plane's) and
   // starts every history at zero. A counting sort on all threads (a pruned list is indexed at every
   // prune, and the serial sort had the second thread wait: BENCHMARKS.md session 15): thread t
   // counts its range of entries per particle, and its entries of particle k go after those of
   // threads t' < t, so each particle's entries stay in increasing order, the same for any thread
   // count.
-  void finish(std::size_t n_particles, bool b_is_particle) {
+  void finish(std::size_t n_particles, bool b_is_particle, IndexScratch& scratch) {
     if (2 * size() + 1 > std::size_t(std::numeric_limits<index>::max()))
       throw std::length_error(fmt::format("{} interactions: more than 32-bit list indices hold "
                                           "(at most {})",
@@ -78,10 +87,18 @@ struct Interactions {
     resize_for_overwrite(incident, b_is_particle ? 2 * m : m);
     for (auto* h : {&hx, &hy, &hz})
       resize_for_overwrite(*h, m);
+    // A plane list without planes: no counts to make (the sort would clear and scan every
+    // particle's counts on every thread, at every rebuild).
+    if (m == 0) {
+      std::fill(first.begin(), first.end(), index(0));
+      changed();
+      return;
+    }
     const auto threads = std::size_t(omp_get_max_threads());
-    auto& next_slot = next_slot_;
+    auto& next_slot = scratch.next_slot;
+    auto& entries_before = scratch.entries_before;
     next_slot.resize(threads);
-    std::vector<std::size_t> entries_before(threads + 1, 0); // of the earlier particle ranges
+    entries_before.assign(threads + 1, 0);
 #pragma omp parallel num_threads(int(threads))
     {
       const auto t = std::size_t(omp_get_thread_num()), nt = std::size_t(omp_get_num_threads());
@@ -126,12 +143,6 @@ struct Interactions {
     }
     changed();
   }
-
-private:
-  // finish's scratch, kept between calls so that a prune allocates nothing (not state: no
-  // checkpoint holds it): per thread, its entries of each particle, then where the next of them
-  // goes in incident (threads x particles x 4 B: at 1e6 particles 4 MB per thread).
-  std::vector<std::vector<index>> next_slot_;
 };
 
 } // namespace dem

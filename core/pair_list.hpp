@@ -169,8 +169,8 @@ public:
                                             std::numeric_limits<ListIndex>::max()));
       select_pruned(p, box, false);
     } else {
-      candidates_ = {}, candidate_of_.clear(), x_pruned_.clear(), y_pruned_.clear(),
-      z_pruned_.clear();
+      // No pruning: no candidates or prune positions (pruned_build() is false).
+      candidates_ = {}, candidate_of_ = {}, x_pruned_ = {}, y_pruned_ = {}, z_pruned_ = {};
       build_pairs(p, box, pairs);
     }
     finish_pairs(p);
@@ -260,11 +260,11 @@ private:
     return built_box_.size() == b.size() && std::equal(b.begin(), b.end(), built_box_.begin());
   }
 
-  // Per-thread parts of a parallel pass: one per thread asked for, all cleared (a team may come
-  // with fewer threads than asked).
+  // `count` per-thread parts of a parallel pass (one or more per thread asked for), all cleared (a
+  // team may come with fewer threads than asked: the parts of the missing ones stay empty).
   template <class Part>
-  static void fresh_parts(std::vector<Part>& parts, int threads) {
-    parts.resize(static_cast<std::size_t>(threads));
+  static void fresh_parts(std::vector<Part>& parts, int count) {
+    parts.resize(static_cast<std::size_t>(count));
     for (auto& t : parts)
       t.clear();
   }
@@ -354,7 +354,7 @@ private:
 
   // Indexes the pair list per particle, zero histories, material types.
   void finish_pairs(const Particles<T>& p) {
-    pairs.finish(p.size(), true);
+    pairs.finish(p.size(), true, index_scratch_);
     label(pairs, p, [&](std::size_t j) { return p.material[j]; });
   }
 
@@ -420,12 +420,13 @@ private:
   }
 
   // The entries touching their plane, then the others, each part in particle order (one chunk,
-  // as build_pairs makes per ~128 particles). Threads take contiguous ranges of particles and
-  // write their near parts in thread order, then their far parts: the same list for any thread
+  // as build_pairs makes per ~128 particles). On all threads (serial, it had the second thread of
+  // a rebuild wait: BENCHMARKS.md session 15): threads take contiguous ranges of particles and
+  // write their near parts in thread order, then their far parts, the same list for any thread
   // count.
   void build_planes(const Particles<T>& p, std::span<const Plane<T>> walls) {
     const int threads = omp_get_max_threads();
-    auto& part = thread_plane_parts_; // near of threads 0 .. threads-1, then far of each
+    auto& part = thread_plane_parts_;
     fresh_parts(part, 2 * threads);
     std::vector<std::size_t> part_from;
 #pragma omp parallel num_threads(threads)
@@ -452,7 +453,7 @@ private:
         for (std::size_t k = 0, q = part_from[u]; k < part[u].size(); ++k, ++q)
           planes.a[q] = part[u][k].first, planes.b[q] = part[u][k].second;
     }
-    planes.finish(p.size(), false);
+    planes.finish(p.size(), false, index_scratch_);
     label(planes, p, [&](std::size_t w) { return index(walls[w].material); });
   }
 
@@ -486,7 +487,8 @@ private:
   std::vector<std::vector<std::pair<ListIndex, ListIndex>>> thread_parts_;
   // build_planes' per-thread parts: each thread's near part, then each thread's far part.
   std::vector<std::vector<std::pair<ListIndex, ListIndex>>> thread_plane_parts_;
-  std::vector<std::vector<ListIndex>> thread_selected_; // per thread, select_pruned's picks
+  typename Interactions<T>::IndexScratch index_scratch_; // both lists' finish
+  std::vector<std::vector<ListIndex>> thread_selected_;  // per thread, select_pruned's picks
 };
 
 } // namespace dem

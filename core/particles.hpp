@@ -58,8 +58,9 @@ struct Particles {
     return k;
   }
 
-  // Re-orders every field: new slot k receives old slot order[k]. The fields are independent:
-  // thread t of nt re-orders fields t, t + nt, ... (each holds one field's copy at a time).
+  // Re-orders every field: new slot k receives old slot order[k]. On all threads (serial, it had
+  // the second thread of a rebuild wait: BENCHMARKS.md session 15); the fields are independent,
+  // so thread t of nt re-orders fields t, t + nt, ..., each holding one field's copy at a time.
   void permute(std::span<const index> order) {
 #pragma omp parallel
     {

@@ -69,7 +69,8 @@ TEST_CASE_TEMPLATE("history follows its pair through 100+ rebuilds and re-orderi
     Interactions<T> list;
     for (auto [a, b] : entries)
       list.a.push_back(a), list.b.push_back(b);
-    list.finish(ref.size(), true);
+    typename Interactions<T>::IndexScratch scratch;
+    list.finish(ref.size(), true, scratch);
     auto orientation = [&](std::size_t q) { return list.a[q] < list.b[q] ? T(1) : T(-1); };
     for (std::size_t q = 0; q < list.size(); ++q) {
       const auto key = pair_key(std::int64_t(list.a[q]), std::int64_t(list.b[q]));

@@ -130,6 +130,24 @@ TEST_CASE_TEMPLATE("a pruned pair list holds the pairs within the margin, and ev
 // history it had in the old list (zero if it was not listed), and particle k's incidence holds
 // exactly its entries (2q as side a, 2q + 1 as side b) in increasing order. Exact: nothing is
 // computed, only copied and indexed.
+// Runs f on one thread of an active region with nested regions inactive: the regions f opens
+// get teams of 1 while omp_get_max_threads() still says what it said outside (a team smaller
+// than asked). Returns that count, as f saw it.
+template <class F>
+int on_nested_team_of_one(F&& f) {
+  const int saved_levels = omp_get_max_active_levels();
+  omp_set_max_active_levels(1);
+  int asked = 0;
+#pragma omp parallel num_threads(2)
+#pragma omp single
+  {
+    asked = omp_get_max_threads();
+    f();
+  }
+  omp_set_max_active_levels(saved_levels);
+  return asked;
+}
+
 TEST_CASE_TEMPLATE("a prune gives the same list, incidence and histories on any thread count", T,
                    float, double) {
   using index = typename Interactions<T>::index;
@@ -159,21 +177,10 @@ TEST_CASE_TEMPLATE("a prune gives the same list, incidence and histories on any 
     pruned.push_back(built);
     pruned.back().prune(p, box);
   }
-  // Nested in an active region (one level active), the prune's regions get teams of 1 while
-  // omp_get_max_threads() still says 3: its per-thread parts outnumber the team.
-  const int saved_levels = omp_get_max_active_levels();
-  omp_set_max_active_levels(1);
+  // On a team of 1 while 3 threads are asked for: the prune's per-thread parts outnumber the team.
   pruned.push_back(built);
-  int team = 0;
-#pragma omp parallel num_threads(2)
-#pragma omp single
-  {
-    team = omp_get_max_threads();
-    pruned.back().prune(p, box);
-  }
-  omp_set_max_active_levels(saved_levels);
+  CHECK(on_nested_team_of_one([&] { pruned.back().prune(p, box); }) == 3);
   omp_set_num_threads(saved);
-  CHECK(team == 3);
   const auto& ref = pruned.front().pairs;
   for (const auto& nl : pruned) {
     CHECK(nl.pairs.a == ref.a);
@@ -334,13 +341,15 @@ TEST_CASE_TEMPLATE("a plane list follows spheres drifting toward its plane", T, 
 }
 
 // Scene: 400 random spheres between a floor and a ceiling, each moved half a mean radius into the
-// packing so that spheres cut both (the first and the last thread's particles touch a plane).
-// Claim: the plane list is its definition on 1, 2 and 3 threads, and on a team of 1 where 3 threads
-// are asked for (a nested region): the entries touching their plane (d < R), then the others within
-// R + skin, each part in storage order (sphere, then plane), with d the same expression the list
-// build evaluates, so the comparison is exact. Power: near and far parts both non-empty; a thread's
-// parts written in the wrong order, or one near and far part per thread concatenated, differ from
-// it on 2 or 3 threads.
+// packing so that spheres cut both (the particles are stored in cell order, z slowest: the first
+// thread's touch the floor, the last thread's the ceiling). Claim: the plane list is its
+// definition on 1, 2 and 3 threads, and on a team of 1 where 3 threads are asked for (a nested
+// region, rebuilding the list the 3-thread run built: its 3 threads' parts must not survive): the
+// entries touching their plane (d < R), then the others within R + skin, each part in storage
+// order (sphere, then plane), with d the same expression the list build evaluates, so the
+// comparison is exact. Power: each part holds entries of both planes (asserted), so one near and
+// far part per thread concatenated, or the threads' parts in another order, differ from it on 2
+// and 3 threads (checked by hand for the first).
 TEST_CASE_TEMPLATE("a plane list is its definition on any thread count", T, float, double) {
   using index = typename Interactions<T>::index;
   Particles<T> p;
@@ -349,54 +358,44 @@ TEST_CASE_TEMPLATE("a plane list is its definition on any thread count", T, floa
   const T skin = T(2e-4);
   const std::vector<Plane<T>> walls{Plane<T>{{0, 0, T(3e-4)}, {0, 0, 1}, 0},
                                     Plane<T>{{0, 0, box.upper[2] - T(3e-4)}, {0, 0, -1}, 0}};
-  const int saved = omp_get_max_threads(), saved_levels = omp_get_max_active_levels();
+  const int saved = omp_get_max_threads();
   std::vector<Interactions<T>> lists;
   std::vector<Particles<T>> stored; // each rebuild sorts the spheres: the same order every time
+  NeighborList<T> nl;
   for (int threads : {1, 2, 3}) {
     omp_set_num_threads(threads);
     Particles<T> q = p;
-    NeighborList<T> nl;
+    nl = NeighborList<T>();
     nl.configure(0, skin, 1, 0);
     nl.rebuild(q, box, walls);
     lists.push_back(nl.planes), stored.push_back(q);
   }
-  omp_set_max_active_levels(1);
-  int team = 0;
-  {
-    Particles<T> q = p;
-    NeighborList<T> nl;
-#pragma omp parallel num_threads(2)
-#pragma omp single
-    {
-      team = omp_get_max_threads();
-      nl.configure(0, skin, 1, 0);
-      nl.rebuild(q, box, walls);
-    }
-    lists.push_back(nl.planes), stored.push_back(q);
-  }
-  omp_set_max_active_levels(saved_levels);
+  Particles<T> q = p; // all histories are zero: the carry-over gives nothing
+  CHECK(on_nested_team_of_one([&] { nl.rebuild(q, box, walls); }) == 3);
+  lists.push_back(nl.planes), stored.push_back(q);
   omp_set_num_threads(saved);
-  CHECK(team == 3);
 
-  const auto& q = stored.front();
+  const auto& s = stored.front();
   std::array<std::vector<index>, 2> a, b; // near, far
-  for (std::size_t k = 0; k < q.size(); ++k)
+  for (std::size_t k = 0; k < s.size(); ++k)
     for (std::size_t w = 0; w < walls.size(); ++w) {
       const auto& pl = walls[w];
-      const T d = (q.x[k] - pl.point[0]) * pl.normal[0] + (q.y[k] - pl.point[1]) * pl.normal[1] +
-                  (q.z[k] - pl.point[2]) * pl.normal[2];
-      if (d < q.radius[k] + skin) {
-        const std::size_t part = d < q.radius[k] ? 0 : 1;
+      const T d = (s.x[k] - pl.point[0]) * pl.normal[0] + (s.y[k] - pl.point[1]) * pl.normal[1] +
+                  (s.z[k] - pl.point[2]) * pl.normal[2];
+      if (d < s.radius[k] + skin) {
+        const std::size_t part = d < s.radius[k] ? 0 : 1;
         a[part].push_back(index(k)), b[part].push_back(index(w));
       }
     }
-  REQUIRE(!a[0].empty());
-  REQUIRE(!a[1].empty());
+  for (const auto& planes : b) {
+    REQUIRE(std::count(planes.begin(), planes.end(), index(0)) > 0);
+    REQUIRE(std::count(planes.begin(), planes.end(), index(1)) > 0);
+  }
   a[0].insert(a[0].end(), a[1].begin(), a[1].end());
   b[0].insert(b[0].end(), b[1].begin(), b[1].end());
   for (std::size_t u = 0; u < lists.size(); ++u) {
     CAPTURE(u);
-    CHECK(stored[u].id == q.id);
+    CHECK(stored[u].id == s.id);
     CHECK(lists[u].a == a[0]);
     CHECK(lists[u].b == b[0]);
     CHECK(lists[u].first == lists.front().first);
@@ -546,7 +545,11 @@ TEST_CASE_TEMPLATE("each chunk lists its contacts first; every entry is visited 
   // A dense random packing (overlaps allowed) so that both parts of a chunk are populated. Within
   // a particle's entries (increasing order) the ones in contact at the rebuild come first.
   ListedPacking<T> s(2000, 0.6, 5);
-  const auto& [p, box, nl] = s;
+  // References, not a structured binding: the lambda below captures them (clang 14, the threads
+  // preset's compiler, refuses to capture structured bindings).
+  const auto& p = s.p;
+  const auto& box = s.box;
+  const auto& nl = s.nl;
   const auto& pl = nl.pairs;
   std::vector<int> seen(pl.size(), 0), seen_as_b(pl.size(), 0);
   std::size_t near = 0;
