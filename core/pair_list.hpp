@@ -22,6 +22,7 @@
 #include <algorithm>
 #include <array>
 #include <cstdint>
+#include <initializer_list>
 #include <limits>
 #include <omp.h>
 #include <span>
@@ -276,6 +277,34 @@ private:
     for (std::size_t u = 0; u < parts.size(); ++u)
       from[u + 1] = from[u] + parts[u].size();
   }
+  // Inside a parallel region, on every thread: once for all, the parts' offsets into `from`
+  // (shared) and sized(total); then put(q, element) for this thread's parts `mine`, each element
+  // at its slot q. Each thread writes its own (a serial copy had the other thread wait: perf of
+  // the 2-thread rebuild, BENCHMARKS.md session 15).
+  template <class Part, class Sized, class Put>
+  static void write_parts(const std::vector<Part>& parts, std::initializer_list<std::size_t> mine,
+                          std::vector<std::size_t>& from, Sized&& sized, Put&& put) {
+#pragma omp single
+    {
+      part_offsets(parts, from);
+      sized(from.back());
+    }
+    for (const std::size_t u : mine)
+      for (std::size_t k = 0, q = from[u]; k < parts[u].size(); ++k, ++q)
+        put(q, parts[u][k]);
+  }
+  // The same for parts of entries (a, b) into `out`, sized in place, not pushed: a list grown by
+  // doubling would keep up to twice its size (at 1e6 lubricated, ~0.2 kB per particle).
+  template <class Part>
+  static void write_parts(const std::vector<Part>& parts, std::initializer_list<std::size_t> mine,
+                          std::vector<std::size_t>& from, Interactions<T>& out) {
+    write_parts(
+        parts, mine, from,
+        [&](std::size_t total) {
+          resize_for_overwrite(out.a, total), resize_for_overwrite(out.b, total);
+        },
+        [&](std::size_t q, const auto& entry) { out.a[q] = entry.first, out.b[q] = entry.second; });
+  }
 
   // Whether the present lists were built pruned (the candidates and the prune positions exist).
   bool pruned_build() const { return pruning() && x_pruned_.size() == x0_.size(); }
@@ -339,16 +368,16 @@ private:
       }
       // The old list is read (carry) before any thread writes the new one in its storage.
 #pragma omp barrier
-#pragma omp single
-      {
-        part_offsets(part, selected_from_);
-        for (auto* v : {&pairs.a, &pairs.b, &candidate_of_})
-          resize_for_overwrite(*v, selected_from_.back());
-      }
-      for (std::size_t k = 0, q = selected_from_[t]; k < mine.size(); ++k, ++q) {
-        const auto c = std::size_t(mine[k]);
-        candidate_of_[q] = mine[k], pairs.a[q] = candidates_.a[c], pairs.b[q] = candidates_.b[c];
-      }
+      write_parts(
+          part, {t}, selected_from_,
+          [&](std::size_t total) {
+            for (auto* v : {&pairs.a, &pairs.b, &candidate_of_})
+              resize_for_overwrite(*v, total);
+          },
+          [&](std::size_t q, ListIndex c) {
+            candidate_of_[q] = c, pairs.a[q] = candidates_.a[std::size_t(c)],
+            pairs.b[q] = candidates_.b[std::size_t(c)];
+          });
     }
   }
 
@@ -394,18 +423,7 @@ private:
         for (const auto& entries : chunk)
           mine.insert(mine.end(), entries.begin(), entries.end());
       }
-      // Each thread writes its part at its offset (a serial copy had the other thread wait:
-      // perf of the 2-thread rebuild, BENCHMARKS.md session 15). Sized, not pushed: a list grown
-      // by doubling would keep up to twice its size (at 1e6 lubricated, ~0.2 kB per particle).
-#pragma omp single
-      {
-        part_offsets(part, part_from);
-        resize_for_overwrite(out.a, part_from.back()),
-            resize_for_overwrite(out.b, part_from.back());
-      }
-      for (std::size_t k = 0, q = part_from[std::size_t(omp_get_thread_num())]; k < mine.size();
-           ++k, ++q)
-        out.a[q] = ListIndex(mine[k].first), out.b[q] = ListIndex(mine[k].second);
+      write_parts(part, {std::size_t(omp_get_thread_num())}, part_from, out);
     }
   }
 
@@ -426,7 +444,7 @@ private:
   // count.
   void build_planes(const Particles<T>& p, std::span<const Plane<T>> walls) {
     const int threads = omp_get_max_threads();
-    auto& part = thread_plane_parts_;
+    auto& part = thread_parts_; // each thread's near part, then each thread's far part
     fresh_parts(part, 2 * threads);
     std::vector<std::size_t> part_from;
 #pragma omp parallel num_threads(threads)
@@ -443,15 +461,7 @@ private:
           if (d < p.radius[k] + gap_range_ + skin_)
             (d < p.radius[k] ? near : far).emplace_back(ListIndex(k), ListIndex(w));
         }
-#pragma omp single
-      {
-        part_offsets(part, part_from);
-        resize_for_overwrite(planes.a, part_from.back()),
-            resize_for_overwrite(planes.b, part_from.back());
-      }
-      for (const std::size_t u : {t, std::size_t(threads) + t})
-        for (std::size_t k = 0, q = part_from[u]; k < part[u].size(); ++k, ++q)
-          planes.a[q] = part[u][k].first, planes.b[q] = part[u][k].second;
+      write_parts(part, {t, std::size_t(threads) + t}, part_from, planes);
     }
     planes.finish(p.size(), false, index_scratch_);
     label(planes, p, [&](std::size_t w) { return index(walls[w].material); });
@@ -481,12 +491,10 @@ private:
   std::vector<std::vector<Live>> thread_live_;
   std::vector<std::size_t> selected_from_;
   CarriedHistory<T> pair_history_, plane_history_; // storage of rebuild's carry-over
-  // Per-thread entries of build_pairs, in the list's 32-bit indices (the search's are 64-bit in
-  // double: 8 B more per listed pair held between rebuilds).
+  // Per-thread entries of build_pairs and build_planes, in the list's 32-bit indices (the
+  // search's are 64-bit in double: 8 B more per listed pair held between rebuilds).
   using ListIndex = typename Interactions<T>::index;
   std::vector<std::vector<std::pair<ListIndex, ListIndex>>> thread_parts_;
-  // build_planes' per-thread parts: each thread's near part, then each thread's far part.
-  std::vector<std::vector<std::pair<ListIndex, ListIndex>>> thread_plane_parts_;
   typename Interactions<T>::IndexScratch index_scratch_; // both lists' finish
   std::vector<std::vector<ListIndex>> thread_selected_;  // per thread, select_pruned's picks
 };
