@@ -2,6 +2,7 @@
 // and plane kernels, per-particle sums) on the shared scene of bench_scene.hpp.
 //   step/<model>/<real>/n:N/threads:T
 //   prune/<model>/double/n:6400/threads:1/margin_percent:P   (the prune margin, P % of the skin)
+//   far/lubricated/double/n:6400/threads:T/every:K   (the far field beyond gap_min every K steps)
 // Each run starts from a copy of the relaxed scene (from N = 1e6 on, the scene itself:
 // bench::relaxed_for_run) and steps on from there, so list rebuilds are
 // included at the rate the dynamics calls for (reported as rebuilds/step).
@@ -16,10 +17,12 @@ using namespace dem;
 
 // `channels`: every step keeps the force of each channel (contact, viscous) per interaction; the
 // shear-cell driver keeps them only at the steps it measures, as the other runs here do.
-// `margin_arg`: a third argument sets the prune margin in percent of the skin (0: no pruning;
-// the other runs use the engine's default, a quarter).
+// `third`: what a third argument sets: the prune margin in percent of the skin (0: no pruning;
+// the other runs use the engine's default, a quarter), or Engine::far_every with the far field
+// beyond the scene's gap_min.
+enum class Third { none, margin_percent, far_every };
 template <class T, class M, DampingScheme scheme = DampingScheme::explicit_verlet,
-          bool channels = false, bool margin_arg = false>
+          bool channels = false, Third third = Third::none>
 void BM_Step(benchmark::State& state) {
   const auto n = std::size_t(state.range(0));
   const auto scene = bench::relaxed_for_run<T, M>(n);
@@ -30,7 +33,12 @@ void BM_Step(benchmark::State& state) {
   const double relax_rebuilds = double(e.neighbors.rebuild_count() - 1),
                relax_steps = double(e.step_count);
   if (scheme != e.damping_scheme) e.damping_scheme = scheme, e.setup(); // with damping terms
-  if (margin_arg) e.prune_margin_of_skin = T(state.range(2)) / 100, e.setup();
+  if (third == Third::margin_percent) e.prune_margin_of_skin = T(state.range(2)) / 100, e.setup();
+  if constexpr (third == Third::far_every) {
+    e.far_every = int(state.range(2)),
+    e.far_gap = e.model.template get<PitoisLubrication<T>>().gap_min;
+    e.setup();
+  }
   e.keep_channel_forces(channels);
   const auto rebuilds0 = e.neighbors.rebuild_count(), prunes0 = e.neighbors.prune_count();
   for (auto _ : state) {
@@ -51,6 +59,8 @@ void BM_Step(benchmark::State& state) {
   state.counters["ns/particle-step"] = benchmark::Counter(
       steps * double(n) * 1e-9, benchmark::Counter::kIsRate | benchmark::Counter::kInvert);
   state.counters["pairs/particle"] = double(e.neighbors.pairs.size()) / double(n);
+  if (third == Third::far_every)
+    state.counters["far_pairs/particle"] = double(e.neighbors.far_pairs.size()) / double(n);
   state.counters["candidates/particle"] = double(e.neighbors.candidate_count()) / double(n);
   if (scheme == DampingScheme::backward_euler)
     state.counters["cg_iterations"] = double(e.implicit.iterations); // of the last half-kick
@@ -88,13 +98,22 @@ benchmark::internal::Benchmark* reg(const std::string& name, Fn fn,
   // The prune margin (percent of the skin; 0: the skin's list unpruned), N = 6400, 1 thread.
   for (int percent : {0, 5, 10, 25}) {
     constexpr auto ev = DampingScheme::explicit_verlet;
-    reg("prune/dry/double", BM_Step<double, Dry<double>, ev, false, true>,
+    reg("prune/dry/double", BM_Step<double, Dry<double>, ev, false, Third::margin_percent>,
         {"n", "threads", "margin_percent"})
         ->Args({6400, 1, percent});
-    reg("prune/lubricated/double", BM_Step<double, Lubricated<double>, ev, false, true>,
+    reg("prune/lubricated/double",
+        BM_Step<double, Lubricated<double>, ev, false, Third::margin_percent>,
         {"n", "threads", "margin_percent"})
         ->Args({6400, 1, percent});
   }
+  // The far field held for K steps (multiple time stepping), N = 6400: K = 1 is the plain step.
+  for (int threads : {1, 2})
+    for (int every : {2, 4, 8, 16})
+      reg("far/lubricated/double",
+          BM_Step<double, Lubricated<double>, DampingScheme::explicit_verlet, false,
+                  Third::far_every>,
+          {"n", "threads", "every"})
+          ->Args({6400, threads, every});
   // Cost per particle-step against N (dry, double, 1 thread). The 1e6 scene takes a while to
   // build (and relaxes only 20 steps), so it runs a fixed, small number of steps.
   for (int n : {1000, 8000, 64000})

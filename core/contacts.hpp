@@ -29,7 +29,9 @@ void for_each_interaction(const Engine& e, F&& visit) {
   using T = typename Engine::real;
   const auto& p = e.particles;
   auto emit = [&](const auto& list, const auto& forces, bool plane) {
-    if (forces.size() != list.size()) return; // no force evaluation since the last rebuild
+    // No entries (an empty far list, whose forces may keep no channels), or no force evaluation
+    // since the last rebuild.
+    if (list.size() == 0 || forces.size() != list.size()) return;
     if (!forces.channels.kept)
       throw std::logic_error("for_each_interaction: the last force evaluation kept no channel "
                              "forces (Engine::keep_channel_forces(false))");
@@ -61,6 +63,7 @@ void for_each_interaction(const Engine& e, F&& visit) {
     }
   };
   emit(e.neighbors.pairs, e.pair_forces, false);
+  emit(e.neighbors.far_pairs, e.far_forces, false); // the far field's held forces (Engine)
   emit(e.neighbors.planes, e.plane_forces, true);
 }
 

@@ -3,6 +3,8 @@
 // free particles, rigid translation of wall bodies, the pair and plane stages, and the per-particle
 // reduction in a fixed order (no atomics; bit-identical for any thread count). A model's linear
 // damping part (lubrication) is integrated within the kicks, explicitly or by backward Euler.
+// Optionally the far field (pairs beyond a far gap: lubrication only) is evaluated every few steps
+// and held in between (multiple time stepping; far_every).
 #include "core/bodies.hpp"
 #include "core/implicit_damping.hpp"
 #include "core/pair_stage.hpp"
@@ -31,7 +33,16 @@ public:
   // margin prunes every few steps); a quiet layer runs ~8% faster at 0.1 (BENCHMARKS.md,
   // session 13).
   T prune_margin_of_skin = T(0.25);
-  double time = 0; // s
+  // The far field (NeighborList, far field; multiple time stepping as r-RESPA's): with
+  // far_every > 1 the pairs at gaps beyond far_gap (m) are evaluated at every far_every-th force
+  // evaluation, and at the first after each rebuild or prune (whose far list is new), and their
+  // forces are held in between; the other pairs every step. Held forces lag the velocities they
+  // damp by up to (far_every - 1) dt: far_gap >= 0 keeps contacts and the stiffest lubrication
+  // (the near gaps) in every step. Needs pruning and the explicit scheme. 1: off.
+  int far_every = 1;
+  T far_gap = 0;
+  std::int64_t far_age = 0; // force evaluations on the present far forces (checkpoints keep it)
+  double time = 0;          // s
   std::int64_t step_count = 0;
   Path path = Path::simd; // scalar: the reference path, for checks
   DampingScheme damping_scheme = DampingScheme::explicit_verlet;
@@ -45,6 +56,7 @@ public:
   NeighborList<T> neighbors;
   using Forces = InteractionForces<T, channels, Model::needs_rotation>;
   Forces pair_forces, plane_forces;
+  Forces far_forces; // of neighbors.far_pairs at its last evaluation (always with channel forces)
   // Whether the next force evaluations keep each channel's force per interaction, which the
   // stress of each channel and for_each_interaction read (on by default): a step whose forces
   // nobody reads per channel can skip them (ChannelSplit::keep). One channel: nothing to keep.
@@ -80,14 +92,37 @@ public:
     implicit.terms_changed();
     if (!(prune_margin_of_skin >= 0) || !std::isfinite(prune_margin_of_skin))
       reject("prune_margin_of_skin", prune_margin_of_skin, "finite, >= 0 (0 or >= 1: no pruning)");
+    if (far_every < 1) reject("far_every", far_every, "an integer >= 1 (1: no far field)");
+    if (far_every > 1) {
+      if (!(far_gap >= 0 && far_gap < model.max_gap()))
+        throw InputError(fmt::format("far_gap = {} m; allowed: 0 <= far_gap < the model's range "
+                                     "{} m (far_every = {})",
+                                     far_gap, model.max_gap(), far_every));
+      if (!(prune_margin_of_skin > 0 && prune_margin_of_skin < 1))
+        throw InputError(fmt::format("far_every = {} needs a pruned pair list; "
+                                     "prune_margin_of_skin = {}, allowed: 0 < it < 1",
+                                     far_every, prune_margin_of_skin));
+      if (implicit_damping())
+        throw InputError(fmt::format("far_every = {} with damping_scheme = backward_euler; "
+                                     "allowed: far_every = 1, or explicit_verlet",
+                                     far_every));
+    }
     neighbors.configure(model.max_gap(), skin, model.material_count(), prune_margin_of_skin * skin,
-                        planes);
+                        planes, far_every > 1 ? far_gap : T(-1));
     plane_arrays_ = PlaneArrays<T>(planes);
     find_body_particles();
     if (restored) {
       // The restored lists are not the ones the (empty or earlier) stored forces describe: a new
       // generation, so the pair stage's zero lanes start afresh (InteractionForces::track_zeros).
-      neighbors.pairs.changed(), neighbors.planes.changed();
+      neighbors.pairs.changed(), neighbors.planes.changed(), neighbors.far_pairs.changed();
+      // The restored far forces are the present ones (far_age tells when they are due), and
+      // their sums per particle follow from them exactly; without them, the next force
+      // evaluation makes them.
+      if (neighbors.far_field() && far_forces.size() == neighbors.far_pairs.size()) {
+        if constexpr (channels > 1) far_forces.channels.kept = true;
+        sum_far_field();
+        far_generation_ = neighbors.far_pairs.generation;
+      }
       // The next half-kick solves with the checkpoint's damping terms: they must be there.
       if (implicit_damping() && (pair_forces.damping.cn.size() != neighbors.pairs.size() ||
                                  plane_forces.damping.cn.size() != neighbors.planes.size()))
@@ -162,8 +197,10 @@ public:
   void compute_forces(T kick_h = 0) {
     auto& p = particles;
     pair_shares.rebalance(omp_get_max_threads());
-    evaluate_pairs_on(path, neighbors.pairs, pair_forces, true);
-    evaluate_pairs_on(path, neighbors.planes, plane_forces, false);
+    evaluate_pairs_on(path, neighbors.pairs, pair_forces, &pair_shares);
+    evaluate_pairs_on(path, neighbors.planes, plane_forces, nullptr);
+    const bool far = neighbors.far_field();
+    if (far) update_far_field();
     implicit.terms_changed();
 #pragma omp parallel
     {
@@ -171,6 +208,9 @@ public:
       for (std::size_t k = mine.first; k < mine.last; ++k) {
         T f[3], t[3];
         sum_on_particle(k, p.radius[k], neighbors, pair_forces, plane_forces, f, t);
+        if (far)
+          for (int a = 0; a < 3; ++a)
+            f[a] += far_sum_.c[std::size_t(a)][k], t[a] += far_sum_.c[std::size_t(3 + a)][k];
         const bool free = p.body[k] == free_body;
         if (free)
           for (int a = 0; a < 3; ++a)
@@ -184,26 +224,58 @@ public:
     sum_body_forces();
   }
 
-  // Every array a checkpoint needs beyond particles and bodies: the lists with their history and,
-  // under backward Euler, the damping terms the next half-kick solves with.
+  // Every array a checkpoint needs beyond particles and bodies: the lists with their history,
+  // under backward Euler the damping terms the next half-kick solves with, and the far forces
+  // held for the next steps (their records and channel forces).
   template <class F>
   void for_each_state_array(F&& f) {
     neighbors.for_each_array(f);
     pair_forces.damping.for_each_array(f), plane_forces.damping.for_each_array(f);
+    f(far_forces.record);
+    far_forces.channels.for_each_stored(f);
   }
 
 private:
-  void evaluate_pairs_on(Path which, Interactions<T>& list, Forces& out, bool sphere_pairs) {
-    if (sphere_pairs) {
+  // The pair stage on a list of sphere pairs (with `shares`: how the threads divide it) or, with
+  // none, on the plane list.
+  void evaluate_pairs_on(Path which, Interactions<T>& list, Forces& out, ThreadShares* shares) {
+    if (shares) {
       if (which == Path::simd)
-        evaluate_pairs<Path::simd>(model, particles, box, list, out, dt, &pair_shares);
+        evaluate_pairs<Path::simd>(model, particles, box, list, out, dt, shares);
       else
-        evaluate_pairs<Path::scalar>(model, particles, box, list, out, dt, &pair_shares);
+        evaluate_pairs<Path::scalar>(model, particles, box, list, out, dt, shares);
     } else {
       if (which == Path::simd)
         evaluate_planes<Path::simd>(model, particles, plane_arrays_, list, out, dt);
       else
         evaluate_planes<Path::scalar>(model, particles, plane_arrays_, list, out, dt);
+    }
+  }
+
+  // The far forces, evaluated when due (see far_every) and summed per particle into far_sum_.
+  void update_far_field() {
+    const auto& far = neighbors.far_pairs;
+    if (far.generation == far_generation_ && far_age < far_every) {
+      ++far_age;
+      return;
+    }
+    if constexpr (channels > 1) far_forces.channels.keep = true; // measurements read them
+    far_shares.rebalance(omp_get_max_threads());
+    evaluate_pairs_on(path, neighbors.far_pairs, far_forces, &far_shares);
+    sum_far_field();
+    far_generation_ = far.generation, far_age = 1;
+  }
+  // far_sum_ from far_forces: per particle, in list order (a fixed order).
+  void sum_far_field() {
+    const auto& p = particles;
+    if (far_sum_.c[0].size() != p.size()) far_sum_.reset(p.size());
+#pragma omp parallel for schedule(static)
+    for (std::size_t k = 0; k < p.size(); ++k) {
+      T f[3], t[3];
+      sum_on_lists(k, p.radius[k], f, t,
+                   Summed<T, channels, Model::needs_rotation>{neighbors.far_pairs, far_forces});
+      for (int a = 0; a < 3; ++a)
+        far_sum_.c[std::size_t(a)][k] = f[a], far_sum_.c[std::size_t(3 + a)][k] = t[a];
     }
   }
 
@@ -329,7 +401,10 @@ private:
 
   PlaneArrays<T> plane_arrays_;
   std::vector<std::size_t> body_particles_;
-  Twist<T> correction_; // damping forces of the last kick's dv, per particle
+  ThreadShares far_shares;           // how the threads divide the far list
+  std::uint64_t far_generation_ = 0; // the far list far_forces was evaluated on
+  Twist<T> far_sum_;                 // far_forces summed per particle (forces, then torques)
+  Twist<T> correction_;              // damping forces of the last kick's dv, per particle
 };
 
 } // namespace dem

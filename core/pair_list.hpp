@@ -15,6 +15,13 @@
 // in the same order (bit for bit, tested; every pass over the list takes its entries past the last
 // full block as one padded SIMD batch, so the list's end, which moves at every prune, changes no
 // entry's arithmetic).
+//
+// A far field (multiple time stepping, as r-RESPA splits slow forces from fast ones): with a far
+// gap g_far at or above the range of every force with history (0 for Hertz-Mindlin) and below the
+// model's range, each prune also splits the selection: `pairs` takes the candidates within
+// g_far + margin, `far_pairs` the rest within range + margin. Until the next prune a far pair stays
+// at a gap above g_far (the margin is the prune's guarantee), so it is never in contact and holds
+// no history: the engine evaluates it less often (Engine::far_every).
 #include "core/carried_history.hpp"
 #include "core/cell_list.hpp"
 #include "core/pair_search.hpp"
@@ -37,24 +44,29 @@ public:
   using index = index_t<T>;
 
   Interactions<T> pairs, planes;
+  // With a far field (far_gap >= 0 and pruning): the candidates beyond the far gap + margin within
+  // range + margin, in candidate order; their histories are always zero. Else empty.
+  Interactions<T> far_pairs;
 
   // range: the largest surface gap at which any model acts (0 for contact-only models);
   // prune_margin (m): how far past the range the pruned list reaches (pruning only for
   // 0 < prune_margin < skin).
   // A configuration other than the present lists were built with (range, skin, margin, number
-  // of materials; a restored checkpoint's included), or other planes, makes them stale: the next
-  // check rebuilds them (built_for is false); so does another box (upkeep: the cells and the
-  // wrapped positions are the box's).
+  // of materials, far gap; a restored checkpoint's included), or other planes, makes them stale:
+  // the next check rebuilds them (built_for is false); so does another box (upkeep: the cells and
+  // the wrapped positions are the box's). far_gap (m): where the far field starts (file comment);
+  // negative: none.
   void configure(T range, T skin, int n_materials, T prune_margin = 0,
-                 std::span<const Plane<T>> walls = {}) {
+                 std::span<const Plane<T>> walls = {}, T far_gap = -1) {
     gap_range_ = range, skin_ = skin, n_materials_ = n_materials, prune_margin_ = prune_margin;
-    if (built_with_ != std::vector<T>{range, skin, prune_margin, T(n_materials)} ||
+    far_gap_ = far_gap;
+    if (built_with_ != std::vector<T>{range, skin, prune_margin, T(n_materials), far_gap} ||
         built_walls_ != flattened(walls))
       x0_.clear();
   }
   template <class F>
   void for_each_array(F&& f) {
-    pairs.for_each_array(f), planes.for_each_array(f);
+    pairs.for_each_array(f), planes.for_each_array(f), far_pairs.for_each_array(f);
     f(x0_), f(y0_), f(z0_);
     f(candidates_.a), f(candidates_.b), f(candidate_of_), f(x_pruned_), f(y_pruned_), f(z_pruned_);
     f(built_with_), f(shift_), f(built_walls_), f(built_box_);
@@ -62,6 +74,8 @@ public:
   T skin() const { return skin_; }
   T gap_range() const { return gap_range_; }
   bool pruning() const { return prune_margin_ > 0 && prune_margin_ < skin_; }
+  // Whether the pruned selection splits off a far list (file comment).
+  bool far_field() const { return pruning() && far_gap_ >= 0 && far_gap_ < gap_range_; }
   std::int64_t rebuild_count() const { return rebuilds_; }
   std::int64_t prune_count() const { return prunes_; }
   // The pairs listed at the last rebuild (with pruning; else `pairs` itself).
@@ -170,8 +184,9 @@ public:
                                             std::numeric_limits<ListIndex>::max()));
       select_pruned(p, box, false);
     } else {
-      // No pruning: no candidates or prune positions (pruned_build() is false).
+      // No pruning: no candidates or prune positions (pruned_build() is false), no far list.
       candidates_ = {}, candidate_of_ = {}, x_pruned_ = {}, y_pruned_ = {}, z_pruned_ = {};
+      far_pairs = {};
       build_pairs(p, box, pairs);
     }
     finish_pairs(p);
@@ -180,7 +195,7 @@ public:
 
     x0_ = p.x, y0_ = p.y, z0_ = p.z;
     if (pruning()) x_pruned_ = p.x, y_pruned_ = p.y, z_pruned_ = p.z;
-    built_with_ = {gap_range_, skin_, prune_margin_, T(n_materials_)};
+    built_with_ = {gap_range_, skin_, prune_margin_, T(n_materials_), far_gap_};
     built_walls_ = flattened(walls);
     const auto b = flattened(box);
     built_box_.assign(b.begin(), b.end());
@@ -310,7 +325,8 @@ private:
   bool pruned_build() const { return pruning() && x_pruned_.size() == x0_.size(); }
 
   // The candidates within range + prune margin at the present positions, in candidate order:
-  // their sides into pairs.a, pairs.b and their candidate indices into candidate_of_. Threads take
+  // their sides into pairs.a, pairs.b and their candidate indices into candidate_of_; with a far
+  // field, those beyond the far gap + margin into far_pairs instead (a, b). Threads take
   // contiguous ranges of candidates and write them in thread order (the same list for any thread
   // count); `carry`: each thread first keeps aside the old pruned list's entries of its range that
   // have a history (in contact: a few per particle), for prune's merge. The test runs in SIMD
@@ -320,13 +336,22 @@ private:
     const std::size_t n = candidates_.size();
     const int threads = omp_get_max_threads();
     auto& part = thread_selected_;
-    fresh_parts(part, threads), fresh_parts(thread_live_, threads);
-    const T reach_extra = gap_range_ + prune_margin_;
+    auto& far_part = thread_far_;
+    fresh_parts(part, threads), fresh_parts(far_part, threads), fresh_parts(thread_live_, threads);
+    const bool split = far_field();
+    const T reach_extra = gap_range_ + prune_margin_, near_extra = far_gap_ + prune_margin_;
     const NearestImages<T> image(box);
-    // Within range + margin at separation (dx, dy, dz), contact = the sum of the radii.
+    // Of the separations (dx, dy, dz) at contact distance `contact` (the sum of the radii): the
+    // lanes within range + margin, and of those the lanes beyond the far gap + margin (none
+    // without a far field).
+    struct Picks {
+      std::uint32_t in, far;
+    };
     const auto within = [&](auto dx, auto dy, auto dz, auto contact) {
       dx = image(dx, 0), dy = image(dy, 1), dz = image(dz, 2);
-      return simd::lane_bits(within_reach(dx * dx + dy * dy + dz * dz, contact, reach_extra));
+      const auto d2 = dx * dx + dy * dy + dz * dz;
+      const std::uint32_t in = simd::lane_bits(within_reach(d2, contact, reach_extra));
+      return Picks{in, split ? in & ~simd::lane_bits(within_reach(d2, contact, near_extra)) : 0u};
     };
     using B = xsimd::batch<T>;
     using I = index_of<B>;
@@ -336,6 +361,7 @@ private:
       const auto t = static_cast<std::size_t>(omp_get_thread_num());
       const auto nt = static_cast<std::size_t>(omp_get_num_threads());
       auto& mine = part[t];
+      auto& mine_far = far_part[t];
       const std::size_t blocks = n / W, first = blocks * t / nt, last = blocks * (t + 1) / nt;
       if (carry) {
         const auto from = [&](std::size_t c) {
@@ -354,16 +380,19 @@ private:
         const auto at = [](const std::vector<T>& v, const I& i) {
           return simd::gather<B>(v.data(), i);
         };
-        std::uint32_t in = within(at(p.x, ia) - at(p.x, ib), at(p.y, ia) - at(p.y, ib),
-                                  at(p.z, ia) - at(p.z, ib), at(p.radius, ia) + at(p.radius, ib));
-        for (; in; in &= in - 1)
-          mine.push_back(ListIndex(c + std::size_t(std::countr_zero(in))));
+        const Picks picks = within(at(p.x, ia) - at(p.x, ib), at(p.y, ia) - at(p.y, ib),
+                                   at(p.z, ia) - at(p.z, ib), at(p.radius, ia) + at(p.radius, ib));
+        for (std::uint32_t in = picks.in; in; in &= in - 1) {
+          const int lane = std::countr_zero(in);
+          (picks.far >> lane & 1 ? mine_far : mine).push_back(ListIndex(c + std::size_t(lane)));
+        }
       }
       if (t + 1 == nt) {
         for (std::size_t c = blocks * W; c < n; ++c) {
           const auto i = std::size_t(candidates_.a[c]), j = std::size_t(candidates_.b[c]);
-          if (within(p.x[i] - p.x[j], p.y[i] - p.y[j], p.z[i] - p.z[j], p.radius[i] + p.radius[j]))
-            mine.push_back(ListIndex(c));
+          const Picks picks =
+              within(p.x[i] - p.x[j], p.y[i] - p.y[j], p.z[i] - p.z[j], p.radius[i] + p.radius[j]);
+          if (picks.in) (picks.far ? mine_far : mine).push_back(ListIndex(c));
         }
       }
       // The old list is read (carry) before any thread writes the new one in its storage.
@@ -378,13 +407,28 @@ private:
             candidate_of_[q] = c, pairs.a[q] = candidates_.a[std::size_t(c)],
             pairs.b[q] = candidates_.b[std::size_t(c)];
           });
+      if (split)
+        write_parts(
+            far_part, {t}, far_from_,
+            [&](std::size_t total) {
+              resize_for_overwrite(far_pairs.a, total), resize_for_overwrite(far_pairs.b, total);
+            },
+            [&](std::size_t q, ListIndex c) {
+              far_pairs.a[q] = candidates_.a[std::size_t(c)],
+              far_pairs.b[q] = candidates_.b[std::size_t(c)];
+            });
     }
+    if (!split) far_pairs = {};
   }
 
-  // Indexes the pair list per particle, zero histories, material types.
+  // Indexes the pair lists per particle, zero histories, material types.
   void finish_pairs(const Particles<T>& p) {
-    pairs.finish(p.size(), true, index_scratch_);
-    label(pairs, p, [&](std::size_t j) { return p.material[j]; });
+    const auto finish = [&](Interactions<T>& list) {
+      list.finish(p.size(), true, index_scratch_);
+      label(list, p, [&](std::size_t j) { return p.material[j]; });
+    };
+    finish(pairs);
+    if (far_field()) finish(far_pairs);
   }
 
   // Every pair within range + skin into `out` (a, b): the pair list itself, or the candidates.
@@ -468,7 +512,7 @@ private:
   }
 
   CellList<T> cells_;
-  T gap_range_ = 0, skin_ = 0, prune_margin_ = 0;
+  T gap_range_ = 0, skin_ = 0, prune_margin_ = 0, far_gap_ = -1;
   int n_materials_ = 1;
   std::int64_t rebuilds_ = 0, prunes_ = 0;
   std::vector<T> x0_, y0_, z0_; // positions at the last rebuild
@@ -497,6 +541,8 @@ private:
   std::vector<std::vector<std::pair<ListIndex, ListIndex>>> thread_parts_;
   typename Interactions<T>::IndexScratch index_scratch_; // both lists' finish
   std::vector<std::vector<ListIndex>> thread_selected_;  // per thread, select_pruned's picks
+  std::vector<std::vector<ListIndex>> thread_far_;       // and its far ones (far field)
+  std::vector<std::size_t> far_from_;                    // where each thread's far ones start
 };
 
 } // namespace dem

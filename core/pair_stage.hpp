@@ -633,15 +633,20 @@ void evaluate_planes(const Model& model, const Particles<T>& p, const PlaneArray
   });
 }
 
-// The force and torque on particle k (radius r_k) from every interaction it is in, in list order (a
-// fixed order: the sums are the same for any thread count), from the records of the pairs F and
-// the planes W. Always inlined into the per-particle loops: GCC had called it out of line there
-// (perf: a call per particle).
+// A list and its records, for the per-particle sums.
 template <class T, int C, bool M>
-[[gnu::always_inline]] inline void sum_on_particle(std::size_t k, T r_k, const NeighborList<T>& nl,
-                                                   const InteractionForces<T, C, M>& F,
-                                                   const InteractionForces<T, C, M>& W, T (&f)[3],
-                                                   T (&t)[3]) {
+struct Summed {
+  const Interactions<T>& list;
+  const InteractionForces<T, C, M>& forces;
+};
+
+// The force and torque on particle k (radius r_k) from every interaction it is in on the lists
+// `from`, list after list, each in list order (a fixed order: the sums are the same for any thread
+// count). Always inlined into the per-particle loops: GCC had called it out of line there (perf: a
+// call per particle).
+template <class T, int C, bool M, class... More>
+[[gnu::always_inline]] inline void sum_on_lists(std::size_t k, T r_k, T (&f)[3], T (&t)[3],
+                                                const Summed<T, C, M>& from, const More&... more) {
   using Forces = InteractionForces<T, C, M>;
   constexpr std::size_t R = Forces::record_width;
   // One accumulator as wide as a record: acc += coef * record per entry, one vector multiply-add.
@@ -652,8 +657,8 @@ template <class T, int C, bool M>
   using V = xsimd::make_sized_batch_t<T, R>;
   using Acc = std::conditional_t<std::is_void_v<V>, std::array<T, R>, V>;
   Acc acc{};
-  const auto add = [&](const InteractionForces<T, C, M>& from, std::size_t q, bool on_side_b) {
-    const T* rec = std::assume_aligned<R * sizeof(T)>(from.record.data() + q * R);
+  const auto add = [&](const Forces& forces, std::size_t q, bool on_side_b) {
+    const T* rec = std::assume_aligned<R * sizeof(T)>(forces.record.data() + q * R);
     // The sign read from a table: a conditional became a branch (mispredicted half the time).
     static constexpr T signs[2] = {1, -1};
     const T sign = signs[on_side_b], neg_r = -r_k;
@@ -670,8 +675,11 @@ template <class T, int C, bool M>
       acc = xsimd::fma(coef, V::load_aligned(rec), acc);
     }
   };
-  nl.pairs.for_each_of(k, [&](std::size_t q, bool b) { add(F, q, b); });
-  nl.planes.for_each_of(k, [&](std::size_t q, bool b) { add(W, q, b); });
+  const auto add_list = [&](const Summed<T, C, M>& s) {
+    s.list.for_each_of(k, [&](std::size_t q, bool b) { add(s.forces, q, b); });
+  };
+  add_list(from);
+  (add_list(more), ...);
   alignas(64) T sum[R];
   if constexpr (std::is_void_v<V>)
     std::copy(acc.begin(), acc.end(), sum);
@@ -681,6 +689,15 @@ template <class T, int C, bool M>
     f[a] = sum[a], t[a] = 0;
     if constexpr (M) t[a] = sum[3 + a];
   }
+}
+
+// The same over a neighbour list's pairs (records F) and planes (records W).
+template <class T, int C, bool M>
+[[gnu::always_inline]] inline void sum_on_particle(std::size_t k, T r_k, const NeighborList<T>& nl,
+                                                   const InteractionForces<T, C, M>& F,
+                                                   const InteractionForces<T, C, M>& W, T (&f)[3],
+                                                   T (&t)[3]) {
+  sum_on_lists(k, r_k, f, t, Summed<T, C, M>{nl.pairs, F}, Summed<T, C, M>{nl.planes, W});
 }
 
 } // namespace dem

@@ -311,15 +311,34 @@ void write_sample(std::ostream& ts, const Sample& smp) {
   ts << fmt::format("{}\n", fmt::join(v, v + sizeof(Sample) / sizeof(double), ","));
 }
 
+// The explicit lubrication limit 2 m*/sum(c) (PHYSICS.md, time-step limits) for the smallest
+// pair with 12 neighbours at a gap `gap` (below gap_min: gap_min). Two modes per pair: the normal
+// one, rate c_n/m*, and the slip of the contact point, rate c_t (1/m* + l_a^2/I_a + l_b^2/I_b) =
+// 3.5 c_t/m* for equal spheres (l = R, I = 2/5 m R^2), since the tangential force also spins both
+// spheres. At gap_min = <d>/10 the slip mode binds (3.5 c_t = 4.65 against c_n = 2, in units of
+// 6 pi eta R*). Infinite without viscosity.
+double lubrication_limit(const Params& prm, double d_mean, double gap) {
+  const double dmin = prm["diameter_min"], eta = prm["viscosity"];
+  const double m_min = prm["density"] * M_PI / 6 * dmin * dmin * dmin, r_star = dmin / 4;
+  const double gap_min = prm["gap_min"] > 0 ? prm["gap_min"] : d_mean / 10;
+  const double delta = std::max(gap, gap_min);
+  const double c_n = 6 * M_PI * eta * r_star * r_star / delta;
+  const double bracket = std::max(8.0 / 15.0 * std::log(r_star / delta) + 0.9588, 0.0);
+  const double c_t =
+      prm.text.at("lubrication_tangential") == "true" ? 6 * M_PI * eta * r_star * bracket : 0;
+  const double c = 12 * std::max(c_n, 3.5 * c_t);
+  return c > 0 ? 2 * (m_min / 2) / c : inf;
+}
+
 // The time step: the case's dt, or the default, checked against the stable step it prints.
 double choose_dt(const Params& prm, double d_mean, bool lubricated) {
   const double dmin = prm["diameter_min"], rho = prm["density"];
   // Stable time step (PHYSICS.md, time-step limits). Contact: the Hertz contact time t_c of the
   // smallest pair at the fastest expected impact (twice the faster of u_h and the compression
   // speed); velocity Verlet is refused above 0.2 t_c. Lubrication: explicit viscous damping is
-  // stable for dt < 2 m*/c, c the faster mode's coefficient (below; G_f <= 1) summed over the 12
-  // neighbours a sphere can have at gap_min; the default takes half of it. The implicit
-  // integrator (core/implicit_damping.hpp) has no such limit.
+  // stable for dt < 2 m*/c, c the faster mode's coefficient (G_f <= 1) summed over the 12
+  // neighbours a sphere can have at gap_min (lubrication_limit); the default takes half of it.
+  // The implicit integrator (core/implicit_damping.hpp) has no such limit.
   const double e_star =
       prm["youngs_modulus"] / (2 * (1 - prm["poisson_ratio"] * prm["poisson_ratio"]));
   const double m_min = rho * M_PI / 6 * dmin * dmin * dmin, r_star = dmin / 4;
@@ -329,20 +348,8 @@ double choose_dt(const Params& prm, double d_mean, bool lubricated) {
   const double t_contact = 2.9433 * delta_max / v_impact;
   double dt_lubrication = inf;
   // Backward Euler (lubrication_integrator = implicit) is stable at any dt: no lubrication limit.
-  if (lubricated && prm.text.at("lubrication_integrator") == "explicit") {
-    const double eta = prm["viscosity"],
-                 gap_min = prm["gap_min"] > 0 ? prm["gap_min"] : d_mean / 10;
-    // Two modes per pair at gap_min: the normal one, rate c_n/m*, and the slip of the contact
-    // point, rate c_t (1/m* + l_a^2/I_a + l_b^2/I_b) = 3.5 c_t/m* for equal spheres (l = R,
-    // I = 2/5 m R^2), since the tangential force also spins both spheres. At gap_min = <d>/10 the
-    // slip mode binds (3.5 c_t = 4.65 against c_n = 2, in units of 6 pi eta R*).
-    const double c_n = 6 * M_PI * eta * r_star * r_star / gap_min;
-    const double bracket = std::max(8.0 / 15.0 * std::log(r_star / gap_min) + 0.9588, 0.0);
-    const double c_t =
-        prm.text.at("lubrication_tangential") == "true" ? 6 * M_PI * eta * r_star * bracket : 0;
-    const double c = 12 * std::max(c_n, 3.5 * c_t);
-    dt_lubrication = c > 0 ? 2 * (m_min / 2) / c : inf;
-  }
+  if (lubricated && prm.text.at("lubrication_integrator") == "explicit")
+    dt_lubrication = lubrication_limit(prm, d_mean, 0);
   const double dt_limit = std::min(0.2 * t_contact, dt_lubrication);
   const double dt_default = std::min(prm["dt_fraction"] * t_contact, 0.5 * dt_lubrication);
   const double dt = prm["dt"] > 0 ? prm["dt"] : dt_default;
@@ -358,6 +365,49 @@ double choose_dt(const Params& prm, double d_mean, bool lubricated) {
                     dt, dt_limit, dt_limit));
   fmt::print("shear_cell: dt = {:.3g} s = {:.3g} t_c\n", dt, dt / t_contact);
   return dt;
+}
+
+// The far field (Engine::far_every) from far_field_every and far_field_gap. A far force held for
+// K steps damps as an explicit step of K dt would (over a hold, dv = -(c/m*) v K dt), so K dt
+// is held to what choose_dt allows dt: the explicit lubrication limit (lubrication_limit), here
+// with the 12 neighbours at the far gap; the default (0, auto) takes the largest K <= 8 within
+// half of it, as the default dt takes half the limit at gap_min: where lubrication sets dt, that
+// is K = 1 (off). K = 8 changed mu_eff by 0.5% and phi by 0.04% at eta = 0.1 Pa s, at 0.42 of
+// the cost (tools/time_vs_error.py part D, BENCHMARKS.md session 17).
+template <class T, class Model>
+void set_far_field(const Params& prm, Engine<T, Model>& e, double d_mean) {
+  const double every = prm["far_field_every"];
+  if (every != std::floor(every))
+    throw InputError(
+        fmt::format("far_field_every = {}; allowed: an integer >= 0 (0: auto)", every));
+  const bool can = e.model.max_gap() > 0 && prm.text.at("lubrication_integrator") == "explicit";
+  const double gap_min = prm["gap_min"] > 0 ? prm["gap_min"] : d_mean / 10;
+  const double far_gap = prm["far_field_gap"] > 0 ? prm["far_field_gap"] : gap_min;
+  const double limit = can ? lubrication_limit(prm, d_mean, far_gap) : 0, dt = double(e.dt);
+  e.far_every = every > 0 ? int(every)
+                : can     ? int(std::clamp(std::floor(0.5 * limit / dt), 1.0, 8.0))
+                          : 1;
+  e.far_gap = T(far_gap);
+  if (e.far_every == 1) return;
+  if (!(e.model.max_gap() > 0))
+    throw InputError(fmt::format("far_field_every = {}: the model is dry (no lubrication to hold); "
+                                 "allowed: 0 or 1, or model = lubricated with viscosity > 0",
+                                 e.far_every));
+  if (!can)
+    throw InputError(fmt::format("far_field_every = {} with lubrication_integrator = implicit "
+                                 "(the solve takes every pair's damping); allowed: 0 or 1, or "
+                                 "lubrication_integrator = explicit",
+                                 e.far_every));
+  const double held = e.far_every * dt;
+  fmt::print("shear_cell: far field beyond a gap of {:.3g} m held for {} steps ({:.3g} s; the "
+             "limit is {:.3g} s)\n",
+             far_gap, e.far_every, held, limit);
+  if (held > limit && prm.text.at("force_dt") != "true")
+    throw InputError(fmt::format(
+        "far_field_every = {}: far_field_every dt = {:.3g} s is above the explicit lubrication "
+        "limit {:.3g} s at far_field_gap = {:.3g} m; allowed: far_field_every <= {}, or a wider "
+        "far_field_gap (or force_dt = true to run anyway)",
+        e.far_every, held, limit, far_gap, std::max(1, int(std::floor(limit / dt)))));
 }
 
 template <class T, class Model>
@@ -443,6 +493,7 @@ void build_scene(const Params& prm, Engine<T, Model>& e, const Cell& cell, RunSt
   e.dt = T(choose_dt(prm, d_mean, e.model.max_gap() > 0));
   e.skin = T(prm["skin"] > 0 ? prm["skin"] : 0.2 * d_mean);
   e.prune_margin_of_skin = T(prm["prune_margin_of_skin"]);
+  set_far_field(prm, e, d_mean);
   const double reach = NeighborList<T>::cell_range(T(dmax / 2), e.model.max_gap(), e.skin);
   if (cell.lx < 2 * reach || cell.ly < 2 * reach)
     throw InputError(
@@ -498,6 +549,7 @@ int run(const Params& prm, Model model, const fs::path& dir, const std::string& 
     e.dt = T(choose_dt(prm, cell.d_mean, e.model.max_gap() > 0));
     e.bodies[1].velocity[0] = T(prm["wall_speed"]); // at speed, even if the state was mid-ramp
     e.prune_margin_of_skin = T(prm["prune_margin_of_skin"]); // the lists are rebuilt
+    set_far_field(prm, e, cell.d_mean);
     e.setup();
     st = RunState{};
     st.phase = "new shear";
@@ -718,6 +770,9 @@ int run(const Params& prm, Model model, const fs::path& dir, const std::string& 
   summary["list_rebuilds"] = st.rebuilds_before + e.neighbors.rebuild_count(); // restarts included
   summary["list_prunes"] = st.prunes_before + e.neighbors.prune_count();
   summary["dt"] = double(e.dt);
+  // The far field the run used (far_field_every = 0 picks K at start-up; 1: none).
+  summary["far_field_every"] = e.far_every;
+  summary["far_field_gap"] = double(e.far_gap);
   summary["wall_time_s"] = st.wall_s(); // all processes of the run, restarts included
   summary["parameters"] = prm.to_json();
   summary["parameters"]["length_x"] = cell.lx;
@@ -876,7 +931,9 @@ int main(int argc, char** argv) {
                                                         "plots",
                                                         "implicit_tolerance",
                                                         "max_overlap",
-                                                        "prune_margin_of_skin"};
+                                                        "prune_margin_of_skin",
+                                                        "far_field_every",
+                                                        "far_field_gap"};
       for (const auto& s : sets) {
         const auto eq = s.find('=');
         const std::string key = s.substr(0, eq);

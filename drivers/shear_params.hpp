@@ -65,6 +65,12 @@ inline const std::vector<Key> numeric_keys = {
     {"skin", "m", 0, 0, inf, false, "pair-list skin; 0 = 0.2 <d>"},
     {"prune_margin_of_skin", "", 0.25, 0, 1, false,
      "pruned pair list: reach past the model's range, as a fraction of the skin; 0 or 1 = none"},
+    {"far_field_every", "", 0, 0, 1e6, false,
+     "multiple time stepping: lubrication at gaps beyond far_field_gap is evaluated every K steps "
+     "and held in between (an integer; 1 = every step; explicit integrator only; 0 = auto: the "
+     "largest K <= 8 with K dt within half the explicit lubrication limit at the far gap)"},
+    {"far_field_gap", "m", 0, 0, inf, false,
+     "where the far field starts (a gap below gap_max); 0 = gap_min"},
     {"gravity", "m/s^2", 0, 0, 1e3, false, "gravity along -z on the free particles (paper: none)"},
     {"implicit_tolerance", "", 0, 0, 0.1, false,
      "lubrication_integrator = implicit: relative residual at which each solve stops; 0 = 1e-6 "

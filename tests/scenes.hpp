@@ -1,6 +1,8 @@
 #pragma once
 // Scenes shared by the tests: random polydisperse systems in a periodic box.
 #include "core/engine.hpp"
+#include "models/compose.hpp"
+#include "models/linear_spring.hpp"
 #include <random>
 
 namespace dem::test {
@@ -22,6 +24,20 @@ void random_spheres(Particles<T>& p, Box<T>& box, std::size_t n, double solid_fr
   box.periodic = {true, true, false};
   for (std::size_t k = 0; k < n; ++k)
     p.add(T(u(rng) * L), T(u(rng) * L), T(r[k] + u(rng) * (L - 2 * r[k])), T(r[k]), T(density));
+}
+
+// Frictional, damped linear springs, soft enough for random_spheres' overlaps.
+template <class T>
+LinearSpring<T> dense_springs() {
+  return {.k_n = T(200), .gamma_n = T(0.002), .k_t = T(150), .friction = T(0.5)};
+}
+// The same springs with Pitois lubrication out to a gap of 0.4 mm (a third of <d>): most entries
+// of the list are in range but out of contact, as in a lubricated shear cell.
+template <class T>
+Compose<LinearSpring<T>, PitoisLubrication<T>> dense_lubricated() {
+  PitoisLubrication<T> lub{.viscosity = T(0.01), .gap_min = T(2e-5), .gap_max = T(4e-4)};
+  lub.validate();
+  return Compose<LinearSpring<T>, PitoisLubrication<T>>(dense_springs<T>(), lub);
 }
 
 } // namespace dem::test

@@ -125,18 +125,7 @@ struct DenseRun {
   std::size_t pair_steps = 0, candidate_steps = 0;
 };
 
-template <class T>
-LinearSpring<T> dense_springs() {
-  return {.k_n = T(200), .gamma_n = T(0.002), .k_t = T(150), .friction = T(0.5)};
-}
-// The same springs with Pitois lubrication out to a gap of 0.4 mm (a third of <d>): most entries
-// of the list are in range but out of contact, as in a lubricated shear cell.
-template <class T>
-Compose<LinearSpring<T>, PitoisLubrication<T>> dense_lubricated() {
-  PitoisLubrication<T> lub{.viscosity = T(0.01), .gap_min = T(2e-5), .gap_max = T(4e-4)};
-  lub.validate();
-  return Compose<LinearSpring<T>, PitoisLubrication<T>>(dense_springs<T>(), lub);
-}
+using test::dense_lubricated, test::dense_springs;
 
 template <class T, class Model = LinearSpring<T>>
 Particles<T> dense_run(int threads, DenseRun* run = nullptr, Model model = dense_springs<T>()) {

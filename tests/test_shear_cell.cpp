@@ -267,6 +267,21 @@ TEST_CASE("bad input stops before anything runs") {
   CHECK(log.find("below one lattice cell") != std::string::npos);
   run_cell("few", " --set particles=40 --set length_x=0.008 --set length_y=0.008", 2, &log);
   CHECK(log.find("particles = 40 is too few") != std::string::npos);
+  // The far field: an integer, a lubricated model, the explicit integrator, and a hold K dt
+  // within the explicit lubrication limit at the far gap (at eta = 0.5 Pa s the limit at gap_min
+  // is ~10 us: 50 default steps are several times that).
+  const std::string lubricated = small + " --set model=lubricated --set viscosity=0.05";
+  run_cell("far_fraction", lubricated + " --set far_field_every=2.5", 2, &log);
+  CHECK(log.find("far_field_every = 2.5; allowed: an integer >= 0 (0: auto)") != std::string::npos);
+  run_cell("far_dry", small + " --set far_field_every=4", 2, &log);
+  CHECK(log.find("far_field_every = 4: the model is dry") != std::string::npos);
+  run_cell("far_implicit",
+           lubricated + " --set far_field_every=4 --set lubrication_integrator=implicit", 2, &log);
+  CHECK(log.find("far_field_every = 4 with lubrication_integrator = implicit") !=
+        std::string::npos);
+  run_cell("far_long",
+           small + " --set model=lubricated --set viscosity=0.5 --set far_field_every=50", 2, &log);
+  CHECK(log.find("far_field_every = 50: far_field_every dt = ") != std::string::npos);
 }
 
 namespace {
@@ -329,6 +344,17 @@ TEST_CASE("implicit lubrication restarts bit-identically (its damping terms are 
                         "prune_margin_of_skin=0.05 --set "
                         "lubrication_integrator=implicit --set wall_speed=0.3 --set "
                         "shear_strain=0.3 --set checkpoint_strain=0.1 --set transient_strain=0.1",
+                {"compressed to sigma"});
+}
+
+// The far field's held forces, their age and the split lists are in the checkpoint: interrupted
+// mid-hold (4 steps), the run goes on exactly as the unbroken one.
+TEST_CASE(
+    "a held far field restarts bit-identically (its held forces and their age are checkpointed)") {
+  check_restart("restart_far",
+                small + " --set model=lubricated --set viscosity=0.05 --set far_field_every=4 "
+                        "--set wall_speed=0.3 --set shear_strain=0.3 --set checkpoint_strain=0.1 "
+                        "--set transient_strain=0.1",
                 {"compressed to sigma"});
 }
 

@@ -1,8 +1,8 @@
 #!/usr/bin/python3
 """Run time against error: dt from t_c/10 to t_c/200, float and double, each lubrication integrator.
 
-    /usr/bin/python3 tools/time_vs_error.py [--out out/time_vs_error] [--parts dry,lubricated]
-                                            [--jobs 1]
+    /usr/bin/python3 tools/time_vs_error.py [--out out/time_vs_error]
+                                            [--parts dry,lubricated,far] [--jobs 1]
 
 A. Binary collisions with collide (cases/head_on.toml: two glass beads, R = 0.6 and 0.5 mm,
    head-on at 0.5 m/s):
@@ -22,6 +22,12 @@ C. Lubricated (part "lubricated"), with each lubrication integrator (explicit Ve
      (2 m*/sum c, printed by shear_cell) falls inside the dt range: mu_eff and phi against the
      double explicit run at t_c/200, and the cost; a run that fails (blows up) is marked so.
    Writes lubricated.csv, lubricated.md and lubricated.png into --out.
+D. The far field (part "far"; shear_cell's far_field_every K: lubrication beyond gap_min held for
+   K steps): from one prepared, sheared packing per viscosity (FAR_VISCOSITIES; 500 spheres as
+   in B, double, the default dt), K = 1, 2, 4, 8, 16 as new runs of FAR_STRAIN (shear_cell
+   --from, force_dt = true: a K above the hold's limit is tried, not refused): mu_eff and phi
+   against K = 1 from the same state, and the cost per simulated second of the shear alone.
+   Writes far_field.csv, far_field.md and far_field.png into --out.
 """
 import argparse
 import concurrent.futures
@@ -306,19 +312,118 @@ def lubricated_part(args):
     print(f"time_vs_error: lubricated.csv, lubricated.md, lubricated.png in {args.out}")
 
 
+FAR_VISCOSITIES = (0.1, 1.0)  # Pa s: contact-limited dt; lubrication-limited dt
+FAR_EVERY = (1, 2, 4, 8, 16)
+FAR_STRAIN = 3.0  # of each run from the prepared state (averaged from TRANSIENT on)
+
+
+def far_run(args, eta, every):
+    """One run of part D: (summary with window means, cost), or (None, the stop line)."""
+    prep = os.path.join(args.out, f"far_prep_{eta}")
+    case = os.path.join(args.out, f"far_{eta}_{every}")
+    cmd = [os.path.join(args.build, "drivers", "shear_cell"), "--from", prep, "--out", case]
+    for s in (f"far_field_every={every}", f"shear_strain={FAR_STRAIN}", "transient_strain=0",
+              "force_dt=true"):
+        cmd += ["--set", s]
+    failed = case + ".failed"
+    if os.path.exists(failed):
+        return None, open(failed).read()
+    if not os.path.exists(os.path.join(case, "summary.json")):
+        r = subprocess.run(cmd, capture_output=True, text=True,
+                           env=dict(os.environ, OMP_NUM_THREADS="1"))
+        if r.returncode != 0:
+            lines = (r.stderr + r.stdout).strip().splitlines()
+            stop = [l for l in lines if "stopped:" in l]
+            if not stop:
+                sys.exit(f"time_vs_error: {' '.join(cmd)} failed: " + "\n".join(lines[-5:]))
+            with open(failed, "w") as f:
+                f.write(stop[-1])
+            return None, stop[-1]
+    s = json.load(open(os.path.join(case, "summary.json")))
+    s.update(window_means(os.path.join(case, "timeseries.csv")))
+    start = json.load(open(os.path.join(prep, "summary.json")))["final"]["time"]
+    return s, s["wall_time_s"] / (s["final"]["time"] - start)  # the shear from the state only
+
+
+def far_part(args):
+    """Part D: the far field's hold K against its error and cost, per viscosity."""
+    base = SHEAR_BASE[:-1] + ["transient_strain=0", "model=lubricated"]
+    for eta in FAR_VISCOSITIES:  # the prepared states: compressed, then sheared by one strain
+        prep = os.path.join(args.out, f"far_prep_{eta}")
+        if not os.path.exists(os.path.join(prep, "checkpoint.bin")):
+            cmd = [os.path.join(args.build, "drivers", "shear_cell"), "--out", prep]
+            for s in base + [f"viscosity={eta}", "shear_strain=1"]:
+                cmd += ["--set", s]
+            subprocess.run(cmd, check=True, capture_output=True,
+                           env=dict(os.environ, OMP_NUM_THREADS="1"))
+    runs = [(eta, k) for eta in FAR_VISCOSITIES for k in FAR_EVERY]
+    with concurrent.futures.ThreadPoolExecutor(args.jobs) as pool:
+        done = list(pool.map(lambda r: far_run(args, r[0], r[1]), runs))
+    rows, refs = [], {}
+    for (eta, every), (s, cost) in zip(runs, done):
+        if every == 1:
+            if s is None:
+                sys.exit(f"time_vs_error: the reference run (eta = {eta}, K = 1) failed")
+            refs[eta] = s
+        row = {"test": "far_field", "viscosity": eta, "far_field_every": every}
+        if s is None:
+            row["failed"] = cost
+        else:
+            row["dt_s"] = s["dt"]
+            row["cost_s_per_sim_s"] = cost
+            row.update(changes(s, refs[eta]))
+        rows.append(row)
+    write_csv(os.path.join(args.out, "far_field.csv"), rows)
+    md = ["| eta (Pa s) | K | dt (s) | mu_eff (change vs K = 1) | phi (change) | "
+          "cost (s per simulated s) |", "|---|---|---|---|---|---|"]
+    for r in rows:
+        head = f"| {r['viscosity']} | {r['far_field_every']} |"
+        if "failed" in r:
+            md.append(f"{head} | failed: {r['failed'][:90]} | | |")
+        else:
+            md.append(f"{head} {r['dt_s']:.3g} | {shear_cells(r)}")
+    write_md(os.path.join(args.out, "far_field.md"), md)
+    fig, axs = figure()
+    for eta, mk in zip(FAR_VISCOSITIES, ("o-", "s--")):
+        sh = [r for r in rows if r["viscosity"] == eta and "failed" not in r]
+        k = [r["far_field_every"] for r in sh]
+        cost = [r["cost_s_per_sim_s"] for r in sh]
+        axs[0].plot(k, [c / cost[0] for c in cost], mk, label=f"eta = {eta} Pa s")
+        axs[1].semilogy(cost, [max(100 * abs(r["mu_eff_rel_change"]), 1e-3) for r in sh], mk,
+                        label=f"|d mu_eff|, eta = {eta} Pa s")
+        axs[1].semilogy(cost, [max(100 * abs(r["phi_rel_change"]), 1e-3) for r in sh], mk,
+                        alpha=0.4, label=f"|d phi|, eta = {eta} Pa s")
+    axs[0].set_xscale("log", base=2)
+    axs[0].set_xlabel("far_field_every K")
+    axs[0].set_ylabel("cost against K = 1")
+    axs[0].set_title("shear cell, 500 spheres: cost of the shear")
+    axs[0].legend(fontsize=7)
+    axs[1].set_xscale("log")
+    axs[1].set_xlabel("wall seconds per simulated second (1 thread)")
+    axs[1].set_ylabel("% change against K = 1 from the same state")
+    axs[1].set_title("error against cost (K = 1..16; failed runs left out)", fontsize=10)
+    axs[1].legend(fontsize=6)
+    fig.tight_layout()
+    fig.savefig(os.path.join(args.out, "far_field.png"), dpi=110)
+    print(f"time_vs_error: far_field.csv, far_field.md, far_field.png in {args.out}")
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default=os.path.join(ROOT, "out", "time_vs_error"))
     ap.add_argument("--build", default=os.path.join(ROOT, "build", "release"))
-    ap.add_argument("--parts", default="dry,lubricated",
-                    help="dry (A, B: table, time_vs_error.png) and/or lubricated (C)")
+    ap.add_argument("--parts", default="dry,lubricated,far",
+                    help="dry (A, B: table, time_vs_error.png), lubricated (C), far (D)")
     ap.add_argument("--jobs", type=int, default=1,
-                    help="shear runs of part C at once (each on 1 thread; costs then shared)")
+                    help="shear runs of parts C and D at once (each on 1 thread; costs then "
+                         "shared)")
     args = ap.parse_args()
     os.makedirs(args.out, exist_ok=True)
     parts = set(args.parts.split(","))
-    if not parts <= {"dry", "lubricated"}:
-        sys.exit(f"time_vs_error: --parts {args.parts}: allowed: dry, lubricated")
+    if not parts <= {"dry", "lubricated", "far"}:
+        sys.exit(f"time_vs_error: --parts {args.parts}: allowed: dry, lubricated, far")
+    if "far" in parts:
+        far_part(args)
     if "lubricated" in parts:
         lubricated_part(args)
     if "dry" in parts:

@@ -15,7 +15,7 @@
 namespace dem::io {
 
 inline constexpr char checkpoint_magic[8] = {'D', 'E', 'M', 'C', 'K', 'P', 'T', '\n'};
-inline constexpr std::uint32_t checkpoint_version = 12;
+inline constexpr std::uint32_t checkpoint_version = 13;
 
 inline std::uint64_t fnv1a(const std::string& bytes) {
   std::uint64_t h = 1469598103934665603ull;
@@ -30,8 +30,8 @@ public:
   void scalar(const V& v) {
     buf_.append(reinterpret_cast<const char*>(&v), sizeof(V));
   }
-  template <class V>
-  void array(const std::vector<V>& v) {
+  template <class V, class A>
+  void array(const std::vector<V, A>& v) {
     scalar<std::uint64_t>(v.size());
     buf_.append(reinterpret_cast<const char*>(v.data()), v.size() * sizeof(V));
   }
@@ -95,8 +95,8 @@ public:
     pos_ += sizeof(V);
     return v;
   }
-  template <class V>
-  void array(std::vector<V>& v) {
+  template <class V, class A>
+  void array(std::vector<V, A>& v) {
     const auto n = scalar<std::uint64_t>();
     need(n * sizeof(V));
     v.resize(n);
@@ -132,6 +132,7 @@ void save_engine(CheckpointWriter& w, E& e) {
     w.scalar(b);
   w.scalar(e.time), w.scalar(e.step_count), w.scalar(e.dt), w.scalar(e.skin);
   w.scalar(e.prune_margin_of_skin);
+  w.scalar(e.far_every), w.scalar(e.far_gap), w.scalar(e.far_age);
   e.for_each_state_array([&](auto& v) { w.array(v); });
 }
 
@@ -144,6 +145,9 @@ void load_engine(CheckpointReader& r, E& e) {
   e.time = r.scalar<double>(), e.step_count = r.scalar<std::int64_t>();
   e.dt = r.scalar<typename E::real>(), e.skin = r.scalar<typename E::real>();
   e.prune_margin_of_skin = r.scalar<typename E::real>(); // the restored list's margin
+  // The restored far field: its lists' split and how many steps its forces have been held.
+  e.far_every = r.scalar<int>(), e.far_gap = r.scalar<typename E::real>();
+  e.far_age = r.scalar<std::int64_t>();
   e.for_each_state_array([&](auto& v) { r.array(v); });
 }
 
