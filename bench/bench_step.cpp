@@ -35,7 +35,7 @@ void BM_Step(benchmark::State& state) {
   if (scheme != e.damping_scheme) e.damping_scheme = scheme, e.setup(); // with damping terms
   if (third == Third::margin_percent) e.prune_margin_of_skin = T(state.range(2)) / 100, e.setup();
   if constexpr (third == Third::far_every) {
-    e.far_every = int(state.range(2)),
+    e.far_every = int(state.range(2));
     e.far_gap = e.model.template get<PitoisLubrication<T>>().gap_min;
     e.setup();
   }
@@ -106,7 +106,7 @@ benchmark::internal::Benchmark* reg(const std::string& name, Fn fn,
         {"n", "threads", "margin_percent"})
         ->Args({6400, 1, percent});
   }
-  // The far field held for K steps (multiple time stepping), N = 6400: K = 1 is the plain step.
+  // The far field held for K steps (multiple time stepping), N = 6400: step/lubricated is K = 1.
   for (int threads : {1, 2})
     for (int every : {2, 4, 8, 16})
       reg("far/lubricated/double",

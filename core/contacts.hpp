@@ -29,8 +29,8 @@ void for_each_interaction(const Engine& e, F&& visit) {
   using T = typename Engine::real;
   const auto& p = e.particles;
   auto emit = [&](const auto& list, const auto& forces, bool plane) {
-    // No entries (an empty far list, whose forces may keep no channels), or no force evaluation
-    // since the last rebuild.
+    // No entries (nothing to visit, so no channel forces to need: an empty list is never refused),
+    // or no force evaluation since the last rebuild.
     if (list.size() == 0 || forces.size() != list.size()) return;
     if (!forces.channels.kept)
       throw std::logic_error("for_each_interaction: the last force evaluation kept no channel "

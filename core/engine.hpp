@@ -34,11 +34,12 @@ public:
   // session 13).
   T prune_margin_of_skin = T(0.25);
   // The far field (NeighborList, far field; multiple time stepping as r-RESPA's): with
-  // far_every > 1 the pairs at gaps beyond far_gap (m) are evaluated at every far_every-th force
-  // evaluation, and at the first after each rebuild or prune (whose far list is new), and their
-  // forces are held in between; the other pairs every step. Held forces lag the velocities they
-  // damp by up to (far_every - 1) dt: far_gap >= 0 keeps contacts and the stiffest lubrication
-  // (the near gaps) in every step. Needs pruning and the explicit scheme. 1: off.
+  // far_every > 1 the pairs at gaps beyond far_gap + the prune margin at the last prune (m; they
+  // stay beyond far_gap until the next) are evaluated at every far_every-th force evaluation, and
+  // at the first after each rebuild or prune (whose far list is new), and their forces are held
+  // in between; the other pairs every step. Held forces lag the velocities they damp by up to
+  // (far_every - 1) dt: far_gap >= 0 keeps contacts and the stiffest lubrication (the near gaps)
+  // in every step. Needs pruning and the explicit scheme. 1: off.
   int far_every = 1;
   T far_gap = 0;
   std::int64_t far_age = 0; // force evaluations on the present far forces (checkpoints keep it)
@@ -118,7 +119,7 @@ public:
       // The restored far forces are the present ones (far_age tells when they are due), and
       // their sums per particle follow from them exactly; without them, the next force
       // evaluation makes them.
-      if (neighbors.far_field() && far_forces.size() == neighbors.far_pairs.size()) {
+      if (far_listed() && far_forces.size() == neighbors.far_pairs.size()) {
         if constexpr (channels > 1) far_forces.channels.kept = true;
         sum_far_field();
         far_generation_ = neighbors.far_pairs.generation;
@@ -199,7 +200,7 @@ public:
     pair_shares.rebalance(omp_get_max_threads());
     evaluate_pairs_on(path, neighbors.pairs, pair_forces, &pair_shares);
     evaluate_pairs_on(path, neighbors.planes, plane_forces, nullptr);
-    const bool far = neighbors.far_field();
+    const bool far = far_listed();
     if (far) update_far_field();
     implicit.terms_changed();
 #pragma omp parallel
@@ -232,7 +233,7 @@ public:
     neighbors.for_each_array(f);
     pair_forces.damping.for_each_array(f), plane_forces.damping.for_each_array(f);
     f(far_forces.record);
-    far_forces.channels.for_each_stored(f);
+    far_forces.channels.for_each_array(f);
   }
 
 private:
@@ -252,14 +253,20 @@ private:
     }
   }
 
+  // Whether there is a far list for the present particles (a far field, and lists built for
+  // them: a checkpoint restored with another far setting has its lists rebuilt at the next step).
+  bool far_listed() const {
+    return neighbors.far_field() && neighbors.far_pairs.first.size() == particles.size() + 1;
+  }
   // The far forces, evaluated when due (see far_every) and summed per particle into far_sum_.
+  // Their channel forces are always kept (keep_channel_forces leaves them): the measurements of a
+  // step read them whichever step evaluated them.
   void update_far_field() {
     const auto& far = neighbors.far_pairs;
     if (far.generation == far_generation_ && far_age < far_every) {
       ++far_age;
       return;
     }
-    if constexpr (channels > 1) far_forces.channels.keep = true; // measurements read them
     far_shares.rebalance(omp_get_max_threads());
     evaluate_pairs_on(path, neighbors.far_pairs, far_forces, &far_shares);
     sum_far_field();

@@ -53,6 +53,12 @@ struct ChannelSplit {
     });
     kept = keep;
   }
+  // f(array) for every array (checkpoints: the same arrays whatever `keep` is).
+  template <class F>
+  void for_each_array(F&& f) {
+    for (int c = 0; c < C; ++c)
+      f(fx[c]), f(fy[c]), f(fz[c]);
+  }
   // f(array) for every array an evaluation stores into now.
   template <class F>
   void for_each_stored(F&& f) {
@@ -75,6 +81,8 @@ template <std::floating_point T>
 struct ChannelSplit<T, 1> {
   static constexpr bool kept = true;
   void resize(std::size_t) {}
+  template <class F>
+  void for_each_array(F&&) {}
   template <class F>
   void for_each_stored(F&&) {}
   template <class E, class B>

@@ -311,17 +311,21 @@ void write_sample(std::ostream& ts, const Sample& smp) {
   ts << fmt::format("{}\n", fmt::join(v, v + sizeof(Sample) / sizeof(double), ","));
 }
 
+// The lubrication's gap_min (m): the key, or <d>/10.
+double gap_min_of(const Params& prm, double d_mean) {
+  return prm["gap_min"] > 0 ? prm["gap_min"] : d_mean / 10;
+}
+
 // The explicit lubrication limit 2 m*/sum(c) (PHYSICS.md, time-step limits) for the smallest
 // pair with 12 neighbours at a gap `gap` (below gap_min: gap_min). Two modes per pair: the normal
 // one, rate c_n/m*, and the slip of the contact point, rate c_t (1/m* + l_a^2/I_a + l_b^2/I_b) =
 // 3.5 c_t/m* for equal spheres (l = R, I = 2/5 m R^2), since the tangential force also spins both
 // spheres. At gap_min = <d>/10 the slip mode binds (3.5 c_t = 4.65 against c_n = 2, in units of
 // 6 pi eta R*). Infinite without viscosity.
-double lubrication_limit(const Params& prm, double d_mean, double gap) {
-  const double dmin = prm["diameter_min"], eta = prm["viscosity"];
+double lubrication_limit(const Params& prm, double d_mean, double gap, double eta) {
+  const double dmin = prm["diameter_min"];
   const double m_min = prm["density"] * M_PI / 6 * dmin * dmin * dmin, r_star = dmin / 4;
-  const double gap_min = prm["gap_min"] > 0 ? prm["gap_min"] : d_mean / 10;
-  const double delta = std::max(gap, gap_min);
+  const double delta = std::max(gap, gap_min_of(prm, d_mean));
   const double c_n = 6 * M_PI * eta * r_star * r_star / delta;
   const double bracket = std::max(8.0 / 15.0 * std::log(r_star / delta) + 0.9588, 0.0);
   const double c_t =
@@ -349,7 +353,7 @@ double choose_dt(const Params& prm, double d_mean, bool lubricated) {
   double dt_lubrication = inf;
   // Backward Euler (lubrication_integrator = implicit) is stable at any dt: no lubrication limit.
   if (lubricated && prm.text.at("lubrication_integrator") == "explicit")
-    dt_lubrication = lubrication_limit(prm, d_mean, 0);
+    dt_lubrication = lubrication_limit(prm, d_mean, 0, prm["viscosity"]);
   const double dt_limit = std::min(0.2 * t_contact, dt_lubrication);
   const double dt_default = std::min(prm["dt_fraction"] * t_contact, 0.5 * dt_lubrication);
   const double dt = prm["dt"] > 0 ? prm["dt"] : dt_default;
@@ -372,18 +376,27 @@ double choose_dt(const Params& prm, double d_mean, bool lubricated) {
 // is held to what choose_dt allows dt: the explicit lubrication limit (lubrication_limit), here
 // with the 12 neighbours at the far gap; the default (0, auto) takes the largest K <= 8 within
 // half of it, as the default dt takes half the limit at gap_min: where lubrication sets dt, that
-// is K = 1 (off). K = 8 changed mu_eff by 0.5% and phi by 0.04% at eta = 0.1 Pa s, at 0.42 of
-// the cost (tools/time_vs_error.py part D, BENCHMARKS.md session 17).
+// is K = 1 (off), as it is for a dry model, the implicit integrator or an unpruned list. The
+// viscosity is the larger of the two phases' (compression_viscosity prepares the packing). K = 8
+// changed mu_eff by 0.5% and phi by 0.04% at eta = 0.1 Pa s, at 0.42 of the cost
+// (tools/time_vs_error.py part D, BENCHMARKS.md session 17).
 template <class T, class Model>
 void set_far_field(const Params& prm, Engine<T, Model>& e, double d_mean) {
   const double every = prm["far_field_every"];
   if (every != std::floor(every))
     throw InputError(
         fmt::format("far_field_every = {}; allowed: an integer >= 0 (0: auto)", every));
-  const bool can = e.model.max_gap() > 0 && prm.text.at("lubrication_integrator") == "explicit";
-  const double gap_min = prm["gap_min"] > 0 ? prm["gap_min"] : d_mean / 10;
-  const double far_gap = prm["far_field_gap"] > 0 ? prm["far_field_gap"] : gap_min;
-  const double limit = can ? lubrication_limit(prm, d_mean, far_gap) : 0, dt = double(e.dt);
+  const double pruned = prm["prune_margin_of_skin"];
+  const bool can = e.model.max_gap() > 0 && prm.text.at("lubrication_integrator") == "explicit" &&
+                   pruned > 0 && pruned < 1;
+  const double far_gap = prm["far_field_gap"] > 0 ? prm["far_field_gap"] : gap_min_of(prm, d_mean);
+  if (e.model.max_gap() > 0 && !(far_gap < double(e.model.max_gap())))
+    throw InputError(fmt::format("far_field_gap = {:.4g} m is not below gap_max = {:.4g} m; "
+                                 "allowed: 0 (gap_min) or 0 < far_field_gap < gap_max",
+                                 far_gap, double(e.model.max_gap())));
+  // The viscosity of either phase, the larger (compression_viscosity: the preparation's).
+  const double eta = std::max(prm["viscosity"], prm["compression_viscosity"]);
+  const double limit = can ? lubrication_limit(prm, d_mean, far_gap, eta) : 0, dt = double(e.dt);
   e.far_every = every > 0 ? int(every)
                 : can     ? int(std::clamp(std::floor(0.5 * limit / dt), 1.0, 8.0))
                           : 1;
@@ -393,11 +406,15 @@ void set_far_field(const Params& prm, Engine<T, Model>& e, double d_mean) {
     throw InputError(fmt::format("far_field_every = {}: the model is dry (no lubrication to hold); "
                                  "allowed: 0 or 1, or model = lubricated with viscosity > 0",
                                  e.far_every));
-  if (!can)
+  if (prm.text.at("lubrication_integrator") != "explicit")
     throw InputError(fmt::format("far_field_every = {} with lubrication_integrator = implicit "
                                  "(the solve takes every pair's damping); allowed: 0 or 1, or "
                                  "lubrication_integrator = explicit",
                                  e.far_every));
+  if (!can)
+    throw InputError(fmt::format("far_field_every = {} needs the pruned pair list (its far list); "
+                                 "prune_margin_of_skin = {}, allowed: 0 < prune_margin_of_skin < 1",
+                                 e.far_every, pruned));
   const double held = e.far_every * dt;
   fmt::print("shear_cell: far field beyond a gap of {:.3g} m held for {} steps ({:.3g} s; the "
              "limit is {:.3g} s)\n",
@@ -856,7 +873,7 @@ int dispatch(const Params& prm, const fs::path& dir, const Launch& how) {
   if (dry) return run<T>(prm, Dry<T>(contact), dir, name, how);
   PitoisLubrication<T> lub;
   lub.viscosity = T(prm["viscosity"]);
-  lub.gap_min = T(prm["gap_min"] > 0 ? prm["gap_min"] : d_mean / 10);
+  lub.gap_min = T(gap_min_of(prm, d_mean));
   lub.gap_max = T(prm["gap_max"] > 0 ? prm["gap_max"] : d_mean);
   lub.coating_volume = T(prm["coating_volume"]);
   lub.tangential = prm.text.at("lubrication_tangential") == "true" ? T(1) : T(0);

@@ -7,6 +7,7 @@
 #include <map>
 #include <omp.h>
 #include <set>
+#include <utility>
 
 using namespace dem;
 
@@ -55,7 +56,9 @@ std::multiset<std::pair<std::int64_t, std::int64_t>> id_pairs(const E& e,
 } // namespace
 
 // Claims, in the dense scene with far_every = 4, over 600 steps (prunes and rebuilds included):
-// - at setup the near and far lists together hold exactly the pairs of the unsplit pruned list;
+// - at setup the near and far lists together hold exactly the pairs of the unsplit pruned list,
+//   and every 100 steps (against all pairs, brute force) they hold each pair within the range
+//   once, and each pair within the far gap in the near list;
 // - at every step each far pair is at a gap above the far gap (the prune's guarantee) and carries
 //   no history, and the far forces were evaluated within the last 4 force evaluations, and at the
 //   first after each prune or rebuild (the far list is new then);
@@ -100,6 +103,25 @@ TEST_CASE("far field: the split lists, their gaps and the held forces a measurem
     prunes = e.neighbors.prune_count(), rebuilds = e.neighbors.rebuild_count();
     if (s % 100 == 0) {
       const auto n = e.particles.size();
+      std::map<std::pair<std::size_t, std::size_t>, int> listed; // +1 near, +10 far
+      for (const Interactions<double>* l : {&std::as_const(e.neighbors.pairs), &far})
+        for (std::size_t q = 0; q < l->size(); ++q) {
+          const auto i = std::size_t(l->a[q]), j = std::size_t(l->b[q]);
+          listed[{std::min(i, j), std::max(i, j)}] += l == &far ? 10 : 1;
+        }
+      int missing = 0, twice = 0, far_within = 0;
+      for (std::size_t i = 0; i < n; ++i)
+        for (std::size_t j = i + 1; j < n; ++j) {
+          const double g = gap_of(e, i, j);
+          if (!(g < double(e.model.max_gap()))) continue;
+          const auto it = listed.find({i, j});
+          const int code = it == listed.end() ? 0 : it->second;
+          missing += code == 0, twice += code == 11 || code == 2 || code == 20;
+          far_within += code == 10 && g <= double(e.far_gap);
+        }
+      CHECK(missing == 0);
+      CHECK(twice == 0);
+      CHECK(far_within == 0);
       std::vector<std::array<double, 3>> sum(n, {0, 0, 0}), size(n, {0, 0, 0});
       std::vector<double> terms(n, 0);
       for_each_interaction(e, [&](const auto& r) {
@@ -134,6 +156,7 @@ TEST_CASE_TEMPLATE("far field: 1 and 2 threads give bit-identical trajectories",
     e.setup();
     e.run(400);
     CHECK(e.neighbors.prune_count() >= 2);
+    CHECK(e.neighbors.rebuild_count() >= 2);
     CHECK(!e.neighbors.far_pairs.a.empty());
     omp_set_num_threads(1);
     return e.particles;

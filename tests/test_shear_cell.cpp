@@ -282,12 +282,22 @@ TEST_CASE("bad input stops before anything runs") {
   run_cell("far_long",
            small + " --set model=lubricated --set viscosity=0.5 --set far_field_every=50", 2, &log);
   CHECK(log.find("far_field_every = 50: far_field_every dt = ") != std::string::npos);
+  run_cell("far_unpruned", lubricated + " --set far_field_every=4 --set prune_margin_of_skin=0", 2,
+           &log);
+  CHECK(log.find("far_field_every = 4 needs the pruned pair list") != std::string::npos);
+  run_cell("far_gap", lubricated + " --set far_field_every=4 --set far_field_gap=0.002", 2, &log);
+  CHECK(log.find("far_field_gap = 0.002 m is not below gap_max = 0.00125 m") != std::string::npos);
+  // The default (auto) turns the far field off where it cannot run: an unpruned list is valid.
+  const auto unpruned =
+      dem_test::run_driver("shear_cell", "--check" + lubricated + " --set prune_margin_of_skin=0",
+                           (fs::temp_directory_path() / "dem_shear_far_auto.log").string());
+  CHECK_MESSAGE(unpruned.code == 0, unpruned.log);
 }
 
 namespace {
 // Runs `sets` whole, then interrupted (SIGTERM) after each log marker and restarted: the restarted
 // run's summary, time series and final snapshot must equal the unbroken run's byte for byte.
-void check_restart(const std::string& name, const std::string& sets,
+json check_restart(const std::string& name, const std::string& sets,
                    const std::vector<std::string>& markers) {
   const auto full = run_cell(name + "_full", sets);
   const fs::path full_dir = fs::temp_directory_path() / ("dem_shear_" + name + "_full");
@@ -324,6 +334,7 @@ void check_restart(const std::string& name, const std::string& sets,
     const std::string last = full["final"]["snapshot"];
     CHECK(read_text(dir / last) == read_text(full_dir / last));
   }
+  return full;
 }
 } // namespace
 
@@ -348,14 +359,17 @@ TEST_CASE("implicit lubrication restarts bit-identically (its damping terms are 
 }
 
 // The far field's held forces, their age and the split lists are in the checkpoint: interrupted
-// mid-hold (4 steps), the run goes on exactly as the unbroken one.
+// (at whichever step of a 4-step hold the signal lands), the run goes on exactly as the unbroken
+// one.
 TEST_CASE(
     "a held far field restarts bit-identically (its held forces and their age are checkpointed)") {
-  check_restart("restart_far",
-                small + " --set model=lubricated --set viscosity=0.05 --set far_field_every=4 "
-                        "--set wall_speed=0.3 --set shear_strain=0.3 --set checkpoint_strain=0.1 "
-                        "--set transient_strain=0.1",
-                {"compressed to sigma"});
+  const auto full = check_restart(
+      "restart_far",
+      small + " --set model=lubricated --set viscosity=0.05 --set far_field_every=4 "
+              "--set wall_speed=0.3 --set shear_strain=0.3 --set checkpoint_strain=0.1 "
+              "--set transient_strain=0.1",
+      {"compressed to sigma"});
+  CHECK(full["far_field_every"] == 4); // the run held its far field
 }
 
 TEST_CASE("--from starts a new run from a sheared state with another dt and integrator") {

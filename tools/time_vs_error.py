@@ -22,10 +22,11 @@ C. Lubricated (part "lubricated"), with each lubrication integrator (explicit Ve
      (2 m*/sum c, printed by shear_cell) falls inside the dt range: mu_eff and phi against the
      double explicit run at t_c/200, and the cost; a run that fails (blows up) is marked so.
    Writes lubricated.csv, lubricated.md and lubricated.png into --out.
-D. The far field (part "far"; shear_cell's far_field_every K: lubrication beyond gap_min held for
-   K steps): from one prepared, sheared packing per viscosity (FAR_VISCOSITIES; 500 spheres as
-   in B, double, the default dt), K = 1, 2, 4, 8, 16 as new runs of FAR_STRAIN (shear_cell
-   --from, force_dt = true: a K above the hold's limit is tried, not refused): mu_eff and phi
+D. The far field (part "far"; shear_cell's far_field_every K: lubrication beyond far_field_gap
+   held for K steps): from one prepared, sheared packing per viscosity (FAR_VISCOSITIES; 500
+   spheres as in B, double, the default dt), K = 1, 2, 4, 8, 16 as new runs of FAR_STRAIN
+   (shear_cell --from, force_dt = true: a K above the hold's limit is tried, not refused), with
+   the far field beyond gap_min (the default) and beyond contact (FAR_GAPS): mu_eff and phi
    against K = 1 from the same state, and the cost per simulated second of the shear alone.
    Writes far_field.csv, far_field.md and far_field.png into --out.
 """
@@ -315,15 +316,17 @@ def lubricated_part(args):
 FAR_VISCOSITIES = (0.1, 1.0)  # Pa s: contact-limited dt; lubrication-limited dt
 FAR_EVERY = (1, 2, 4, 8, 16)
 FAR_STRAIN = 3.0  # of each run from the prepared state (averaged from TRANSIENT on)
+# far_field_gap (m): 0 = gap_min (the default); 1e-9 m: every pair not in contact is far.
+FAR_GAPS = {0.0: "gap_min", 1e-9: "contact"}
 
 
-def far_run(args, eta, every):
+def far_run(args, eta, every, gap):
     """One run of part D: (summary with window means, cost), or (None, the stop line)."""
     prep = os.path.join(args.out, f"far_prep_{eta}")
-    case = os.path.join(args.out, f"far_{eta}_{every}")
+    case = os.path.join(args.out, f"far_{eta}_{every}" + (f"_{FAR_GAPS[gap]}" if gap else ""))
     cmd = [os.path.join(args.build, "drivers", "shear_cell"), "--from", prep, "--out", case]
-    for s in (f"far_field_every={every}", f"shear_strain={FAR_STRAIN}", "transient_strain=0",
-              "force_dt=true"):
+    for s in (f"far_field_every={every}", f"far_field_gap={gap!r}", f"shear_strain={FAR_STRAIN}",
+              "transient_strain=0", "force_dt=true"):
         cmd += ["--set", s]
     failed = case + ".failed"
     if os.path.exists(failed):
@@ -352,20 +355,22 @@ def far_part(args):
         prep = os.path.join(args.out, f"far_prep_{eta}")
         if not os.path.exists(os.path.join(prep, "checkpoint.bin")):
             cmd = [os.path.join(args.build, "drivers", "shear_cell"), "--out", prep]
-            for s in base + [f"viscosity={eta}", "shear_strain=1"]:
+            for s in base + [f"viscosity={eta}", "shear_strain=1", "far_field_every=1"]:
                 cmd += ["--set", s]
             subprocess.run(cmd, check=True, capture_output=True,
                            env=dict(os.environ, OMP_NUM_THREADS="1"))
-    runs = [(eta, k) for eta in FAR_VISCOSITIES for k in FAR_EVERY]
+    runs = [(eta, k, g) for eta in FAR_VISCOSITIES for g in FAR_GAPS for k in FAR_EVERY
+            if k > 1 or not g]  # K = 1 has no far field: one reference per viscosity
     with concurrent.futures.ThreadPoolExecutor(args.jobs) as pool:
-        done = list(pool.map(lambda r: far_run(args, r[0], r[1]), runs))
+        done = list(pool.map(lambda r: far_run(args, *r), runs))
     rows, refs = [], {}
-    for (eta, every), (s, cost) in zip(runs, done):
+    for (eta, every, gap), (s, cost) in zip(runs, done):
         if every == 1:
             if s is None:
                 sys.exit(f"time_vs_error: the reference run (eta = {eta}, K = 1) failed")
             refs[eta] = s
-        row = {"test": "far_field", "viscosity": eta, "far_field_every": every}
+        row = {"test": "far_field", "viscosity": eta, "far_field_every": every,
+               "far_from": FAR_GAPS[gap]}
         if s is None:
             row["failed"] = cost
         else:
@@ -374,25 +379,29 @@ def far_part(args):
             row.update(changes(s, refs[eta]))
         rows.append(row)
     write_csv(os.path.join(args.out, "far_field.csv"), rows)
-    md = ["| eta (Pa s) | K | dt (s) | mu_eff (change vs K = 1) | phi (change) | "
-          "cost (s per simulated s) |", "|---|---|---|---|---|---|"]
+    md = ["| eta (Pa s) | far beyond | K | dt (s) | mu_eff (change vs K = 1) | phi (change) | "
+          "cost (s per simulated s) |", "|---|---|---|---|---|---|---|"]
     for r in rows:
-        head = f"| {r['viscosity']} | {r['far_field_every']} |"
+        head = f"| {r['viscosity']} | {r['far_from']} | {r['far_field_every']} |"
         if "failed" in r:
             md.append(f"{head} | failed: {r['failed'][:90]} | | |")
         else:
             md.append(f"{head} {r['dt_s']:.3g} | {shear_cells(r)}")
     write_md(os.path.join(args.out, "far_field.md"), md)
     fig, axs = figure()
-    for eta, mk in zip(FAR_VISCOSITIES, ("o-", "s--")):
-        sh = [r for r in rows if r["viscosity"] == eta and "failed" not in r]
+    styles = [(eta, g, mk) for eta, m in zip(FAR_VISCOSITIES, ("o", "s"))
+              for g, mk in zip(FAR_GAPS.values(), (m + "-", m + ":"))]
+    for eta, far_from, mk in styles:
+        sh = [r for r in rows if r["viscosity"] == eta and "failed" not in r and
+              (r["far_field_every"] == 1 or r["far_from"] == far_from)]
         k = [r["far_field_every"] for r in sh]
         cost = [r["cost_s_per_sim_s"] for r in sh]
-        axs[0].plot(k, [c / cost[0] for c in cost], mk, label=f"eta = {eta} Pa s")
+        tag = f"eta = {eta} Pa s, far beyond {far_from}"
+        axs[0].plot(k, [c / cost[0] for c in cost], mk, label=tag)
         axs[1].semilogy(cost, [max(100 * abs(r["mu_eff_rel_change"]), 1e-3) for r in sh], mk,
-                        label=f"|d mu_eff|, eta = {eta} Pa s")
+                        label=f"|d mu_eff|, {tag}")
         axs[1].semilogy(cost, [max(100 * abs(r["phi_rel_change"]), 1e-3) for r in sh], mk,
-                        alpha=0.4, label=f"|d phi|, eta = {eta} Pa s")
+                        alpha=0.4, label=f"|d phi|, {tag}")
     axs[0].set_xscale("log", base=2)
     axs[0].set_xlabel("far_field_every K")
     axs[0].set_ylabel("cost against K = 1")
