@@ -3,6 +3,7 @@
 //   step/<model>/<real>/n:N/threads:T
 //   prune/<model>/double/n:6400/threads:1/margin_percent:P   (the prune margin, P % of the skin)
 //   far/lubricated/double/n:6400/threads:T/every:K   (the far field beyond gap_min every K steps)
+//   far_contact/lubricated/double/...                 (the same beyond contact)
 // Each run starts from a copy of the relaxed scene (from N = 1e6 on, the scene itself:
 // bench::relaxed_for_run) and steps on from there, so list rebuilds are
 // included at the rate the dynamics calls for (reported as rebuilds/step).
@@ -19,8 +20,8 @@ using namespace dem;
 // shear-cell driver keeps them only at the steps it measures, as the other runs here do.
 // `third`: what a third argument sets: the prune margin in percent of the skin (0: no pruning;
 // the other runs use the engine's default, a quarter), or Engine::far_every with the far field
-// beyond the scene's gap_min.
-enum class Third { none, margin_percent, far_every };
+// beyond the scene's gap_min or beyond contact (shear_cell's far_field_gap).
+enum class Third { none, margin_percent, far_every, far_every_contact };
 template <class T, class M, DampingScheme scheme = DampingScheme::explicit_verlet,
           bool channels = false, Third third = Third::none>
 void BM_Step(benchmark::State& state) {
@@ -34,9 +35,10 @@ void BM_Step(benchmark::State& state) {
                relax_steps = double(e.step_count);
   if (scheme != e.damping_scheme) e.damping_scheme = scheme, e.setup(); // with damping terms
   if (third == Third::margin_percent) e.prune_margin_of_skin = T(state.range(2)) / 100, e.setup();
-  if constexpr (third == Third::far_every) {
+  if constexpr (third == Third::far_every || third == Third::far_every_contact) {
     e.far_every = int(state.range(2));
-    e.far_gap = e.model.template get<PitoisLubrication<T>>().gap_min;
+    e.far_gap =
+        third == Third::far_every ? e.model.template get<PitoisLubrication<T>>().gap_min : T(1e-9);
     e.setup();
   }
   e.keep_channel_forces(channels);
@@ -59,7 +61,7 @@ void BM_Step(benchmark::State& state) {
   state.counters["ns/particle-step"] = benchmark::Counter(
       steps * double(n) * 1e-9, benchmark::Counter::kIsRate | benchmark::Counter::kInvert);
   state.counters["pairs/particle"] = double(e.neighbors.pairs.size()) / double(n);
-  if (third == Third::far_every)
+  if (third == Third::far_every || third == Third::far_every_contact)
     state.counters["far_pairs/particle"] = double(e.neighbors.far_pairs.size()) / double(n);
   state.counters["candidates/particle"] = double(e.neighbors.candidate_count()) / double(n);
   if (scheme == DampingScheme::backward_euler)
@@ -107,13 +109,17 @@ benchmark::internal::Benchmark* reg(const std::string& name, Fn fn,
         ->Args({6400, 1, percent});
   }
   // The far field held for K steps (multiple time stepping), N = 6400: step/lubricated is K = 1.
+  constexpr auto ev = DampingScheme::explicit_verlet;
   for (int threads : {1, 2})
-    for (int every : {2, 4, 8, 16})
-      reg("far/lubricated/double",
-          BM_Step<double, Lubricated<double>, DampingScheme::explicit_verlet, false,
-                  Third::far_every>,
+    for (int every : {2, 4, 8, 16}) {
+      reg("far/lubricated/double", BM_Step<double, Lubricated<double>, ev, false, Third::far_every>,
           {"n", "threads", "every"})
           ->Args({6400, threads, every});
+      reg("far_contact/lubricated/double",
+          BM_Step<double, Lubricated<double>, ev, false, Third::far_every_contact>,
+          {"n", "threads", "every"})
+          ->Args({6400, threads, every});
+    }
   // Cost per particle-step against N (dry, double, 1 thread). The 1e6 scene takes a while to
   // build (and relaxes only 20 steps), so it runs a fixed, small number of steps.
   for (int n : {1000, 8000, 64000})
