@@ -5,6 +5,7 @@
 #include "core/implicit_damping.hpp"
 #include "models/compose.hpp"
 #include <array>
+#include <cmath>
 #include <fmt/ranges.h>
 #include <string>
 #include <toml++/toml.h>
@@ -136,9 +137,11 @@ inline std::vector<PairOverride> pair_overrides(const toml::table& root,
 // tangential (bool).
 template <std::floating_point T>
 PitoisLubrication<T> lubrication(const toml::table& t, const std::string& where) {
-  // `integrator` is the engine's (collide reads it: lubrication_integrator).
+  // `integrator`, `far_every` and `far_gap` are the engine's (collide reads them:
+  // lubrication_integrator, far_field).
   check_keys(t, where,
-             {"viscosity", "gap_min", "gap_max", "coating_volume", "tangential", "integrator"});
+             {"viscosity", "gap_min", "gap_max", "coating_volume", "tangential", "integrator",
+              "far_every", "far_gap"});
   PitoisLubrication<T> lub;
   lub.viscosity = T(number(t, where, "viscosity"));
   lub.gap_min = T(number(t, where, "gap_min", double(lub.gap_min)));
@@ -161,6 +164,19 @@ inline DampingScheme lubrication_integrator(const toml::table& t, const std::str
   if (s == "explicit") return DampingScheme::explicit_verlet;
   if (s == "implicit") return DampingScheme::backward_euler;
   reject(where + " integrator", "\"" + s + "\"", "\"explicit\" or \"implicit\"");
+}
+
+// The far field (Engine::far_every, far_gap): far_every (an integer >= 1, default 1: none) and
+// far_gap (m, default the lubrication's gap_min). The engine checks them at setup.
+struct FarField {
+  int every = 1;
+  double gap = 0;
+};
+inline FarField far_field(const toml::table& t, const std::string& where, double gap_min) {
+  const double every = number(t, where, "far_every", 1.0);
+  if (!(every >= 1) || every != std::floor(every) || every > 1e6)
+    reject(where + " far_every", every, "an integer, 1 (no far field) to 1e6");
+  return {int(every), number(t, where, "far_gap", gap_min)};
 }
 
 inline toml::table parse_file(const std::string& path) {

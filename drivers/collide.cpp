@@ -78,8 +78,13 @@ int simulate(const toml::table& root, Model model, const fs::path& dir, const Ru
   e.prune_margin_of_skin = T(number(run, "[run]", "prune_margin_of_skin", 0.25));
   const auto g = vec3(run, "[run]", "gravity", std::array<double, 3>{0, 0, 0});
   e.gravity = {T(g[0]), T(g[1]), T(g[2])};
-  if constexpr (LinearDamping<Model>)
-    e.damping_scheme = lubrication_integrator(*root["lubrication"].as_table(), "[lubrication]");
+  if constexpr (LinearDamping<Model>) {
+    const auto& lub = *root["lubrication"].as_table();
+    e.damping_scheme = lubrication_integrator(lub, "[lubrication]");
+    const auto far = far_field(lub, "[lubrication]",
+                               double(e.model.template get<PitoisLubrication<T>>().gap_min));
+    e.far_every = far.every, e.far_gap = T(far.gap);
+  }
 
   const auto* parts = array_of_tables(root, "particle");
   if (!parts || parts->empty()) throw InputError("the scene has no [[particle]]");

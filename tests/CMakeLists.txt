@@ -35,7 +35,9 @@ dem_test(test_pair_list LABELS "core;sanitize" SHARDS
          "threads=a prune gives the same list*,a plane list is its definition*")
 set_tests_properties(test_pair_list_threads PROPERTIES LABELS "core;sanitize;threads")
 dem_test(test_history LABELS "core;sanitize")
-dem_test(test_far_field LABELS "core;sanitize;threads")
+dem_test(test_far_field LABELS "core;sanitize;threads" SHARDS "threads=far field: 1 and 2 threads*")
+# The thread test's two dense runs per type took 90 s under ASan: TSan (threads) and release only.
+set_tests_properties(test_far_field_threads PROPERTIES LABELS "core;threads")
 dem_test(test_integrator LABELS "core;sanitize;threads" SHARDS "pruning=a pruned pair list*")
 # 21 dense runs: release only (under ASan it ran past 10 minutes); the other entries prune too
 # (the engine's default), so the sanitizers still see every pruning code path.

@@ -126,6 +126,13 @@ TEST_CASE("bad scenes stop before running, naming key, value and allowed range")
        "kind = \"lubricated\"\n[lubrication]\nviscosity = 0.1\nintegrator = \"euler\"",
        "[lubrication] integrator = \"euler\" is not allowed; allowed: \"explicit\" or "
        "\"implicit\""},
+      {"far_every", "kind = \"dry\"",
+       "kind = \"lubricated\"\n[lubrication]\nviscosity = 0.1\nfar_every = 2.5",
+       "[lubrication] far_every = 2.5 is not allowed; allowed: an integer, 1 (no far field) to "
+       "1e6"},
+      {"far_gap", "kind = \"dry\"",
+       "kind = \"lubricated\"\n[lubrication]\nviscosity = 0.1\nfar_every = 4\nfar_gap = 2e-3",
+       "far_gap = 0.002 m; allowed: 0 <= far_gap < the model's range 0.00125 m"},
   };
   for (const auto& c : cases) {
     const auto r = run_collide(replace(base, c.from, c.to), c.name);
@@ -192,6 +199,32 @@ TEST_CASE("a wet head-on rebound is the same with either lubrication integrator"
   CHECK(rebound[0] > 0);
   CHECK(rebound[0] < 0.8 * (1 - 5e-3));
   CHECK(std::abs(rebound[1] - rebound[0]) <= 1e-3 * rebound[0]);
+}
+
+// The same wet rebound (explicit) with the far field beyond 0.3 mm held for K = 8 steps. Claim:
+// the rebound moves by less than the hold's bound (tests/test_far_field.cpp): the relative
+// velocity by at most 2 (K - 1) dt TV(F)/m*, where the far force rises and falls on the way in
+// and again on the way out, TV(F) <= 4 F_max, F_max = 6 pi eta R*^2 v/far_gap at v <= 0.5 m/s
+// (the normal term; the beads meet head-on, so there is no tangential one). R* = 0.273 mm,
+// m* = 0.88 mg: |d e| <= 2 * 7 * 5e-7 * 4 * 2.1e-6 N / (0.88e-6 kg * 0.5 m/s) = 1.3e-4.
+TEST_CASE("a wet rebound with the far field held for 8 steps moves by less than the hold's bound") {
+  double rebound[2];
+  const char* far[2] = {"", "far_every = 8\nfar_gap = 3e-4\n"};
+  for (int k = 0; k < 2; ++k) {
+    const auto rows =
+        lubricated_run(std::string("wet_far_") + std::to_string(k),
+                       std::string(far[k]) + "viscosity = 0.01\ngap_max = 1.25e-3",
+                       "dt = 5e-7\nduration = 1.2e-2\noutput_interval = 1e-3", "2.61e-3");
+    const auto field = [](const std::string& row, int i) { return dem_test::csv_field(row, i); };
+    rebound[k] = (field(rows.back(), 5) - field(rows[rows.size() - 2], 5)) / 0.5;
+  }
+  const double r_star = 6e-4 * 5e-4 / 11e-4, m1 = 2650 * 4.0 / 3 * M_PI * 6e-4 * 6e-4 * 6e-4,
+               m2 = 2650 * 4.0 / 3 * M_PI * 5e-4 * 5e-4 * 5e-4, m_star = m1 * m2 / (m1 + m2);
+  const double f_max = 6 * M_PI * 0.01 * r_star * r_star * 0.5 / 3e-4;
+  const double bound = 2 * 7 * 5e-7 * 4 * f_max / m_star / 0.5;
+  INFO("every step " << rebound[0] << ", held " << rebound[1] << ", bound " << bound);
+  CHECK(std::abs(rebound[1] - rebound[0]) <= bound);
+  CHECK(rebound[1] != rebound[0]); // the hold acted
 }
 
 // Scene: the two beads of `base` 2e-5 m apart at eta = 50 Pa s, 200 steps of dt = 1e-5 s:
