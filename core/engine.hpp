@@ -33,7 +33,9 @@ public:
   // margin prunes every few steps); a quiet layer runs ~8% faster at 0.1 (BENCHMARKS.md,
   // session 13).
   T prune_margin_of_skin = T(0.25);
-  // The far field (NeighborList, far field; multiple time stepping as r-RESPA's): with
+  // The far field (NeighborList, far field; multiple time stepping, Streett, Tildesley & Saville
+  // 1978: the slow force held between its evaluations, not given as impulses as in r-RESPA,
+  // Tuckerman, Berne & Martyna 1992): with
   // far_every > 1 the pairs at gaps beyond far_gap + the prune margin at the last prune (m; they
   // stay beyond far_gap until the next) are evaluated at every far_every-th force evaluation, and
   // at the first after each rebuild or prune (whose far list is new), and their forces are held
@@ -95,6 +97,13 @@ public:
       reject("prune_margin_of_skin", prune_margin_of_skin, "finite, >= 0 (0 or >= 1: no pruning)");
     if (far_every < 1) reject("far_every", far_every, "an integer >= 1 (1: no far field)");
     if (far_every > 1) {
+      if (!(model.max_gap() > 0))
+        throw InputError(fmt::format("far_every = {}: the model acts only in contact (no far "
+                                     "field); allowed: far_every = 1",
+                                     far_every));
+      // A far pair carries no history and is held: far_gap must be at or above the range of every
+      // force with history (0: Hertz-Mindlin and the linear spring act only in contact), and what
+      // acts beyond it should be damping (lubrication), whose lag the hold's limit bounds.
       if (!(far_gap >= 0 && far_gap < model.max_gap()))
         throw InputError(fmt::format("far_gap = {} m; allowed: 0 <= far_gap < the model's range "
                                      "{} m (far_every = {})",

@@ -16,9 +16,9 @@
 // full block as one padded SIMD batch, so the list's end, which moves at every prune, changes no
 // entry's arithmetic).
 //
-// A far field (multiple time stepping, as r-RESPA splits slow forces from fast ones): with a far
-// gap g_far at or above the range of every force with history (0 for Hertz-Mindlin) and below the
-// model's range, each prune also splits the selection: `pairs` takes the candidates within
+// A far field (multiple time stepping: slow forces evaluated less often, Engine::far_every): with a
+// far gap g_far at or above the range of every force with history (0 for Hertz-Mindlin) and below
+// the model's range, each prune also splits the selection: `pairs` takes the candidates within
 // g_far + margin, `far_pairs` the rest within range + margin. Until the next prune a far pair stays
 // at a gap above g_far (the margin is the prune's guarantee), so it is never in contact and holds
 // no history: the engine evaluates it less often (Engine::far_every).

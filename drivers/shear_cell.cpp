@@ -376,7 +376,8 @@ double choose_dt(const Params& prm, double d_mean, bool lubricated) {
 // is held to what choose_dt allows dt: the explicit lubrication limit (lubrication_limit), here
 // with the 12 neighbours at the far gap; the default (0, auto) takes the largest K <= 8 within
 // half of it, as the default dt takes half the limit at gap_min: where lubrication sets dt, that
-// is K = 1 (off), as it is for a dry model, the implicit integrator or an unpruned list. The
+// is K = 1 (off) at the default far gap (gap_min), as it is for a dry model, the implicit
+// integrator or an unpruned list. The
 // viscosity is the larger of the two phases' (compression_viscosity prepares the packing). K = 8
 // changed mu_eff by 0.5% and phi by 0.04% at eta = 0.1 Pa s, at 0.42 of the cost
 // (tools/time_vs_error.py part D, BENCHMARKS.md session 17).
@@ -386,9 +387,10 @@ void set_far_field(const Params& prm, Engine<T, Model>& e, double d_mean) {
   if (every != std::floor(every))
     throw InputError(
         fmt::format("far_field_every = {}; allowed: an integer >= 0 (0: auto)", every));
-  const double pruned = prm["prune_margin_of_skin"];
-  const bool can = e.model.max_gap() > 0 && prm.text.at("lubrication_integrator") == "explicit" &&
-                   pruned > 0 && pruned < 1;
+  const double margin_of_skin = prm["prune_margin_of_skin"];
+  const bool holdable = e.model.max_gap() > 0 &&
+                        prm.text.at("lubrication_integrator") == "explicit" && margin_of_skin > 0 &&
+                        margin_of_skin < 1;
   const double far_gap = prm["far_field_gap"] > 0 ? prm["far_field_gap"] : gap_min_of(prm, d_mean);
   if (e.model.max_gap() > 0 && !(far_gap < double(e.model.max_gap())))
     throw InputError(fmt::format("far_field_gap = {:.4g} m is not below gap_max = {:.4g} m; "
@@ -396,10 +398,11 @@ void set_far_field(const Params& prm, Engine<T, Model>& e, double d_mean) {
                                  far_gap, double(e.model.max_gap())));
   // The viscosity of either phase, the larger (compression_viscosity: the preparation's).
   const double eta = std::max(prm["viscosity"], prm["compression_viscosity"]);
-  const double limit = can ? lubrication_limit(prm, d_mean, far_gap, eta) : 0, dt = double(e.dt);
-  e.far_every = every > 0 ? int(every)
-                : can     ? int(std::clamp(std::floor(0.5 * limit / dt), 1.0, 8.0))
-                          : 1;
+  const double limit = holdable ? lubrication_limit(prm, d_mean, far_gap, eta) : 0,
+               dt = double(e.dt);
+  e.far_every = every > 0  ? int(every)
+                : holdable ? int(std::clamp(std::floor(0.5 * limit / dt), 1.0, 8.0))
+                           : 1;
   e.far_gap = T(far_gap);
   if (e.far_every == 1) return;
   if (!(e.model.max_gap() > 0))
@@ -411,10 +414,10 @@ void set_far_field(const Params& prm, Engine<T, Model>& e, double d_mean) {
                                  "(the solve takes every pair's damping); allowed: 0 or 1, or "
                                  "lubrication_integrator = explicit",
                                  e.far_every));
-  if (!can)
+  if (!holdable)
     throw InputError(fmt::format("far_field_every = {} needs the pruned pair list (its far list); "
                                  "prune_margin_of_skin = {}, allowed: 0 < prune_margin_of_skin < 1",
-                                 e.far_every, pruned));
+                                 e.far_every, margin_of_skin));
   const double held = e.far_every * dt;
   fmt::print("shear_cell: far field beyond a gap of {:.3g} m held for {} steps ({:.3g} s; the "
              "limit is {:.3g} s)\n",
@@ -613,8 +616,10 @@ int run(const Params& prm, Model model, const fs::path& dir, const std::string& 
   if (st.phase == "compression") {
     // The lubricated model's eta is a run-time value: the preparation may use its own.
     auto set_viscosity = [&](double eta) {
-      if constexpr (std::is_same_v<Model, Lubricated<T>>)
+      if constexpr (std::is_same_v<Model, Lubricated<T>>) {
         e.model.template get<PitoisLubrication<T>>().viscosity = T(eta);
+        e.far_age = e.far_every; // the held far forces are of the old eta: due at the next step
+      }
     };
     if (prm["compression_viscosity"] > 0) set_viscosity(prm["compression_viscosity"]);
     auto last_print = std::chrono::steady_clock::now();

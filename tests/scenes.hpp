@@ -26,6 +26,23 @@ void random_spheres(Particles<T>& p, Box<T>& box, std::size_t n, double solid_fr
     p.add(T(u(rng) * L), T(u(rng) * L), T(r[k] + u(rng) * (L - 2 * r[k])), T(r[k]), T(density));
 }
 
+// The dense scene of the integrator and far-field tests: 3000 spheres of random_spheres at a
+// solid fraction of 0.45 between plane walls at z = 0 and the box's top, random velocities
+// (0.05 m/s per component) and z spins (5 rad/s), dt = 2e-5 s.
+template <class Engine>
+void dense_start(Engine& e) {
+  using T = typename Engine::real;
+  random_spheres(e.particles, e.box, 3000, 0.45, 5);
+  std::mt19937_64 rng(3);
+  std::normal_distribution<double> g(0, 0.05);
+  for (std::size_t k = 0; k < e.particles.size(); ++k) {
+    e.particles.vx[k] = T(g(rng)), e.particles.vy[k] = T(g(rng)), e.particles.vz[k] = T(g(rng));
+    e.particles.wz[k] = T(100 * g(rng));
+  }
+  e.planes = {Plane<T>{{0, 0, 0}, {0, 0, 1}, 0}, Plane<T>{{0, 0, e.box.upper[2]}, {0, 0, -1}, 0}};
+  e.dt = T(2e-5);
+}
+
 // Frictional, damped linear springs, soft enough for random_spheres' overlaps.
 template <class T>
 LinearSpring<T> dense_springs() {

@@ -206,7 +206,7 @@ TEST_CASE("a wet head-on rebound is the same with either lubrication integrator"
 // velocity by at most 2 (K - 1) dt TV(F)/m*, where the far force rises and falls on the way in
 // and again on the way out, TV(F) <= 4 F_max, F_max = 6 pi eta R*^2 v/far_gap at v <= 0.5 m/s
 // (the normal term; the beads meet head-on, so there is no tangential one). R* = 0.273 mm,
-// m* = 0.88 mg: |d e| <= 2 * 7 * 5e-7 * 4 * 2.1e-6 N / (0.88e-6 kg * 0.5 m/s) = 1.3e-4.
+// m* = 0.88 mg: |d e| <= 2 * 7 * 5e-7 s * 4 * 2.3e-5 N / (0.88e-6 kg * 0.5 m/s) = 1.5e-3.
 TEST_CASE("a wet rebound with the far field held for 8 steps moves by less than the hold's bound") {
   double rebound[2];
   const char* far[2] = {"", "far_every = 8\nfar_gap = 3e-4\n"};

@@ -14,21 +14,13 @@ using namespace dem;
 namespace {
 using test::dense_lubricated;
 
-// Scene: 3000 spheres placed at random (test::random_spheres, solid fraction 0.45) between two
-// walls, random velocities and spins, the lubricated springs of test::dense_lubricated (range a
-// gap of 0.4 mm), dt 2e-5 s; far_every = `every` beyond a gap of 0.1 mm (a quarter of the range).
+// Scene: test::dense_start (3000 spheres placed at random between two walls, random velocities
+// and spins, dt 2e-5 s) with the lubricated springs of test::dense_lubricated (range a gap of
+// 0.4 mm); far_every = `every` beyond a gap of 0.1 mm (a quarter of the range).
 template <class T>
 Engine<T, decltype(dense_lubricated<T>())> dense_scene(int every) {
   Engine<T, decltype(dense_lubricated<T>())> e(dense_lubricated<T>());
-  test::random_spheres(e.particles, e.box, 3000, 0.45, 5);
-  std::mt19937_64 rng(3);
-  std::normal_distribution<double> g(0, 0.05);
-  for (std::size_t k = 0; k < e.particles.size(); ++k) {
-    e.particles.vx[k] = T(g(rng)), e.particles.vy[k] = T(g(rng)), e.particles.vz[k] = T(g(rng));
-    e.particles.wz[k] = T(100 * g(rng));
-  }
-  e.planes = {Plane<T>{{0, 0, 0}, {0, 0, 1}, 0}, Plane<T>{{0, 0, e.box.upper[2]}, {0, 0, -1}, 0}};
-  e.dt = T(2e-5);
+  test::dense_start(e);
   e.far_every = every;
   e.far_gap = T(1e-4);
   return e;
@@ -248,4 +240,15 @@ TEST_CASE("far field: bad settings are refused at setup") {
           e.damping_scheme = DampingScheme::backward_euler;
         }).find("far_every = 4 with damping_scheme = backward_euler") != std::string::npos);
   CHECK(message([](E&) {}) == "no error");
+  // A model that acts only in contact has no far field to hold.
+  Engine<double, LinearSpring<double>> springs(test::dense_springs<double>());
+  test::dense_start(springs);
+  springs.far_every = 4;
+  try {
+    springs.setup();
+    FAIL("a contact-only model took far_every = 4");
+  } catch (const InputError& x) {
+    CHECK(std::string(x.what()).find("far_every = 4: the model acts only in contact") !=
+          std::string::npos);
+  }
 }

@@ -131,15 +131,7 @@ template <class T, class Model = LinearSpring<T>>
 Particles<T> dense_run(int threads, DenseRun* run = nullptr, Model model = dense_springs<T>()) {
   omp_set_num_threads(threads);
   Engine<T, Model> e(model);
-  test::random_spheres(e.particles, e.box, 3000, 0.45, 5);
-  std::mt19937_64 rng(3);
-  std::normal_distribution<double> g(0, 0.05);
-  for (std::size_t k = 0; k < e.particles.size(); ++k) {
-    e.particles.vx[k] = T(g(rng)), e.particles.vy[k] = T(g(rng)), e.particles.vz[k] = T(g(rng));
-    e.particles.wz[k] = T(100 * g(rng));
-  }
-  e.planes = {Plane<T>{{0, 0, 0}, {0, 0, 1}, 0}, Plane<T>{{0, 0, e.box.upper[2]}, {0, 0, -1}, 0}};
-  e.dt = T(2e-5);
+  test::dense_start(e);
   if (run) e.pair_forces.pick_sparse = e.plane_forces.pick_sparse = run->pick_sparse;
   if (run && run->prune_of_skin >= 0) e.prune_margin_of_skin = T(run->prune_of_skin);
   if constexpr (LinearDamping<Model>)

@@ -125,6 +125,15 @@ def shear(build, out, frac, precision, integrator=None, t_c=None):
         sets += [f"dt_fraction={frac}"]
     for s in sets:
         cmd += ["--set", s]
+    s, stop = run_shear_cell(cmd, case)
+    if s is None:
+        return None, stop
+    return s, s["wall_time_s"] / s["final"]["time"]  # compression and shear together
+
+
+def run_shear_cell(cmd, case):
+    """Runs shear_cell (`cmd`, writing into `case`) on 1 thread unless its result is there:
+    (summary with window means, None), or (None, the stop line) for a run that blew up."""
     # A run that blew up (shear_cell stops it: "stopped: ... has left the cell") is a result and
     # kept as such; any other failure is an error of this study. Delete --out to run afresh.
     failed = case + ".failed"
@@ -143,7 +152,7 @@ def shear(build, out, frac, precision, integrator=None, t_c=None):
             return None, stop[-1]
     s = json.load(open(os.path.join(case, "summary.json")))
     s.update(window_means(os.path.join(case, "timeseries.csv")))
-    return s, s["wall_time_s"] / s["final"]["time"]  # compression and shear together
+    return s, None
 
 
 BLOCKS = 5
@@ -328,22 +337,9 @@ def far_run(args, eta, every, gap):
     for s in (f"far_field_every={every}", f"far_field_gap={gap!r}", f"shear_strain={FAR_STRAIN}",
               "transient_strain=0", "force_dt=true"):
         cmd += ["--set", s]
-    failed = case + ".failed"
-    if os.path.exists(failed):
-        return None, open(failed).read()
-    if not os.path.exists(os.path.join(case, "summary.json")):
-        r = subprocess.run(cmd, capture_output=True, text=True,
-                           env=dict(os.environ, OMP_NUM_THREADS="1"))
-        if r.returncode != 0:
-            lines = (r.stderr + r.stdout).strip().splitlines()
-            stop = [l for l in lines if "stopped:" in l]
-            if not stop:
-                sys.exit(f"time_vs_error: {' '.join(cmd)} failed: " + "\n".join(lines[-5:]))
-            with open(failed, "w") as f:
-                f.write(stop[-1])
-            return None, stop[-1]
-    s = json.load(open(os.path.join(case, "summary.json")))
-    s.update(window_means(os.path.join(case, "timeseries.csv")))
+    s, stop = run_shear_cell(cmd, case)
+    if s is None:
+        return None, stop
     start = json.load(open(os.path.join(prep, "summary.json")))["final"]["time"]
     return s, s["wall_time_s"] / (s["final"]["time"] - start)  # the shear from the state only
 

@@ -121,9 +121,10 @@ private:
   nlohmann::json header_;
 };
 
-// The engine's state: particles (every field, forces included), bodies, clock, and the pair and
-// plane lists with their history (and the damping terms of an implicit scheme), exactly as they are
-// (no rebuild on restart: bit-identical).
+// The engine's state: particles (every field, forces included), bodies, clock, the pair and
+// plane lists with their history (and the damping terms of an implicit scheme), and the far field
+// (its split, its held forces and their age), exactly as they are (no rebuild on restart:
+// bit-identical).
 template <class E>
 void save_engine(CheckpointWriter& w, E& e) {
   e.particles.for_each_field([&](auto& v) { w.array(v); });
