@@ -34,7 +34,8 @@ struct Interactions {
   // then reads none).
   std::vector<index> type;
   // History, zero for an entry not in contact, oriented from a to b: a re-ordering that swaps
-  // the sides negates it (CarriedHistory).
+  // the sides negates it (CarriedHistory). Empty for a list whose entries never touch (the far
+  // list): the pair stage then neither loads nor stores one.
   std::vector<T> hx, hy, hz;
   // The entries of particle p, as side a and (in a pair list) as side b, in increasing order:
   // incident[first[p] .. first[p+1]), each coded 2q + side (side 1: b). One range per particle:
@@ -72,12 +73,13 @@ struct Interactions {
     std::vector<std::size_t> entries_before;
   };
   // Indexes the entries per particle (b_is_particle: b is a particle index, not a plane's) and
-  // starts every history at zero. A counting sort on all threads (a pruned list is indexed at every
-  // prune, and the serial sort had the second thread wait: BENCHMARKS.md session 15): thread t
-  // counts its range of entries per particle, and its entries of particle k go after those of
-  // threads t' < t, so each particle's entries stay in increasing order, the same for any thread
-  // count.
-  void finish(std::size_t n_particles, bool b_is_particle, IndexScratch& scratch) {
+  // starts every history at zero (with_history; else the list holds none). A counting sort on all
+  // threads (a pruned list is indexed at every prune, and the serial sort had the second thread
+  // wait: BENCHMARKS.md session 15): thread t counts its range of entries per particle, and its
+  // entries of particle k go after those of threads t' < t, so each particle's entries stay in
+  // increasing order, the same for any thread count.
+  void finish(std::size_t n_particles, bool b_is_particle, IndexScratch& scratch,
+              bool with_history = true) {
     if (2 * size() + 1 > std::size_t(std::numeric_limits<index>::max()))
       throw std::length_error(fmt::format("{} interactions: more than 32-bit list indices hold "
                                           "(at most {})",
@@ -86,7 +88,7 @@ struct Interactions {
     resize_for_overwrite(first, n + 1);
     resize_for_overwrite(incident, b_is_particle ? 2 * m : m);
     for (auto* h : {&hx, &hy, &hz})
-      resize_for_overwrite(*h, m);
+      resize_for_overwrite(*h, with_history ? m : 0);
     // A plane list without planes: no counts to make (the sort would clear and scan every
     // particle's counts on every thread, at every rebuild).
     if (m == 0) {
@@ -138,7 +140,7 @@ struct Interactions {
       for (std::size_t q = q0; q < q1; ++q) {
         incident[std::size_t(mine[std::size_t(a[q])]++)] = index(2 * q);
         if (b_is_particle) incident[std::size_t(mine[std::size_t(b[q])]++)] = index(2 * q + 1);
-        hx[q] = hy[q] = hz[q] = T(0);
+        if (with_history) hx[q] = hy[q] = hz[q] = T(0);
       }
     }
     changed();

@@ -423,12 +423,14 @@ private:
 
   // Indexes the pair lists per particle, zero histories, material types.
   void finish_pairs(const Particles<T>& p) {
-    const auto finish = [&](Interactions<T>& list) {
-      list.finish(p.size(), true, index_scratch_);
+    const auto finish = [&](Interactions<T>& list, bool with_history) {
+      list.finish(p.size(), true, index_scratch_, with_history);
       label(list, p, [&](std::size_t j) { return p.material[j]; });
     };
-    finish(pairs);
-    if (far_field()) finish(far_pairs);
+    finish(pairs, true);
+    // A far pair stays beyond the far gap (>= the range of any force with history) until the
+    // next prune: it never needs one.
+    if (far_field()) finish(far_pairs, false);
   }
 
   // Every pair within range + skin into `out` (a, b): the pair list itself, or the candidates.

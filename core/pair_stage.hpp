@@ -305,6 +305,16 @@ inline void store_record(InteractionForces<T, C, M>& out, const E& entries, cons
     simd::store_records<R>(at, std::array<B, R>{f.x, f.y, f.z, B(0)});
 }
 
+// Whether the pair stage loads and stores the list's history: a model with history, on a list
+// that holds one (the far list holds none: Interactions).
+template <PairModel Model, class T>
+inline bool has_history(const Interactions<T>& list) {
+  if constexpr (Model::has_history)
+    return !list.hx.empty();
+  else
+    return false;
+}
+
 // Evaluates the model on kinematics `kin` and stores the result for the batch's interactions.
 template <class B, PairModel Model, class T, int C, bool M, class E>
 inline void evaluate_and_store(const Model& model, PairKinematics<B>& kin, const Vec3<B>& w_a,
@@ -313,8 +323,8 @@ inline void evaluate_and_store(const Model& model, PairKinematics<B>& kin, const
                                const E& entries) {
   if constexpr (Model::needs_rotation) kin.v_t -= cross(lever_a * w_a + lever_b * w_b, kin.n);
   Vec3<B> hist = Vec3<B>::zero();
-  if constexpr (Model::has_history)
-    hist = {entries.load(list.hx), entries.load(list.hy), entries.load(list.hz)};
+  const bool history = has_history<Model>(list);
+  if (history) hist = {entries.load(list.hx), entries.load(list.hy), entries.load(list.hz)};
   if constexpr (LinearDamping<Model>)
     if (out.keep_damping) {
       auto& d = out.damping;
@@ -332,7 +342,7 @@ inline void evaluate_and_store(const Model& model, PairKinematics<B>& kin, const
     f_total += f, ft_total += ch[c].tangential;
   }
   store_record(out, entries, f_total, cross(kin.n, ft_total), half_gap);
-  if constexpr (Model::has_history)
+  if (history)
     entries.store(list.hx, hist.x), entries.store(list.hy, hist.y), entries.store(list.hz, hist.z);
 }
 
@@ -360,7 +370,7 @@ inline void store_zeros(Interactions<T>& list, InteractionForces<T, C, M>& out, 
     store_record(out, Run<B>{q}, Vec3<B>::zero(), Vec3<B>::zero(), B(0));
   else
     each_entry([&](std::size_t e) { std::fill_n(out.record.data() + e * R, R, T(0)); });
-  if constexpr (Model::has_history) put(list.hx), put(list.hy), put(list.hz);
+  if (has_history<Model>(list)) put(list.hx), put(list.hy), put(list.hz);
   if constexpr (LinearDamping<Model>)
     if (out.keep_damping) out.damping.for_each_array(put);
 }

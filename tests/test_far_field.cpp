@@ -51,9 +51,10 @@ std::multiset<std::pair<std::int64_t, std::int64_t>> id_pairs(const E& e,
 // - at setup the near and far lists together hold exactly the pairs of the unsplit pruned list,
 //   and every 100 steps (against all pairs, brute force) they hold each pair within the range
 //   once, and each pair within the far gap in the near list;
-// - at every step each far pair is at a gap above the far gap (the prune's guarantee) and carries
-//   no history, and the far forces were evaluated within the last 4 force evaluations, and at the
-//   first after each prune or rebuild (the far list is new then);
+// - at every step each far pair is at a gap above the far gap (the prune's guarantee), the far
+//   list holds no history arrays (its pairs never touch), and the far forces were evaluated within
+//   the last 4 force evaluations, and at the first after each prune or rebuild (the far list is new
+//   then);
 // - what a measurement reads (for_each_interaction: near, far and plane records) sums on every
 //   particle to the force the step applied, to round-off: the sums add the same terms in another
 //   order, so they differ by at most (terms) eps (sum of |terms|) per component.
@@ -75,14 +76,12 @@ TEST_CASE("far field: the split lists, their gaps and the held forces a measurem
     e.step();
     const auto& far = e.neighbors.far_pairs;
     double closest = 1;
-    bool history = false;
-    for (std::size_t q = 0; q < far.size(); ++q) {
+    for (std::size_t q = 0; q < far.size(); ++q)
       closest = std::min(closest, gap_of(e, std::size_t(far.a[q]), std::size_t(far.b[q])));
-      history |= far.hx[q] != 0 || far.hy[q] != 0 || far.hz[q] != 0;
-    }
     INFO("step " << s);
     CHECK(closest > double(e.far_gap));
-    CHECK(!history);
+    CHECK((far.hx.empty() && far.hy.empty() && far.hz.empty()));
+    CHECK(e.neighbors.pairs.hx.size() == e.neighbors.pairs.size());
     CHECK(e.far_age >= 1);
     CHECK(e.far_age <= 4);
     const bool changed =

@@ -233,6 +233,18 @@ def figure():
     return plt.subplots(1, 2, figsize=(11, 4.2))
 
 
+def error_against_cost(ax, rows, marker, tag, **style):
+    """|change| of mu_eff (solid) and phi (faint) in % against the cost, for shear rows (no
+    error bars: the runs share their start and stay correlated, so their differences are far
+    below each run's time-series standard error)."""
+    cost = [r["cost_s_per_sim_s"] for r in rows]
+    for q, alpha in (("mu_eff", 1.0), ("phi", 0.4)):
+        ax.semilogy(cost, [max(100 * abs(r[q + "_rel_change"]), 1e-3) for r in rows], marker,
+                    alpha=alpha, label=f"|d {q}|, {tag}", **style)
+    ax.set_xscale("log")
+    ax.set_xlabel("wall seconds per simulated second (1 thread)")
+
+
 INTEGRATORS = ("explicit", "implicit")
 
 
@@ -300,19 +312,11 @@ def lubricated_part(args):
                       label=f"{integrator}, {precision}")
         sh = [r for r in rows if r["test"] == "lubricated_shear" and "failed" not in r
               and r["integrator"] == integrator and r["precision"] == precision]
-        # No error bars: the runs share their start and stay correlated (overdamped flow), so
-        # their differences are far below each run's time-series standard error.
-        cost = [r["cost_s_per_sim_s"] for r in sh]
-        axs[1].semilogy(cost, [max(100 * abs(r["mu_eff_rel_change"]), 1e-3) for r in sh], mk,
-                        color=color, label=f"|d mu_eff|, {integrator}, {precision}")
-        axs[1].semilogy(cost, [max(100 * abs(r["phi_rel_change"]), 1e-3) for r in sh], mk,
-                        color=color, alpha=0.35, label=f"|d phi|, {integrator}, {precision}")
+        error_against_cost(axs[1], sh, mk, f"{integrator}, {precision}", color=color)
     axs[0].set_xlabel("steps per simulated second (1/dt)")
     axs[0].set_ylabel("relative error in e_wet")
     axs[0].set_title(f"wet rebound, eta = {WET_VISCOSITY} Pa s (dt = t_c/10 .. t_c/200)")
     axs[0].legend(fontsize=7)
-    axs[1].set_xscale("log")
-    axs[1].set_xlabel("wall seconds per simulated second (1 thread)")
     axs[1].set_ylabel("% change against double explicit, t_c/200")
     axs[1].set_title(f"shear cell, 500 spheres, eta = {SHEAR_VISCOSITY} Pa s "
                      "(failed runs left out)", fontsize=10)
@@ -394,17 +398,12 @@ def far_part(args):
         cost = [r["cost_s_per_sim_s"] for r in sh]
         tag = f"eta = {eta} Pa s, far beyond {far_from}"
         axs[0].plot(k, [c / cost[0] for c in cost], mk, label=tag)
-        axs[1].semilogy(cost, [max(100 * abs(r["mu_eff_rel_change"]), 1e-3) for r in sh], mk,
-                        label=f"|d mu_eff|, {tag}")
-        axs[1].semilogy(cost, [max(100 * abs(r["phi_rel_change"]), 1e-3) for r in sh], mk,
-                        alpha=0.4, label=f"|d phi|, {tag}")
+        error_against_cost(axs[1], sh, mk, tag)
     axs[0].set_xscale("log", base=2)
     axs[0].set_xlabel("far_field_every K")
     axs[0].set_ylabel("cost against K = 1")
     axs[0].set_title("shear cell, 500 spheres: cost of the shear")
     axs[0].legend(fontsize=7)
-    axs[1].set_xscale("log")
-    axs[1].set_xlabel("wall seconds per simulated second (1 thread)")
     axs[1].set_ylabel("% change against K = 1 from the same state")
     axs[1].set_title("error against cost (K = 1..16; failed runs left out)", fontsize=10)
     axs[1].legend(fontsize=6)
