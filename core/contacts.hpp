@@ -32,7 +32,7 @@ void for_each_interaction(const Engine& e, F&& visit) {
     // No entries (nothing to visit, so no channel forces to need: an empty list is never refused),
     // or no force evaluation since the last rebuild.
     if (list.size() == 0 || forces.size() != list.size()) return;
-    if (!forces.channels.kept)
+    if (!forces.channels_known())
       throw std::logic_error("for_each_interaction: the last force evaluation kept no channel "
                              "forces (Engine::keep_channel_forces(false))");
     for (std::size_t q = 0; q < list.size(); ++q) {

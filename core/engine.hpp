@@ -59,7 +59,9 @@ public:
   NeighborList<T> neighbors;
   using Forces = InteractionForces<T, channels, Model::needs_rotation>;
   Forces pair_forces, plane_forces;
-  Forces far_forces; // of neighbors.far_pairs at its last evaluation (always with channel forces)
+  // Of neighbors.far_pairs at its last evaluation: one channel's forces (sole_channel, set up from
+  // the model's channel_beyond), so the records are also the channel forces a measurement reads.
+  Forces far_forces;
   // Whether the next force evaluations keep each channel's force per interaction, which the
   // stress of each channel and for_each_interaction read (on by default): a step whose forces
   // nobody reads per channel can skip them (ChannelSplit::keep). One channel: nothing to keep.
@@ -101,13 +103,24 @@ public:
         throw InputError(fmt::format("far_every = {}: the model acts only in contact (no far "
                                      "field); allowed: far_every = 1",
                                      far_every));
-      // A far pair carries no history and is held: far_gap must be at or above the range of every
-      // force with history (0: Hertz-Mindlin and the linear spring act only in contact), and what
-      // acts beyond it should be damping (lubrication), whose lag the hold's limit bounds.
+      // A far pair carries no history and its held force is one channel's: beyond far_gap one
+      // force acts, without history (the model's channel_beyond; 0: Hertz-Mindlin and the linear
+      // spring act only in contact), and it should be damping (lubrication), whose lag the hold's
+      // limit bounds.
       if (!(far_gap >= 0 && far_gap < model.max_gap()))
         throw InputError(fmt::format("far_gap = {} m; allowed: 0 <= far_gap < the model's range "
                                      "{} m (far_every = {})",
                                      far_gap, model.max_gap(), far_every));
+      int sole_channel = -1;
+      if constexpr (SplitsBeyondGap<Model>) sole_channel = model.channel_beyond(far_gap);
+      if (sole_channel < 0)
+        throw InputError(fmt::format("far_gap = {} m: beyond it the model's forces are not one "
+                                     "channel without history; allowed: a far gap beyond the "
+                                     "range of all forces but one, which keeps no history "
+                                     "(far_every = {})",
+                                     far_gap, far_every));
+      far_forces.sole_channel = sole_channel;
+      if constexpr (channels > 1) far_forces.channels.keep = false;
       if (!(prune_margin_of_skin > 0 && prune_margin_of_skin < 1))
         throw InputError(fmt::format("far_every = {} needs a pruned pair list; "
                                      "prune_margin_of_skin = {}, allowed: 0 < it < 1",
@@ -129,7 +142,6 @@ public:
       // their sums per particle follow from them exactly; without them, the next force
       // evaluation makes them.
       if (far_listed() && far_forces.size() == neighbors.far_pairs.size()) {
-        if constexpr (channels > 1) far_forces.channels.kept = true;
         sum_far_field();
         far_generation_ = neighbors.far_pairs.generation;
       }
@@ -236,13 +248,12 @@ public:
 
   // Every array a checkpoint needs beyond particles and bodies: the lists with their history,
   // under backward Euler the damping terms the next half-kick solves with, and the far forces
-  // held for the next steps (their records and channel forces).
+  // held for the next steps (their records, which are also their channel forces).
   template <class F>
   void for_each_state_array(F&& f) {
     neighbors.for_each_array(f);
     pair_forces.damping.for_each_array(f), plane_forces.damping.for_each_array(f);
     f(far_forces.record);
-    far_forces.channels.for_each_array(f);
   }
 
 private:
@@ -268,8 +279,8 @@ private:
     return neighbors.far_field() && neighbors.far_pairs.first.size() == particles.size() + 1;
   }
   // The far forces, evaluated when due (see far_every) and summed per particle into far_sum_.
-  // Their channel forces are always kept (keep_channel_forces leaves them): the measurements of a
-  // step read them whichever step evaluated them.
+  // They are one channel's (far_forces.sole_channel): the measurements of a step read each
+  // channel's force from the records, whichever step evaluated them.
   void update_far_field() {
     const auto& far = neighbors.far_pairs;
     if (far.generation == far_generation_ && far_age < far_every) {

@@ -103,7 +103,10 @@ struct InteractionForces {
   static constexpr std::size_t moment_slot = 3, half_gap_slot = 6; // force at slots 0-2
   std::vector<T, xsimd::aligned_allocator<T, 64>> record;
   ChannelSplit<T, C> channels; // with several channels, the force of each
-  bool keep_damping = false;   // fill `damping` (models with LinearDamping)
+  // >= 0: every interaction's force is this channel's alone (the others are zero), so the channel
+  // forces are the records' and need no arrays (the far field: SplitsBeyondGap).
+  int sole_channel = -1;
+  bool keep_damping = false; // fill `damping` (models with LinearDamping)
   DampingTerms<T> damping;
   // Per block of zero_width entries, the lanes (bit l: entry zero_width b + l) whose stored
   // force, moment and history are zeros from an earlier evaluation of the list generation
@@ -131,10 +134,15 @@ struct InteractionForces {
     const T* r = record.data() + q * record_width;
     return {r[0], r[1], r[2]};
   }
+  // Whether force(c, q) holds each channel's force of the last evaluation.
+  bool channels_known() const { return channels.kept || sole_channel >= 0; }
   // The force of channel c on side a of interaction q (N); with several channels only while
-  // they are kept (ChannelSplit::kept).
+  // they are known (channels_known).
   Vec3<T> force(int c, std::size_t q) const {
-    if constexpr (C > 1) return channels.at(c, q);
+    if constexpr (C > 1) {
+      if (sole_channel < 0) return channels.at(c, q);
+      return c == sole_channel ? total_force(q) : Vec3<T>::zero();
+    }
     return total_force(q);
   }
   // The moment n x F_t of interaction q (N), zero without moments.

@@ -61,6 +61,21 @@ struct Compose {
     return std::apply([](const auto&... m) { return std::max({m.material_count()...}); }, parts);
   }
 
+  // The one channel written by the parts acting at gaps above `gap` (m), or -1 (SplitsBeyondGap):
+  // e.g. Lubricated's viscous channel above gap 0, where Hertz-Mindlin no longer acts.
+  int channel_beyond(real gap) const {
+    constexpr int widths[] = {Ms::channels...};
+    constexpr bool histories[] = {Ms::has_history...};
+    const auto ranges = std::apply(
+        [](const auto&... m) { return std::array<real, sizeof...(Ms)>{m.max_gap()...}; }, parts);
+    int found = -1, acting = 0, offset = 0;
+    for (std::size_t k = 0; k < sizeof...(Ms); ++k) {
+      if (ranges[k] > gap) ++acting, found = widths[k] == 1 && !histories[k] ? offset : -1;
+      offset += widths[k];
+    }
+    return acting == 1 ? found : -1;
+  }
+
   template <class B>
   Damping<B> damping(const PairKinematics<B>& k) const requires(damping_part >= 0) {
     return std::get<std::size_t(damping_part)>(parts).damping(k);

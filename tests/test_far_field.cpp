@@ -212,6 +212,21 @@ TEST_CASE("far field: a held lubrication force lags the every-step one by at mos
   CHECK(relative_v(held) != relative_v(plain)); // the hold changed something
 }
 
+// The far field holds one channel's forces: the model names it from the ranges of its parts.
+// The dense scene's springs with lubrication, above gap 0: Pitois alone (channel 1, viscous);
+// above a negative gap the spring acts too (overlaps), and above gap_max nothing does. Dry
+// (Hertz-Mindlin): nothing beyond contact, and within it a force with history.
+TEST_CASE("far field: one channel acts beyond the far gap (channel_beyond)") {
+  const auto lub = dense_lubricated<double>();
+  const double gap_max = lub.get<PitoisLubrication<double>>().gap_max;
+  CHECK(lub.channel_beyond(0.0) == 1);
+  CHECK(lub.channel_beyond(0.5 * gap_max) == 1);
+  CHECK(lub.channel_beyond(-1e-6) == -1);
+  CHECK(lub.channel_beyond(gap_max) == -1);
+  CHECK(Dry<double>().channel_beyond(0.0) == -1);
+  CHECK(Dry<double>().channel_beyond(-1e-6) == -1);
+}
+
 // Bad far-field settings are refused at setup, naming the key, the value and what is allowed.
 TEST_CASE("far field: bad settings are refused at setup") {
   const auto message = [](auto&& edit) {
