@@ -111,8 +111,16 @@ public:
         throw InputError(fmt::format("far_gap = {} m; allowed: 0 <= far_gap < the model's range "
                                      "{} m (far_every = {})",
                                      far_gap, model.max_gap(), far_every));
+      // The one channel acting there: as the model names it, or a one-channel model's own.
       int sole_channel = -1;
-      if constexpr (SplitsBeyondGap<Model>) sole_channel = model.channel_beyond(far_gap);
+      if constexpr (NamesChannelBeyondGap<Model>)
+        sole_channel = model.channel_beyond(far_gap);
+      else if constexpr (channels == 1 && !Model::has_history)
+        sole_channel = 0;
+      else
+        throw InputError(fmt::format("far_every = {}: the model does not name the one channel "
+                                     "acting beyond a gap (channel_beyond); allowed: far_every = 1",
+                                     far_every));
       if (sole_channel < 0)
         throw InputError(fmt::format("far_gap = {} m: beyond it the model's forces are not one "
                                      "channel without history; allowed: a far gap beyond the "

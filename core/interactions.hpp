@@ -21,7 +21,8 @@ inline std::uint64_t pair_key(std::int64_t a, std::int64_t b) {
   return (static_cast<std::uint64_t>(a) << 32) | static_cast<std::uint32_t>(b);
 }
 
-// Entries (particle pairs or particle-plane pairs) with history; a or b index the partner.
+// Entries (particle pairs or particle-plane pairs) with history (but for the far list); a or b
+// index the partner.
 // NeighborList builds them in chunks of consecutive cells; each chunk holds its entries in contact
 // at the rebuild ("near") and then the rest ("far"), both sorted by a. Contacts last many steps,
 // so most blocks of a far part hold no contact, and the pair stage skips the model for a block

@@ -61,7 +61,7 @@ concept LinearDamping = PairModel<M> &&
 // one does (parts of several channels act there, or none, or one with history). The far field
 // holds such pairs' forces in one array (Engine::far_every).
 template <class M>
-concept SplitsBeyondGap = PairModel<M> && requires(const M& m, typename M::real gap) {
+concept NamesChannelBeyondGap = PairModel<M> && requires(const M& m, typename M::real gap) {
   { m.channel_beyond(gap) } -> std::convertible_to<int>;
 };
 

@@ -1,8 +1,9 @@
 #pragma once
 // Verlet pair list (i < j in storage order) with a skin, and the particle-plane list beside it:
 // when to rebuild them and how (sort by cell, search, carry the history over). Each entry carries
-// a 3-component history (the tangential spring); a rebuild carries it to the same pair of stable
-// ids (CarriedHistory), so it survives every re-ordering of the particles.
+// a 3-component history (the tangential spring; the far list below holds none); a rebuild
+// carries it to the same pair of stable ids (CarriedHistory), so it survives every re-ordering
+// of the particles.
 //
 // Pruning (a dual list, as GROMACS's dynamic pruning): with a prune margin between 0 and the skin,
 // the rebuild lists every pair within range + skin as a candidate, and `pairs` holds only the
@@ -45,7 +46,8 @@ public:
 
   Interactions<T> pairs, planes;
   // With a far field (far_gap >= 0 and pruning): the candidates beyond the far gap + margin within
-  // range + margin, in candidate order; their histories are always zero. Else empty.
+  // range + margin, in candidate order; it holds no history arrays (its pairs never touch until
+  // the next prune). Else empty.
   Interactions<T> far_pairs;
 
   // range: the largest surface gap at which any model acts (0 for contact-only models);

@@ -53,12 +53,6 @@ struct ChannelSplit {
     });
     kept = keep;
   }
-  // f(array) for every array (checkpoints: the same arrays whatever `keep` is).
-  template <class F>
-  void for_each_array(F&& f) {
-    for (int c = 0; c < C; ++c)
-      f(fx[c]), f(fy[c]), f(fz[c]);
-  }
   // f(array) for every array an evaluation stores into now.
   template <class F>
   void for_each_stored(F&& f) {
@@ -82,8 +76,6 @@ struct ChannelSplit<T, 1> {
   static constexpr bool kept = true;
   void resize(std::size_t) {}
   template <class F>
-  void for_each_array(F&&) {}
-  template <class F>
   void for_each_stored(F&&) {}
   template <class E, class B>
   void store(const E&, int, const Vec3<B>&) {}
@@ -104,7 +96,7 @@ struct InteractionForces {
   std::vector<T, xsimd::aligned_allocator<T, 64>> record;
   ChannelSplit<T, C> channels; // with several channels, the force of each
   // >= 0: every interaction's force is this channel's alone (the others are zero), so the channel
-  // forces are the records' and need no arrays (the far field: SplitsBeyondGap).
+  // forces are the records' and need no arrays (the far field: NamesChannelBeyondGap).
   int sole_channel = -1;
   bool keep_damping = false; // fill `damping` (models with LinearDamping)
   DampingTerms<T> damping;
@@ -316,7 +308,7 @@ inline void store_record(InteractionForces<T, C, M>& out, const E& entries, cons
 // Whether the pair stage loads and stores the list's history: a model with history, on a list
 // that holds one (the far list holds none: Interactions).
 template <PairModel Model, class T>
-inline bool has_history(const Interactions<T>& list) {
+inline bool loads_history(const Interactions<T>& list) {
   if constexpr (Model::has_history)
     return !list.hx.empty();
   else
@@ -331,7 +323,7 @@ inline void evaluate_and_store(const Model& model, PairKinematics<B>& kin, const
                                const E& entries) {
   if constexpr (Model::needs_rotation) kin.v_t -= cross(lever_a * w_a + lever_b * w_b, kin.n);
   Vec3<B> hist = Vec3<B>::zero();
-  const bool history = has_history<Model>(list);
+  const bool history = loads_history<Model>(list);
   if (history) hist = {entries.load(list.hx), entries.load(list.hy), entries.load(list.hz)};
   if constexpr (LinearDamping<Model>)
     if (out.keep_damping) {
@@ -378,7 +370,7 @@ inline void store_zeros(Interactions<T>& list, InteractionForces<T, C, M>& out, 
     store_record(out, Run<B>{q}, Vec3<B>::zero(), Vec3<B>::zero(), B(0));
   else
     each_entry([&](std::size_t e) { std::fill_n(out.record.data() + e * R, R, T(0)); });
-  if (has_history<Model>(list)) put(list.hx), put(list.hy), put(list.hz);
+  if (loads_history<Model>(list)) put(list.hx), put(list.hy), put(list.hz);
   if constexpr (LinearDamping<Model>)
     if (out.keep_damping) out.damping.for_each_array(put);
 }

@@ -61,8 +61,9 @@ struct Compose {
     return std::apply([](const auto&... m) { return std::max({m.material_count()...}); }, parts);
   }
 
-  // The one channel written by the parts acting at gaps above `gap` (m), or -1 (SplitsBeyondGap):
-  // e.g. Lubricated's viscous channel above gap 0, where Hertz-Mindlin no longer acts.
+  // The one channel written by the parts acting at gaps above `gap` (m), or -1
+  // (NamesChannelBeyondGap): e.g. Lubricated's viscous channel above gap 0, where Hertz-Mindlin no
+  // longer acts.
   int channel_beyond(real gap) const {
     constexpr int widths[] = {Ms::channels...};
     constexpr bool histories[] = {Ms::has_history...};

@@ -2,7 +2,7 @@ find_package(doctest REQUIRED)
 
 # doctest's main, compiled once for every test executable (it takes as long as a test file).
 add_library(dem_test_main STATIC test_main.cpp)
-target_link_libraries(dem_test_main PUBLIC doctest::doctest)
+target_link_libraries(dem_test_main PUBLIC doctest::doctest PRIVATE dem) # dem's flags
 
 # Each test file is its own executable so ctest can label and time them apart.
 function(dem_test name)
@@ -38,7 +38,7 @@ function(dem_test name)
 endfunction()
 
 # Tests labelled sanitize or threads are built by the sanitize and threads presets (through the
-# aggregates above) and run by their test presets (CMakePresets.json filters on the label).
+# aggregates at the end) and run by their test presets (CMakePresets.json filters on the label).
 dem_test(test_pair_list LABELS "core;sanitize" SHARDS
          "threads=a prune gives the same list*,a plane list is its definition*")
 set_tests_properties(test_pair_list_threads PROPERTIES LABELS "core;sanitize;threads")

@@ -57,7 +57,8 @@ std::multiset<std::pair<std::int64_t, std::int64_t>> id_pairs(const E& e,
 //   then);
 // - what a measurement reads (for_each_interaction: near, far and plane records) sums on every
 //   particle to the force the step applied, to round-off: the sums add the same terms in another
-//   order, so they differ by at most (terms) eps (sum of |terms|) per component.
+//   order, so they differ by at most (terms) eps (sum of |terms|) per component; and every far
+//   pair's record is the viscous channel's (the one force beyond the far gap).
 TEST_CASE("far field: the split lists, their gaps and the held forces a measurement reads") {
   omp_set_num_threads(1);
   auto plain = dense_scene<double>(1);
@@ -119,7 +120,13 @@ TEST_CASE("far field: the split lists, their gaps and the held forces a measurem
       CHECK(far_within == 0);
       std::vector<std::array<double, 3>> sum(n, {0, 0, 0}), size(n, {0, 0, 0});
       std::vector<double> terms(n, 0);
+      int far_records = 0, far_off_channel = 0;
       for_each_interaction(e, [&](const auto& r) {
+        if (!r.plane) {
+          const auto it = listed.find({std::min(r.a, r.b), std::max(r.a, r.b)});
+          if (it != listed.end() && it->second == 10)
+            ++far_records, far_off_channel += r.channel != e.far_forces.sole_channel;
+        }
         const double f[3] = {r.force.x, r.force.y, r.force.z};
         for (int a = 0; a < 3; ++a) {
           sum[r.a][a] += f[a], size[r.a][a] += std::abs(f[a]);
@@ -128,6 +135,9 @@ TEST_CASE("far field: the split lists, their gaps and the held forces a measurem
         ++terms[r.a];
         if (!r.plane) ++terms[r.b];
       });
+      CHECK(far_records > 0);
+      CHECK(e.far_forces.sole_channel == 1); // viscous
+      CHECK(far_off_channel == 0);
       const double eps = std::numeric_limits<double>::epsilon();
       for (std::size_t k = 0; k < n; ++k) {
         const double applied[3] = {p.fx[k], p.fy[k], p.fz[k]};
@@ -212,6 +222,21 @@ TEST_CASE("far field: a held lubrication force lags the every-step one by at mos
   CHECK(relative_v(held) != relative_v(plain)); // the hold changed something
 }
 
+// A test-only force without history reaching 0.2 mm (a potential's tail; its force is zero here),
+// to compose with lubrication: two forces act beyond contact.
+struct Reach {
+  using real = double;
+  static constexpr int channels = 1;
+  static constexpr std::array<std::string_view, 1> channel_names{"reach"};
+  static constexpr bool has_history = false, needs_rotation = false;
+  double max_gap() const { return 2e-4; }
+  int material_count() const { return 1; }
+  template <class B>
+  void evaluate(const PairKinematics<B>&, Vec3<B>&, ChannelForce<B>* out) const {
+    out[0] = {};
+  }
+};
+
 // The far field holds one channel's forces: the model names it from the ranges of its parts.
 // The dense scene's springs with lubrication, above gap 0: Pitois alone (channel 1, viscous);
 // above a negative gap the spring acts too (overlaps), and above gap_max nothing does. Dry
@@ -225,6 +250,10 @@ TEST_CASE("far field: one channel acts beyond the far gap (channel_beyond)") {
   CHECK(lub.channel_beyond(gap_max) == -1);
   CHECK(Dry<double>().channel_beyond(0.0) == -1);
   CHECK(Dry<double>().channel_beyond(-1e-6) == -1);
+  // With Reach: both act up to 0.2 mm (no one channel), lubrication alone beyond (channel 1).
+  const Compose<Reach, PitoisLubrication<double>> reach({}, lub.get<PitoisLubrication<double>>());
+  CHECK(reach.channel_beyond(1e-4) == -1);
+  CHECK(reach.channel_beyond(2e-4) == 1);
 }
 
 // Bad far-field settings are refused at setup, naming the key, the value and what is allowed.
