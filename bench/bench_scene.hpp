@@ -12,6 +12,7 @@
 #include "models/compose.hpp"
 #include <algorithm>
 #include <cmath>
+#include <functional>
 #include <map>
 #include <memory>
 #include <numbers>
@@ -161,9 +162,12 @@ inline const Packing& packing(std::size_t n, unsigned seed) {
   return it->second;
 }
 
-// An engine on the packing above, set up and stepped `relax_steps` times.
+// An engine on the packing above, set up (after `configure`, if given) and stepped
+// `relax_steps` times.
 template <std::floating_point T, class M>
-std::unique_ptr<Engine<T, M>> build_engine(std::size_t n, int relax_steps, unsigned seed = 7) {
+std::unique_ptr<Engine<T, M>>
+build_engine(std::size_t n, int relax_steps, unsigned seed = 7,
+             const std::function<void(Engine<T, M>&)>& configure = {}) {
   const Packing& pk = packing(n, seed);
   auto e = std::make_unique<Engine<T, M>>(make_model<T>(std::type_identity<M>{}));
   e->box.lower = {T(0), T(0), T(0)};
@@ -182,6 +186,7 @@ std::unique_ptr<Engine<T, M>> build_engine(std::size_t n, int relax_steps, unsig
                Plane<T>{{T(0), T(0), T(pk.H)}, {T(0), T(0), T(-1)}, 0}};
   e->gravity = {T(0), T(0), T(-9.81)};
   e->dt = T(time_step);
+  if (configure) configure(*e);
   e->setup();
   e->run(relax_steps);
   double vmax = 0;
@@ -204,15 +209,21 @@ std::map<std::size_t, std::unique_ptr<Engine<T, M>>>& relaxed_cache() {
   return cache;
 }
 
+// build_engine on all cores (results do not depend on it; setup is faster).
+template <std::floating_point T, class M>
+std::unique_ptr<Engine<T, M>>
+build_relaxed(std::size_t n, const std::function<void(Engine<T, M>&)>& configure = {}) {
+  const int before = omp_get_max_threads();
+  omp_set_num_threads(omp_get_num_procs());
+  auto e = build_engine<T, M>(n, relax_steps_for(n), 7, configure);
+  omp_set_num_threads(before);
+  return e;
+}
+
 template <std::floating_point T, class M>
 const Engine<T, M>& relaxed(std::size_t n) {
   auto& slot = relaxed_cache<T, M>()[n];
-  if (!slot) {
-    const int before = omp_get_max_threads();
-    omp_set_num_threads(omp_get_num_procs()); // results do not depend on it; setup is faster
-    slot = build_engine<T, M>(n, relax_steps_for(n));
-    omp_set_num_threads(before);
-  }
+  if (!slot) slot = build_relaxed<T, M>(n);
   return *slot;
 }
 

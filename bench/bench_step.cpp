@@ -26,7 +26,18 @@ template <class T, class M, DampingScheme scheme = DampingScheme::explicit_verle
           bool channels = false, Third third = Third::none>
 void BM_Step(benchmark::State& state) {
   const auto n = std::size_t(state.range(0));
-  const auto scene = bench::relaxed_for_run<T, M>(n);
+  constexpr bool far = third == Third::far_every || third == Third::far_every_contact;
+  const auto far_field = [&](auto& e) {
+    e.far_every = int(state.range(2));
+    e.far_gap =
+        third == Third::far_every ? e.model.template get<PitoisLubrication<T>>().gap_min : T(1e-9);
+  };
+  // A memory scene with the far field relaxes with it, so that its peak RSS is a far-field run's
+  // (the scene relaxed without it held the whole lubricated list).
+  std::unique_ptr<Engine<T, M>> scene;
+  if constexpr (far)
+    if (n >= bench::memory_scene_n) scene = bench::build_relaxed<T, M>(n, far_field);
+  if (!scene) scene = bench::relaxed_for_run<T, M>(n);
   omp_set_num_threads(int(state.range(1)));
   Engine<T, M>& e = *scene;
   // Rebuilds the relaxation of the scene needed (beyond setup's), over its relax steps: the
@@ -35,12 +46,7 @@ void BM_Step(benchmark::State& state) {
                relax_steps = double(e.step_count);
   if (scheme != e.damping_scheme) e.damping_scheme = scheme, e.setup(); // with damping terms
   if (third == Third::margin_percent) e.prune_margin_of_skin = T(state.range(2)) / 100, e.setup();
-  if constexpr (third == Third::far_every || third == Third::far_every_contact) {
-    e.far_every = int(state.range(2));
-    e.far_gap =
-        third == Third::far_every ? e.model.template get<PitoisLubrication<T>>().gap_min : T(1e-9);
-    e.setup();
-  }
+  if constexpr (far) far_field(e), e.setup();
   e.keep_channel_forces(channels);
   const auto rebuilds0 = e.neighbors.rebuild_count(), prunes0 = e.neighbors.prune_count();
   for (auto _ : state) {
@@ -61,8 +67,7 @@ void BM_Step(benchmark::State& state) {
   state.counters["ns/particle-step"] = benchmark::Counter(
       steps * double(n) * 1e-9, benchmark::Counter::kIsRate | benchmark::Counter::kInvert);
   state.counters["pairs/particle"] = double(e.neighbors.pairs.size()) / double(n);
-  if (third == Third::far_every || third == Third::far_every_contact)
-    state.counters["far_pairs/particle"] = double(e.neighbors.far_pairs.size()) / double(n);
+  if (far) state.counters["far_pairs/particle"] = double(e.neighbors.far_pairs.size()) / double(n);
   state.counters["candidates/particle"] = double(e.neighbors.candidate_count()) / double(n);
   if (scheme == DampingScheme::backward_euler)
     state.counters["cg_iterations"] = double(e.implicit.iterations); // of the last half-kick
@@ -129,6 +134,12 @@ benchmark::internal::Benchmark* reg(const std::string& name, Fn fn,
   // (peak RSS, README "Benchmarks") of each model.
   reg("scan/lubricated/double", BM_Step<double, Lubricated<double>>)
       ->Args({1000000, 1})
+      ->Iterations(3);
+  // And with the far field (K = 8 beyond gap_min): its memory per particle.
+  reg("scan/far/lubricated/double",
+      BM_Step<double, Lubricated<double>, DampingScheme::explicit_verlet, false, Third::far_every>,
+      {"n", "threads", "every"})
+      ->Args({1000000, 1, 8})
       ->Iterations(3);
   return true;
 }();
