@@ -46,7 +46,8 @@ void BM_Step(benchmark::State& state) {
                relax_steps = double(e.step_count);
   if (scheme != e.damping_scheme) e.damping_scheme = scheme, e.setup(); // with damping terms
   if (third == Third::margin_percent) e.prune_margin_of_skin = T(state.range(2)) / 100, e.setup();
-  if constexpr (far) far_field(e), e.setup();
+  if constexpr (far) // a memory scene relaxed with its far field has it set up already
+    if (e.far_every != int(state.range(2))) far_field(e), e.setup();
   e.keep_channel_forces(channels);
   const auto rebuilds0 = e.neighbors.rebuild_count(), prunes0 = e.neighbors.prune_count();
   for (auto _ : state) {
