@@ -3,7 +3,7 @@
 //   step/<model>/<real>/n:N/threads:T
 //   prune/<model>/double/n:6400/threads:1/margin_percent:P   (the prune margin, P % of the skin)
 //   far/lubricated/double/n:6400/threads:T/every:K   (the far field beyond gap_min every K steps)
-//   far_contact/lubricated/double/...                 (the same beyond contact)
+//   far_contact/lubricated/double/...                 (the same beyond contact: the default)
 // Each run starts from a copy of the relaxed scene (from N = 1e6 on, the scene itself:
 // bench::relaxed_for_run) and steps on from there, so list rebuilds are
 // included at the rate the dynamics calls for (reported as rebuilds/step).
@@ -20,7 +20,7 @@ using namespace dem;
 // shear-cell driver keeps them only at the steps it measures, as the other runs here do.
 // `third`: what a third argument sets: the prune margin in percent of the skin (0: no pruning;
 // the other runs use the engine's default, a quarter), or Engine::far_every with the far field
-// beyond the scene's gap_min or beyond contact (shear_cell's far_field_gap).
+// beyond the scene's gap_min or beyond contact (shear_cell's far_field_gap, its default 0).
 enum class Third { none, margin_percent, far_every, far_every_contact };
 template <class T, class M, DampingScheme scheme = DampingScheme::explicit_verlet,
           bool channels = false, Third third = Third::none>
@@ -30,7 +30,7 @@ void BM_Step(benchmark::State& state) {
   const auto far_field = [&](auto& e) {
     e.far_every = int(state.range(2));
     e.far_gap =
-        third == Third::far_every ? e.model.template get<PitoisLubrication<T>>().gap_min : T(1e-9);
+        third == Third::far_every ? e.model.template get<PitoisLubrication<T>>().gap_min : T(0);
   };
   // A memory scene with the far field relaxes with it, so that its peak RSS is a far-field run's
   // (the scene relaxed without it held the whole lubricated list).
@@ -136,9 +136,10 @@ benchmark::internal::Benchmark* reg(const std::string& name, Fn fn,
   reg("scan/lubricated/double", BM_Step<double, Lubricated<double>>)
       ->Args({1000000, 1})
       ->Iterations(3);
-  // And with the far field (K = 8 beyond gap_min): its memory per particle.
+  // And with the far field (K = 8 beyond contact, the default far gap): its memory per particle.
   reg("scan/far/lubricated/double",
-      BM_Step<double, Lubricated<double>, DampingScheme::explicit_verlet, false, Third::far_every>,
+      BM_Step<double, Lubricated<double>, DampingScheme::explicit_verlet, false,
+              Third::far_every_contact>,
       {"n", "threads", "every"})
       ->Args({1000000, 1, 8})
       ->Iterations(3);

@@ -167,16 +167,17 @@ inline DampingScheme lubrication_integrator(const toml::table& t, const std::str
 }
 
 // The far field (Engine::far_every, far_gap): far_every (an integer >= 1, default 1: none) and
-// far_gap (m, default the lubrication's gap_min). The engine checks them at setup.
+// far_gap (m, default 0: every pair not in contact, as shear_cell's far_field_gap). The engine
+// checks them at setup.
 struct FarField {
   int every = 1;
   double gap = 0;
 };
-inline FarField far_field(const toml::table& t, const std::string& where, double gap_min) {
+inline FarField far_field(const toml::table& t, const std::string& where) {
   const double every = number(t, where, "far_every", 1.0);
   if (!(every >= 1) || every != std::floor(every) || every > 1e6)
     reject(where + " far_every", every, "an integer, 1 (no far field) to 1e6");
-  return {int(every), number(t, where, "far_gap", gap_min)};
+  return {int(every), number(t, where, "far_gap", 0.0)};
 }
 
 inline toml::table parse_file(const std::string& path) {

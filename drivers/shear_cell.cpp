@@ -374,13 +374,16 @@ double choose_dt(const Params& prm, double d_mean, bool lubricated) {
 // The far field (Engine::far_every) from far_field_every and far_field_gap. A far force held for
 // K steps damps as an explicit step of K dt would (over a hold, dv = -(c/m*) v K dt), so K dt
 // is held to what choose_dt allows dt: the explicit lubrication limit (lubrication_limit), here
-// with the 12 neighbours at the far gap; the default (0, auto) takes the largest K <= 8 within
-// half of it, as the default dt takes half the limit at gap_min: where lubrication sets dt, that
-// is K = 1 (off) at the default far gap (gap_min), as it is for a dry model, the implicit
-// integrator or an unpruned list. The
-// viscosity is the larger of the two phases' (compression_viscosity prepares the packing). K = 8
-// changed mu_eff by 0.5% and phi by 0.04% at eta = 0.1 Pa s, at 0.42 of the cost
-// (tools/time_vs_error.py part D, BENCHMARKS.md session 17).
+// with the 12 neighbours at the far gap (at gap_min for any gap below it); the default (0, auto)
+// takes the largest K <= 8 within half of it, as the default dt takes half the limit at gap_min:
+// where lubrication sets dt, that is K = 1 (off), as it is for a dry model, the implicit
+// integrator or an unpruned list. The viscosity is the larger of the two phases'
+// (compression_viscosity prepares the packing). The default far gap is contact: against gap_min
+// it holds the same K at eta = 0.03-1 Pa s, changes mu_eff and phi as little (at eta = 0.1 Pa s,
+// K = 8: -0.4% and -0.02%, gap_min -0.5% and -0.04%) and costs ~10% less (its every-step list
+// holds the contacts alone); gap_min holds longer past the limit (K dt = 1.75 limits at
+// eta = 1 Pa s, where contact failed), which auto's half never reaches (tools/time_vs_error.py
+// part D, BENCHMARKS.md sessions 17 and 19).
 template <class T, class Model>
 void set_far_field(const Params& prm, Engine<T, Model>& e, double d_mean) {
   const double every = prm["far_field_every"];
@@ -391,10 +394,11 @@ void set_far_field(const Params& prm, Engine<T, Model>& e, double d_mean) {
   const bool holdable = e.model.max_gap() > 0 &&
                         prm.text.at("lubrication_integrator") == "explicit" && margin_of_skin > 0 &&
                         margin_of_skin < 1;
-  const double far_gap = prm["far_field_gap"] > 0 ? prm["far_field_gap"] : gap_min_of(prm, d_mean);
+  // "gap_min" (the only value below 0, shear_params.hpp) stands for the case's gap_min.
+  const double far_gap = prm["far_field_gap"] < 0 ? gap_min_of(prm, d_mean) : prm["far_field_gap"];
   if (e.model.max_gap() > 0 && !(far_gap < double(e.model.max_gap())))
     throw InputError(fmt::format("far_field_gap = {:.4g} m is not below gap_max = {:.4g} m; "
-                                 "allowed: 0 (gap_min) or 0 < far_field_gap < gap_max",
+                                 "allowed: 0 <= far_field_gap < gap_max, or \"gap_min\"",
                                  far_gap, double(e.model.max_gap())));
   // The viscosity of either phase, the larger (compression_viscosity: the preparation's).
   const double eta = std::max(prm["viscosity"], prm["compression_viscosity"]);

@@ -19,6 +19,9 @@ struct Key {
   double fallback, lo, hi; // allowed: lo <= value <= hi (lo_open: lo < value)
   bool lo_open;
   std::string doc;
+  // Values by name, each standing for a number outside [lo, hi] that only the name can give
+  // (far_field_gap = "gap_min": a gap the case's other keys set); echoed by name.
+  std::vector<std::pair<std::string, double>> named = {};
 };
 inline const double inf = std::numeric_limits<double>::infinity();
 inline const std::vector<Key> numeric_keys = {
@@ -69,8 +72,15 @@ inline const std::vector<Key> numeric_keys = {
      "multiple time stepping: lubrication at gaps beyond far_field_gap is evaluated every K steps "
      "and held in between (an integer; 1 = every step; explicit integrator only; 0 = auto: the "
      "largest K <= 8 with K dt within half the explicit lubrication limit at the far gap)"},
-    {"far_field_gap", "m", 0, 0, inf, false,
-     "where the far field starts (a gap below gap_max); 0 = gap_min"},
+    {"far_field_gap",
+     "m",
+     0,
+     0,
+     inf,
+     false,
+     "where the far field starts: a gap below gap_max (0 = contact: every pair not touching), or "
+     "\"gap_min\"",
+     {{"gap_min", -1}}},
     {"gravity", "m/s^2", 0, 0, 1e3, false, "gravity along -z on the free particles (paper: none)"},
     {"implicit_tolerance", "", 0, 0, 0.1, false,
      "lubrication_integrator = implicit: relative residual at which each solve stops; 0 = 1e-6 "
@@ -98,15 +108,28 @@ struct Params {
   std::map<std::string, double> num;
   std::map<std::string, std::string> text;
   double operator[](const std::string& k) const { return num.at(k); }
-  nlohmann::json to_json() const {
-    nlohmann::json j;
-    for (const auto& [k, v] : num)
-      j[k] = std::isinf(v) ? nlohmann::json("inf") : nlohmann::json(v);
-    for (const auto& [k, v] : text)
-      j[k] = v;
-    return j;
-  }
+  nlohmann::json to_json() const;
 };
+
+// The key of that name in numeric_keys, or nullptr.
+inline const Key* numeric_key(const std::string& name) {
+  const auto it = std::find_if(numeric_keys.begin(), numeric_keys.end(),
+                               [&](const Key& k) { return k.name == name; });
+  return it == numeric_keys.end() ? nullptr : &*it;
+}
+
+inline nlohmann::json Params::to_json() const {
+  nlohmann::json j;
+  for (const auto& [k, v] : num) {
+    j[k] = std::isinf(v) ? nlohmann::json("inf") : nlohmann::json(v);
+    if (const Key* key = numeric_key(k))
+      for (const auto& [name, value] : key->named)
+        if (v == value) j[k] = name;
+  }
+  for (const auto& [k, v] : text)
+    j[k] = v;
+  return j;
+}
 
 inline void set_value(Params& p, const std::string& key, const std::string& value,
                       const std::string& where) {
@@ -118,9 +141,8 @@ inline void set_value(Params& p, const std::string& key, const std::string& valu
     p.text[key] = value;
     return;
   }
-  const auto it = std::find_if(numeric_keys.begin(), numeric_keys.end(),
-                               [&](const Key& k) { return k.name == key; });
-  if (it == numeric_keys.end()) {
+  const Key* it = numeric_key(key);
+  if (!it) {
     std::vector<std::string> names;
     for (const auto& k : numeric_keys)
       names.push_back(k.name);
@@ -129,6 +151,15 @@ inline void set_value(Params& p, const std::string& key, const std::string& valu
     throw InputError(
         fmt::format("{}: unknown key '{}'; allowed: {}", where, key, fmt::join(names, ", ")));
   }
+  std::vector<std::string> names;
+  for (const auto& [name, number] : it->named) {
+    if (value == name) {
+      p.num[key] = number;
+      return;
+    }
+    names.push_back(fmt::format("\"{}\"", name));
+  }
+  const std::string or_named = names.empty() ? "" : fmt::format(", or {}", fmt::join(names, ", "));
   double v;
   try {
     std::size_t used = 0;
@@ -136,13 +167,13 @@ inline void set_value(Params& p, const std::string& key, const std::string& valu
     if (value != "inf" && used != value.size()) throw std::invalid_argument(value);
   } catch (const std::exception&) {
     throw InputError(
-        fmt::format("{}: {} = '{}' is not a number ({})", where, key, value, it->unit));
+        fmt::format("{}: {} = '{}' is not a number ({}){}", where, key, value, it->unit, or_named));
   }
   const bool ok = (it->lo_open ? v > it->lo : v >= it->lo) && v <= it->hi;
   if (!ok || std::isnan(v))
-    throw InputError(fmt::format("{}: {} = {} is not allowed; allowed: {} {} {} <= {}{}", where,
+    throw InputError(fmt::format("{}: {} = {} is not allowed; allowed: {} {} {} <= {}{}{}", where,
                                  key, v, it->lo, it->lo_open ? "<" : "<=", key, it->hi,
-                                 it->unit.empty() ? "" : " " + it->unit));
+                                 it->unit.empty() ? "" : " " + it->unit, or_named));
   if ((key == "particles" || key == "seed") && v != std::floor(v))
     throw InputError(fmt::format("{}: {} = {} must be a whole number", where, key, v));
   p.num[key] = v;

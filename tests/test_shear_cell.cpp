@@ -287,6 +287,14 @@ TEST_CASE("bad input stops before anything runs") {
   CHECK(log.find("far_field_every = 4 needs the pruned pair list") != std::string::npos);
   run_cell("far_gap", lubricated + " --set far_field_every=4 --set far_field_gap=0.002", 2, &log);
   CHECK(log.find("far_field_gap = 0.002 m is not below gap_max = 0.00125 m") != std::string::npos);
+  // Its one name stands for a value no number gives: a negative gap is refused, and so is any
+  // other word, both naming the name.
+  run_cell("far_gap_negative", lubricated + " --set far_field_gap=-1", 2, &log);
+  CHECK(log.find("far_field_gap = -1 is not allowed; allowed: 0 <= far_field_gap <= inf m, or "
+                 "\"gap_min\"") != std::string::npos);
+  run_cell("far_gap_word", lubricated + " --set far_field_gap=contact", 2, &log);
+  CHECK(log.find("far_field_gap = 'contact' is not a number (m), or \"gap_min\"") !=
+        std::string::npos);
   // The default (auto) turns the far field off where it cannot run: an unpruned list is valid.
   const auto unpruned =
       dem_test::run_driver("shear_cell", "--check" + lubricated + " --set prune_margin_of_skin=0",
@@ -370,6 +378,20 @@ TEST_CASE(
               "--set transient_strain=0.1",
       {"compressed to sigma"});
   CHECK(full["far_field_every"] == 4); // the run held its far field
+  CHECK(full["far_field_gap"] == 0.0); // beyond contact, the default
+}
+
+// far_field_gap = "gap_min" is the case's gap_min (here its default <d>/10, <d> = 1.25 mm), and
+// the summary echoes the name among the parameters, so that --from and --restart read it back.
+TEST_CASE("far_field_gap = gap_min holds the far field beyond the case's gap_min") {
+  const auto s =
+      run_cell("far_gap_min", small + " --set model=lubricated --set viscosity=0.05 "
+                                      "--set far_field_every=4 --set "
+                                      "far_field_gap=gap_min --set wall_speed=0.3 "
+                                      "--set shear_strain=0.05 --set transient_strain=0");
+  CHECK(s["far_field_every"] == 4);
+  CHECK(s["far_field_gap"].get<double>() == doctest::Approx(1.25e-4).epsilon(1e-12));
+  CHECK(s["parameters"]["far_field_gap"] == "gap_min");
 }
 
 TEST_CASE("--from starts a new run from a sheared state with another dt and integrator") {

@@ -24,10 +24,11 @@ C. Lubricated (part "lubricated"), with each lubrication integrator (explicit Ve
    Writes lubricated.csv, lubricated.md and lubricated.png into --out.
 D. The far field (part "far"; shear_cell's far_field_every K: lubrication beyond far_field_gap
    held for K steps): from one prepared, sheared packing per viscosity (FAR_VISCOSITIES; 500
-   spheres as in B, double, the default dt), K = 1, 2, 4, 8, 16 as new runs of FAR_STRAIN
-   (shear_cell --from, force_dt = true: a K above the hold's limit is tried, not refused), with
-   the far field beyond gap_min (the default) and beyond contact (FAR_GAPS): mu_eff and phi
-   against K = 1 from the same state, and the cost per simulated second of the shear alone.
+   spheres as in B, double, the default dt), K = 1, 2, 4, 8, 16 and auto (far_field_every = 0)
+   as new runs of FAR_STRAIN (shear_cell --from, force_dt = true: a K above the hold's limit is
+   tried, not refused), with the far field beyond gap_min and beyond contact (FAR_GAPS): mu_eff
+   and phi against K = 1 from the same state, K dt against the hold's limit (as shear_cell
+   prints it), and the cost per simulated second of the shear alone.
    Writes far_field.csv, far_field.md and far_field.png into --out.
 """
 import argparse
@@ -142,6 +143,9 @@ def run_shear_cell(cmd, case):
     if not os.path.exists(os.path.join(case, "summary.json")):
         r = subprocess.run(cmd, capture_output=True, text=True,
                            env=dict(os.environ, OMP_NUM_THREADS="1"))
+        if os.path.isdir(case):
+            with open(os.path.join(case, "shear_cell.log"), "w") as f:
+                f.write(r.stdout)
         if r.returncode != 0:
             lines = (r.stderr + r.stdout).strip().splitlines()
             stop = [l for l in lines if "stopped:" in l]
@@ -326,25 +330,38 @@ def lubricated_part(args):
     print(f"time_vs_error: lubricated.csv, lubricated.md, lubricated.png in {args.out}")
 
 
-FAR_VISCOSITIES = (0.1, 1.0)  # Pa s: contact-limited dt; lubrication-limited dt
-FAR_EVERY = (1, 2, 4, 8, 16)
+# Pa s: the dt is contact-limited at all four, the hold's limit (auto's K) falls from 8 to 1.
+FAR_VISCOSITIES = (0.03, 0.1, 0.3, 1.0)
+FAR_EVERY = (1, 2, 4, 8, 16, 0)  # 0: auto (shear_cell picks K; its summary says which)
 FAR_STRAIN = 3.0  # of each run from the prepared state (averaged from TRANSIENT on)
-# far_field_gap (m): 0 = gap_min (the default); 1e-9 m: every pair not in contact is far.
-FAR_GAPS = {0.0: "gap_min", 1e-9: "contact"}
+# far_field_gap: gap_min, or 0 m (the default: every pair not in contact is far).
+FAR_GAPS = {"gap_min": "gap_min", "0": "contact"}
+# The noise floor: K = 1 again with dt larger by this factor. Flow decorrelates runs that differ in
+# the last bits (chaos, strongest in the near-dry flow at small eta), so a change of K smaller than
+# this run's change from K = 1 is not resolved by the window.
+NUDGE = 1 + 1e-6
 
 
-def far_run(args, eta, every, gap):
+def far_run(args, eta, every, gap, nudge=False):
     """One run of part D: (summary with window means, cost), or (None, the stop line)."""
     prep = os.path.join(args.out, f"far_prep_{eta}")
-    case = os.path.join(args.out, f"far_{eta}_{every}" + (f"_{FAR_GAPS[gap]}" if gap else ""))
+    case = os.path.join(args.out, f"far_{eta}_{every or 'auto'}" +
+                        ("" if gap == "gap_min" else f"_{FAR_GAPS[gap]}") + ("_nudged" if nudge else ""))
     cmd = [os.path.join(args.build, "drivers", "shear_cell"), "--from", prep, "--out", case]
-    for s in (f"far_field_every={every}", f"far_field_gap={gap!r}", f"shear_strain={FAR_STRAIN}",
-              "transient_strain=0", "force_dt=true"):
+    sets = [f"far_field_every={every}", f"far_field_gap={gap}", f"shear_strain={FAR_STRAIN}",
+            "transient_strain=0", "force_dt=true"]
+    if nudge:
+        dt = json.load(open(os.path.join(prep, "summary.json")))["dt"]
+        sets.append(f"dt={dt * NUDGE!r}")
+    for s in sets:
         cmd += ["--set", s]
     s, stop = run_shear_cell(cmd, case)
     if s is None:
         return None, stop
     start = json.load(open(os.path.join(prep, "summary.json")))["final"]["time"]
+    log = os.path.join(case, "shear_cell.log")
+    limit = re.search(r"the limit is (\S+) s", open(log).read()) if os.path.exists(log) else None
+    s["far_limit_s"] = float(limit.group(1)) if limit else None
     return s, s["wall_time_s"] / (s["final"]["time"] - start)  # the shear from the state only
 
 
@@ -359,40 +376,52 @@ def far_part(args):
                 cmd += ["--set", s]
             subprocess.run(cmd, check=True, capture_output=True,
                            env=dict(os.environ, OMP_NUM_THREADS="1"))
-    runs = [(eta, k, g) for eta in FAR_VISCOSITIES for g in FAR_GAPS for k in FAR_EVERY
-            if k > 1 or not g]  # K = 1 has no far field: one reference per viscosity
+    # K = 1 has no far field: one reference per viscosity, and its nudged twin.
+    runs = [(eta, k, g, False) for eta in FAR_VISCOSITIES for g in FAR_GAPS for k in FAR_EVERY
+            if k != 1 or g == "gap_min"]
+    runs = sorted(runs + [(eta, 1, "gap_min", True) for eta in FAR_VISCOSITIES],
+                  key=lambda r: FAR_VISCOSITIES.index(r[0]))
     with concurrent.futures.ThreadPoolExecutor(args.jobs) as pool:
         done = list(pool.map(lambda r: far_run(args, *r), runs))
     rows, refs = [], {}
-    for (eta, every, gap), (s, cost) in zip(runs, done):
-        if every == 1:
+    for (eta, every, gap, nudge), (s, cost) in zip(runs, done):
+        if every == 1 and not nudge:
             if s is None:
                 sys.exit(f"time_vs_error: the reference run (eta = {eta}, K = 1) failed")
             refs[eta] = s
         row = {"test": "far_field", "viscosity": eta, "far_field_every": every,
-               "far_from": FAR_GAPS[gap]}
+               "far_from": "none" if every == 1 else FAR_GAPS[gap], "auto": every == 0,
+               "nudged": nudge}
         if s is None:
             row["failed"] = cost
         else:
+            row["far_field_every"] = s["far_field_every"]  # auto's pick
             row["dt_s"] = s["dt"]
+            if s["far_limit_s"]:
+                row["hold_over_limit"] = s["far_field_every"] * s["dt"] / s["far_limit_s"]
             row["cost_s_per_sim_s"] = cost
             row.update(changes(s, refs[eta]))
         rows.append(row)
     write_csv(os.path.join(args.out, "far_field.csv"), rows)
-    md = ["| eta (Pa s) | far beyond | K | dt (s) | mu_eff (change vs K = 1) | phi (change) | "
-          "cost (s per simulated s) |", "|---|---|---|---|---|---|---|"]
+    md = ["| eta (Pa s) | far beyond | K | K dt / limit | dt (s) | mu_eff (change vs K = 1) | "
+          "phi (change) | cost (s per simulated s) |", "|---|---|---|---|---|---|---|---|"]
     for r in rows:
-        head = f"| {r['viscosity']} | {r['far_from']} | {r['far_field_every']} |"
+        k = f"auto: {r['far_field_every']}" if r["auto"] else r["far_field_every"]
+        if r["nudged"]:
+            k = f"1, dt x (1 + {NUDGE - 1:.0e})"
+        ratio = f"{r['hold_over_limit']:.2f}" if "hold_over_limit" in r else ""
+        head = f"| {r['viscosity']} | {r['far_from']} | {k} | {ratio} |"
         if "failed" in r:
             md.append(f"{head} | failed: {r['failed'][:90]} | | |")
         else:
             md.append(f"{head} {r['dt_s']:.3g} | {shear_cells(r)}")
     write_md(os.path.join(args.out, "far_field.md"), md)
     fig, axs = figure()
-    styles = [(eta, g, mk) for eta, m in zip(FAR_VISCOSITIES, ("o", "s"))
+    styles = [(eta, g, mk) for eta, m in zip(FAR_VISCOSITIES, ("o", "s", "^", "v"))
               for g, mk in zip(FAR_GAPS.values(), (m + "-", m + ":"))]
     for eta, far_from, mk in styles:
         sh = [r for r in rows if r["viscosity"] == eta and "failed" not in r and
+              not r["auto"] and not r["nudged"] and
               (r["far_field_every"] == 1 or r["far_from"] == far_from)]
         k = [r["far_field_every"] for r in sh]
         cost = [r["cost_s_per_sim_s"] for r in sh]
