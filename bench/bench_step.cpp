@@ -115,9 +115,11 @@ benchmark::internal::Benchmark* reg(const std::string& name, Fn fn,
         ->Args({6400, 1, percent});
   }
   // The far field held for K steps (multiple time stepping), N = 6400: step/lubricated is K = 1.
+  // K = 7 is shear_cell's auto for this scene: the largest K dt within half the explicit
+  // lubrication limit, 52.7 us at gap_min = 0.125 mm and eta = 0.1 Pa s, at dt = 3.6 us.
   constexpr auto ev = DampingScheme::explicit_verlet;
   for (int threads : {1, 2})
-    for (int every : {2, 4, 8, 16}) {
+    for (int every : {2, 4, 7, 8, 16}) {
       reg("far/lubricated/double", BM_Step<double, Lubricated<double>, ev, false, Third::far_every>,
           {"n", "threads", "every"})
           ->Args({6400, threads, every});
