@@ -16,13 +16,13 @@ using test::dense_lubricated;
 
 // Scene: test::dense_start (3000 spheres placed at random between two walls, random velocities
 // and spins, dt 2e-5 s) with the lubricated springs of test::dense_lubricated (range a gap of
-// 0.4 mm); far_every = `every` beyond a gap of 0.1 mm (a quarter of the range).
+// 0.4 mm); far_every = `every` beyond a gap of `far_gap` (default 0.1 mm, a quarter of the range).
 template <class T>
-Engine<T, decltype(dense_lubricated<T>())> dense_scene(int every) {
+Engine<T, decltype(dense_lubricated<T>())> dense_scene(int every, double far_gap = 1e-4) {
   Engine<T, decltype(dense_lubricated<T>())> e(dense_lubricated<T>());
   test::dense_start(e);
   e.far_every = every;
-  e.far_gap = T(1e-4);
+  e.far_gap = T(far_gap);
   return e;
 }
 
@@ -59,10 +59,15 @@ std::multiset<std::pair<std::int64_t, std::int64_t>> id_pairs(const E& e,
 //   particle to the force the step applied, to round-off: the sums add the same terms in another
 //   order, so they differ by at most (terms) eps (sum of |terms|) per component; and every far
 //   pair's record is the viscous channel's (the one force beyond the far gap).
+// Far gaps: 0.1 mm, and 0 (contact: the drivers' default), where the near list holds the contacts
+// and the pairs within the prune margin of touching.
 TEST_CASE("far field: the split lists, their gaps and the held forces a measurement reads") {
   omp_set_num_threads(1);
+  double far_gap = 1e-4;
+  SUBCASE("beyond a gap of 0.1 mm") {}
+  SUBCASE("beyond contact") { far_gap = 0; }
   auto plain = dense_scene<double>(1);
-  auto e = dense_scene<double>(4);
+  auto e = dense_scene<double>(4, far_gap);
   plain.setup(), e.setup();
   REQUIRE(e.neighbors.far_field());
   REQUIRE(e.neighbors.far_pairs.size() > 1000);
