@@ -380,7 +380,7 @@ double choose_dt(const Params& prm, double d_mean, bool lubricated) {
 // integrator or an unpruned list. The viscosity is the larger of the two phases'
 // (compression_viscosity prepares the packing). The default far gap is contact: against gap_min
 // it holds the same K at eta = 0.03-1 Pa s, changes mu_eff and phi as little (at eta = 0.1 Pa s,
-// K = 8: -0.4% and -0.02%, gap_min -0.5% and -0.04%) and costs ~10% less (its every-step list
+// K = 8: -0.4% and -0.02%, gap_min -0.5% and -0.04%) and costs 10-16% less (its every-step list
 // holds the contacts alone); gap_min holds longer past the limit (K dt = 1.75 limits at
 // eta = 1 Pa s, where contact failed), which auto's half never reaches (tools/time_vs_error.py
 // part D, BENCHMARKS.md sessions 17 and 19).
@@ -426,12 +426,16 @@ void set_far_field(const Params& prm, Engine<T, Model>& e, double d_mean) {
   fmt::print("shear_cell: far field beyond a gap of {:.3g} m held for {} steps ({:.3g} s; the "
              "limit is {:.3g} s)\n",
              far_gap, e.far_every, held, limit);
+  // The limit is the one at gap_min for any far gap below it (lubrication_limit): only a far gap
+  // above gap_min widens it.
   if (held > limit && prm.text.at("force_dt") != "true")
     throw InputError(fmt::format(
         "far_field_every = {}: far_field_every dt = {:.3g} s is above the explicit lubrication "
-        "limit {:.3g} s at far_field_gap = {:.3g} m; allowed: far_field_every <= {}, or a wider "
-        "far_field_gap (or force_dt = true to run anyway)",
-        e.far_every, held, limit, far_gap, std::max(1, int(std::floor(limit / dt)))));
+        "limit {:.3g} s at a gap of {:.3g} m (far_field_gap = {:.3g} m, gap_min = {:.3g} m); "
+        "allowed: far_field_every <= {}, or a far_field_gap above gap_min (or force_dt = true "
+        "to run anyway)",
+        e.far_every, held, limit, std::max(far_gap, gap_min_of(prm, d_mean)), far_gap,
+        gap_min_of(prm, d_mean), std::max(1, int(std::floor(limit / dt)))));
 }
 
 template <class T, class Model>

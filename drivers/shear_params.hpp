@@ -71,7 +71,8 @@ inline const std::vector<Key> numeric_keys = {
     {"far_field_every", "", 0, 0, 1e6, false,
      "multiple time stepping: lubrication at gaps beyond far_field_gap is evaluated every K steps "
      "and held in between (an integer; 1 = every step; explicit integrator only; 0 = auto: the "
-     "largest K <= 8 with K dt within half the explicit lubrication limit at the far gap)"},
+     "largest K <= 8 with K dt within half the explicit lubrication limit at the far gap, or at "
+     "gap_min for a far gap below it)"},
     {"far_field_gap",
      "m",
      0,
@@ -160,14 +161,16 @@ inline void set_value(Params& p, const std::string& key, const std::string& valu
     names.push_back(fmt::format("\"{}\"", name));
   }
   const std::string or_named = names.empty() ? "" : fmt::format(", or {}", fmt::join(names, ", "));
+  const std::string kinds = names.empty() ? fmt::format("is not a number ({})", it->unit)
+                                          : fmt::format("is neither a number ({}) nor {}", it->unit,
+                                                        fmt::join(names, " nor "));
   double v;
   try {
     std::size_t used = 0;
     v = (value == "inf") ? inf : std::stod(value, &used);
     if (value != "inf" && used != value.size()) throw std::invalid_argument(value);
   } catch (const std::exception&) {
-    throw InputError(
-        fmt::format("{}: {} = '{}' is not a number ({}){}", where, key, value, it->unit, or_named));
+    throw InputError(fmt::format("{}: {} = '{}' {}", where, key, value, kinds));
   }
   const bool ok = (it->lo_open ? v > it->lo : v >= it->lo) && v <= it->hi;
   if (!ok || std::isnan(v))

@@ -201,30 +201,36 @@ TEST_CASE("a wet head-on rebound is the same with either lubrication integrator"
   CHECK(std::abs(rebound[1] - rebound[0]) <= 1e-3 * rebound[0]);
 }
 
-// The same wet rebound (explicit) with the far field beyond 0.3 mm held for K = 8 steps. Claim:
-// the rebound moves by less than the hold's bound (tests/test_far_field.cpp): the relative
-// velocity by at most 2 (K - 1) dt TV(F)/m*, where the far force rises and falls on the way in
-// and again on the way out, TV(F) <= 4 F_max, F_max = 6 pi eta R*^2 v/far_gap at v <= 0.5 m/s
-// (the normal term; the beads meet head-on, so there is no tangential one). R* = 0.273 mm,
-// m* = 0.88 mg: |d e| <= 2 * 7 * 5e-7 s * 4 * 2.3e-5 N / (0.88e-6 kg * 0.5 m/s) = 1.5e-3.
+// The same wet rebound (explicit) with the far field held for K = 8 steps, beyond 0.3 mm and
+// beyond contact (no far_gap: the default 0). Claim: the rebound moves by less than the hold's
+// bound (tests/test_far_field.cpp): the relative velocity by at most 2 (K - 1) dt TV(F)/m*, where
+// the far force rises and falls on the way in and again on the way out, TV(F) <= 4 F_max,
+// F_max = 6 pi eta R*^2 v/delta at v <= 0.5 m/s and the smallest delta it is held at, the far gap
+// or gap_min (1.25e-4 m, the default) below it (the normal term; the beads meet head-on, so there
+// is no tangential one). R* = 0.273 mm, m* = 0.88 mg: beyond 0.3 mm
+// |d e| <= 2 * 7 * 5e-7 s * 4 * 2.3e-5 N / (0.88e-6 kg * 0.5 m/s) = 1.5e-3, beyond contact 3.6e-3.
 TEST_CASE("a wet rebound with the far field held for 8 steps moves by less than the hold's bound") {
-  double rebound[2];
-  const char* far[2] = {"", "far_every = 8\nfar_gap = 3e-4\n"};
-  for (int k = 0; k < 2; ++k) {
+  const auto rebound_with = [](const std::string& name, const std::string& far) {
     const auto rows =
-        lubricated_run(std::string("wet_far_") + std::to_string(k),
-                       std::string(far[k]) + "viscosity = 0.01\ngap_max = 1.25e-3",
+        lubricated_run(name, far + "viscosity = 0.01\ngap_max = 1.25e-3",
                        "dt = 5e-7\nduration = 1.2e-2\noutput_interval = 1e-3", "2.61e-3");
     const auto field = [](const std::string& row, int i) { return dem_test::csv_field(row, i); };
-    rebound[k] = (field(rows.back(), 5) - field(rows[rows.size() - 2], 5)) / 0.5;
-  }
+    return (field(rows.back(), 5) - field(rows[rows.size() - 2], 5)) / 0.5;
+  };
+  const double every_step = rebound_with("wet_far_0", "");
   const double r_star = 6e-4 * 5e-4 / 11e-4, m1 = 2650 * 4.0 / 3 * M_PI * 6e-4 * 6e-4 * 6e-4,
                m2 = 2650 * 4.0 / 3 * M_PI * 5e-4 * 5e-4 * 5e-4, m_star = m1 * m2 / (m1 + m2);
-  const double f_max = 6 * M_PI * 0.01 * r_star * r_star * 0.5 / 3e-4;
-  const double bound = 2 * 7 * 5e-7 * 4 * f_max / m_star / 0.5;
-  INFO("every step " << rebound[0] << ", held " << rebound[1] << ", bound " << bound);
-  CHECK(std::abs(rebound[1] - rebound[0]) <= bound);
-  CHECK(rebound[1] != rebound[0]); // the hold acted
+  for (const double far_gap : {3e-4, 0.0}) {
+    const double held = rebound_with(far_gap > 0 ? "wet_far_1" : "wet_far_contact",
+                                     far_gap > 0 ? "far_every = 8\nfar_gap = 3e-4\n"
+                                                 : "far_every = 8\n"); // 0: the default
+    const double f_max = 6 * M_PI * 0.01 * r_star * r_star * 0.5 / std::max(far_gap, 1.25e-4);
+    const double bound = 2 * 7 * 5e-7 * 4 * f_max / m_star / 0.5;
+    INFO("far gap " << far_gap << ": every step " << every_step << ", held " << held << ", bound "
+                    << bound);
+    CHECK(std::abs(held - every_step) <= bound);
+    CHECK(held != every_step); // the hold acted
+  }
 }
 
 // Scene: the two beads of `base` 2e-5 m apart at eta = 50 Pa s, 200 steps of dt = 1e-5 s:

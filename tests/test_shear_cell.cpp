@@ -293,7 +293,7 @@ TEST_CASE("bad input stops before anything runs") {
   CHECK(log.find("far_field_gap = -1 is not allowed; allowed: 0 <= far_field_gap <= inf m, or "
                  "\"gap_min\"") != std::string::npos);
   run_cell("far_gap_word", lubricated + " --set far_field_gap=contact", 2, &log);
-  CHECK(log.find("far_field_gap = 'contact' is not a number (m), or \"gap_min\"") !=
+  CHECK(log.find("far_field_gap = 'contact' is neither a number (m) nor \"gap_min\"") !=
         std::string::npos);
   // The default (auto) turns the far field off where it cannot run: an unpruned list is valid.
   const auto unpruned =
@@ -392,6 +392,19 @@ TEST_CASE("far_field_gap = gap_min holds the far field beyond the case's gap_min
   CHECK(s["far_field_every"] == 4);
   CHECK(s["far_field_gap"].get<double>() == doctest::Approx(1.25e-4).epsilon(1e-12));
   CHECK(s["parameters"]["far_field_gap"] == "gap_min");
+  // A new run from its checkpoint reads the name back from the checkpoint's parameters.
+  const fs::path src = fs::temp_directory_path() / "dem_shear_far_gap_min";
+  const fs::path dir = fs::temp_directory_path() / "dem_shear_far_gap_min_from";
+  fs::remove_all(dir);
+  const auto r = dem_test::run_driver(
+      "shear_cell",
+      fmt::format("--from {} --out {} --set shear_strain=0.02 --set transient_strain=0",
+                  src.string(), dir.string()),
+      dir.string() + ".log");
+  REQUIRE_MESSAGE(r.code == 0, r.log);
+  const auto from = json::parse(std::ifstream(dir / "summary.json"));
+  CHECK(from["far_field_gap"].get<double>() == doctest::Approx(1.25e-4).epsilon(1e-12));
+  CHECK(from["parameters"]["far_field_gap"] == "gap_min");
 }
 
 TEST_CASE("--from starts a new run from a sheared state with another dt and integrator") {

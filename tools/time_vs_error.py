@@ -343,10 +343,11 @@ NUDGE = 1 + 1e-6
 
 
 def far_run(args, eta, every, gap, nudge=False):
-    """One run of part D: (summary with window means, cost), or (None, the stop line)."""
+    """One run of part D: (summary with window means, cost, K dt / limit), or (None, the stop
+    line, K dt / limit); the ratio is None where no far field ran."""
     prep = os.path.join(args.out, f"far_prep_{eta}")
     case = os.path.join(args.out, f"far_{eta}_{every or 'auto'}" +
-                        ("" if gap == "gap_min" else f"_{FAR_GAPS[gap]}") + ("_nudged" if nudge else ""))
+                        ("" if gap == "gap_min" else f"_gap{gap}") + ("_nudged" if nudge else ""))
     cmd = [os.path.join(args.build, "drivers", "shear_cell"), "--from", prep, "--out", case]
     sets = [f"far_field_every={every}", f"far_field_gap={gap}", f"shear_strain={FAR_STRAIN}",
             "transient_strain=0", "force_dt=true"]
@@ -356,13 +357,15 @@ def far_run(args, eta, every, gap, nudge=False):
     for s in sets:
         cmd += ["--set", s]
     s, stop = run_shear_cell(cmd, case)
-    if s is None:
-        return None, stop
-    start = json.load(open(os.path.join(prep, "summary.json")))["final"]["time"]
+    # shear_cell prints the hold and its limit before it steps, so a run that blew up has them.
     log = os.path.join(case, "shear_cell.log")
-    limit = re.search(r"the limit is (\S+) s", open(log).read()) if os.path.exists(log) else None
-    s["far_limit_s"] = float(limit.group(1)) if limit else None
-    return s, s["wall_time_s"] / (s["final"]["time"] - start)  # the shear from the state only
+    held = re.search(r"held for \d+ steps \((\S+) s; the limit is (\S+) s\)",
+                     open(log).read()) if os.path.exists(log) else None
+    ratio = float(held.group(1)) / float(held.group(2)) if held else None
+    if s is None:
+        return None, stop, ratio
+    start = json.load(open(os.path.join(prep, "summary.json")))["final"]["time"]
+    return s, s["wall_time_s"] / (s["final"]["time"] - start), ratio  # the shear from the state
 
 
 def far_part(args):
@@ -384,23 +387,24 @@ def far_part(args):
     with concurrent.futures.ThreadPoolExecutor(args.jobs) as pool:
         done = list(pool.map(lambda r: far_run(args, *r), runs))
     rows, refs = [], {}
-    for (eta, every, gap, nudge), (s, cost) in zip(runs, done):
+    for (eta, every, gap, nudge), (s, cost, ratio) in zip(runs, done):
         if every == 1 and not nudge:
             if s is None:
                 sys.exit(f"time_vs_error: the reference run (eta = {eta}, K = 1) failed")
             refs[eta] = s
         row = {"test": "far_field", "viscosity": eta, "far_field_every": every,
-               "far_from": "none" if every == 1 else FAR_GAPS[gap], "auto": every == 0,
-               "nudged": nudge}
+               "far_from": FAR_GAPS[gap], "auto": every == 0, "nudged": nudge}
+        if ratio is not None:
+            row["hold_over_limit"] = ratio
         if s is None:
             row["failed"] = cost
         else:
             row["far_field_every"] = s["far_field_every"]  # auto's pick
             row["dt_s"] = s["dt"]
-            if s["far_limit_s"]:
-                row["hold_over_limit"] = s["far_field_every"] * s["dt"] / s["far_limit_s"]
             row["cost_s_per_sim_s"] = cost
             row.update(changes(s, refs[eta]))
+        if row["far_field_every"] == 1:
+            row["far_from"] = "none"  # no far field ran (K = 1, or auto's pick)
         rows.append(row)
     write_csv(os.path.join(args.out, "far_field.csv"), rows)
     md = ["| eta (Pa s) | far beyond | K | K dt / limit | dt (s) | mu_eff (change vs K = 1) | "
