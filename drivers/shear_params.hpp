@@ -24,6 +24,8 @@ struct Key {
   std::vector<std::pair<std::string, double>> named = {};
 };
 inline const double inf = std::numeric_limits<double>::infinity();
+// far_field_gap's name for the case's gap_min (set_far_field resolves the -1).
+inline const std::vector<std::pair<std::string, double>> gap_min_by_name = {{"gap_min", -1}};
 inline const std::vector<Key> numeric_keys = {
     {"particles", "", 6400, 10, 1e7, false, "number of free spheres N"},
     {"normal_stress", "Pa", 200, 0, inf, true, "sigma imposed on the bottom wall"},
@@ -73,15 +75,10 @@ inline const std::vector<Key> numeric_keys = {
      "and held in between (an integer; 1 = every step; explicit integrator only; 0 = auto: the "
      "largest K <= 8 with K dt within half the explicit lubrication limit at the far gap, or at "
      "gap_min for a far gap below it)"},
-    {"far_field_gap",
-     "m",
-     0,
-     0,
-     inf,
-     false,
+    {"far_field_gap", "m", 0, 0, inf, false,
      "where the far field starts: a gap below gap_max (0 = contact: every pair not touching), or "
      "\"gap_min\"",
-     {{"gap_min", -1}}},
+     gap_min_by_name},
     {"gravity", "m/s^2", 0, 0, 1e3, false, "gravity along -z on the free particles (paper: none)"},
     {"implicit_tolerance", "", 0, 0, 0.1, false,
      "lubrication_integrator = implicit: relative residual at which each solve stops; 0 = 1e-6 "
