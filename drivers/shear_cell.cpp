@@ -395,7 +395,8 @@ void set_far_field(const Params& prm, Engine<T, Model>& e, double d_mean) {
                         prm.text.at("lubrication_integrator") == "explicit" && margin_of_skin > 0 &&
                         margin_of_skin < 1;
   // "gap_min" (the only value below 0, shear_params.hpp) stands for the case's gap_min.
-  const double far_gap = prm["far_field_gap"] < 0 ? gap_min_of(prm, d_mean) : prm["far_field_gap"];
+  const double gap_min = gap_min_of(prm, d_mean);
+  const double far_gap = prm["far_field_gap"] < 0 ? gap_min : prm["far_field_gap"];
   if (e.model.max_gap() > 0 && !(far_gap < double(e.model.max_gap())))
     throw InputError(fmt::format("far_field_gap = {:.4g} m is not below gap_max = {:.4g} m; "
                                  "allowed: 0 <= far_field_gap < gap_max, or \"gap_min\"",
@@ -434,8 +435,8 @@ void set_far_field(const Params& prm, Engine<T, Model>& e, double d_mean) {
         "limit {:.3g} s at a gap of {:.3g} m (far_field_gap = {:.3g} m, gap_min = {:.3g} m); "
         "allowed: far_field_every <= {}, or a far_field_gap above gap_min (or force_dt = true "
         "to run anyway)",
-        e.far_every, held, limit, std::max(far_gap, gap_min_of(prm, d_mean)), far_gap,
-        gap_min_of(prm, d_mean), std::max(1, int(std::floor(limit / dt)))));
+        e.far_every, held, limit, std::max(far_gap, gap_min), far_gap, gap_min,
+        std::max(1, int(std::floor(limit / dt)))));
 }
 
 template <class T, class Model>

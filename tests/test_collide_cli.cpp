@@ -220,10 +220,13 @@ TEST_CASE("a wet rebound with the far field held for 8 steps moves by less than 
   const double every_step = rebound_with("wet_far_0", "");
   const double r_star = 6e-4 * 5e-4 / 11e-4, m1 = 2650 * 4.0 / 3 * M_PI * 6e-4 * 6e-4 * 6e-4,
                m2 = 2650 * 4.0 / 3 * M_PI * 5e-4 * 5e-4 * 5e-4, m_star = m1 * m2 / (m1 + m2);
-  for (const double far_gap : {3e-4, 0.0}) {
-    const double held = rebound_with(far_gap > 0 ? "wet_far_1" : "wet_far_contact",
-                                     far_gap > 0 ? "far_every = 8\nfar_gap = 3e-4\n"
-                                                 : "far_every = 8\n"); // 0: the default
+  struct Far {
+    double gap;
+    const char *name, *lines;
+  };
+  for (const Far far : {Far{3e-4, "wet_far_1", "far_every = 8\nfar_gap = 3e-4\n"},
+                        Far{0.0, "wet_far_contact", "far_every = 8\n"}}) { // 0: the default
+    const double far_gap = far.gap, held = rebound_with(far.name, far.lines);
     const double f_max = 6 * M_PI * 0.01 * r_star * r_star * 0.5 / std::max(far_gap, 1.25e-4);
     const double bound = 2 * 7 * 5e-7 * 4 * f_max / m_star / 0.5;
     INFO("far gap " << far_gap << ": every step " << every_step << ", held " << held << ", bound "

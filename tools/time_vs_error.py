@@ -351,9 +351,9 @@ def far_run(args, eta, every, gap, nudge=False):
     cmd = [os.path.join(args.build, "drivers", "shear_cell"), "--from", prep, "--out", case]
     sets = [f"far_field_every={every}", f"far_field_gap={gap}", f"shear_strain={FAR_STRAIN}",
             "transient_strain=0", "force_dt=true"]
+    state = json.load(open(os.path.join(prep, "summary.json")))
     if nudge:
-        dt = json.load(open(os.path.join(prep, "summary.json")))["dt"]
-        sets.append(f"dt={dt * NUDGE!r}")
+        sets.append(f"dt={state['dt'] * NUDGE!r}")
     for s in sets:
         cmd += ["--set", s]
     s, stop = run_shear_cell(cmd, case)
@@ -364,7 +364,7 @@ def far_run(args, eta, every, gap, nudge=False):
     ratio = float(held.group(1)) / float(held.group(2)) if held else None
     if s is None:
         return None, stop, ratio
-    start = json.load(open(os.path.join(prep, "summary.json")))["final"]["time"]
+    start = state["final"]["time"]
     return s, s["wall_time_s"] / (s["final"]["time"] - start), ratio  # the shear from the state
 
 
