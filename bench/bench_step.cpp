@@ -3,7 +3,8 @@
 //   step/<model>/<real>/n:N/threads:T
 //   prune/<model>/double/n:6400/threads:1/margin_percent:P   (the prune margin, P % of the skin)
 //   far/lubricated/double/n:6400/threads:T/every:K   (the far field beyond gap_min every K steps)
-//   far_contact/lubricated/double/...                 (the same beyond contact: the default)
+//   far_contact/lubricated/double/...                 (the same beyond contact, one shell)
+//   far_shells/lubricated/double/n:6400/threads:T/every:7   (four shells: shear_cell's default)
 // Each run starts from a copy of the relaxed scene (from N = 1e6 on, the scene itself:
 // bench::relaxed_for_run) and steps on from there, so list rebuilds are
 // included at the rate the dynamics calls for (reported as rebuilds/step).
@@ -19,19 +20,34 @@ using namespace dem;
 // `channels`: every step keeps the force of each channel (contact, viscous) per interaction; the
 // shear-cell driver keeps them only at the steps it measures, as the other runs here do.
 // `third`: what a third argument sets: the prune margin in percent of the skin (0: no pruning;
-// the other runs use the engine's default, a quarter), or Engine::far_every with the far field
-// beyond the scene's gap_min or beyond contact (shear_cell's far_field_gap, its default 0).
-enum class Third { none, margin_percent, far_every, far_every_contact };
+// the other runs use the engine's default, a quarter), or the hold K of the far field (one shell,
+// Engine::far_field) beyond the scene's gap_min or beyond contact (shear_cell's far_field_gap,
+// its default 0), or of the first of the four shells shear_cell's auto holds in this scene
+// (far_field_shells = 4; the others' holds as auto takes them, far_shells_of).
+enum class Third { none, margin_percent, far_every, far_every_contact, far_shells };
+
+// The far field shear_cell's auto (far_field_every = 0, far_field_shells = 4) holds for this scene
+// (eta = 0.1 Pa s, dt = 3.6 us, gap_min = 0.125 mm, d_min = 1 mm): shell s from 2^s gap_min, held
+// for the largest K <= 8 * 2^s within half its explicit lubrication limit, 52.7, 73.0, 118.8 and
+// 319.0 us (shear_cell's lines "far shell s beyond a gap of ... held for ..."); `first`: the hold
+// of the first shell, beyond contact (7: auto's).
+template <class T>
+std::vector<FarShell<T>> far_shells_of(int first, T gap_min) {
+  return {{T(0), first}, {2 * gap_min, 10}, {4 * gap_min, 16}, {8 * gap_min, 44}};
+}
 template <class T, class M, DampingScheme scheme = DampingScheme::explicit_verlet,
           bool channels = false, Third third = Third::none>
 void BM_Step(benchmark::State& state) {
   const auto n = std::size_t(state.range(0));
-  constexpr bool far = third == Third::far_every || third == Third::far_every_contact;
-  const auto far_field = [&](auto& e) {
-    e.far_every = int(state.range(2));
-    e.far_gap =
-        third == Third::far_every ? e.model.template get<PitoisLubrication<T>>().gap_min : T(0);
+  constexpr bool far =
+      third == Third::far_every || third == Third::far_every_contact || third == Third::far_shells;
+  const auto far_field_of = [&](const auto& e) {
+    const int k = int(state.range(2));
+    const T gap_min = e.model.template get<PitoisLubrication<T>>().gap_min;
+    if (third == Third::far_shells) return far_shells_of<T>(k, gap_min);
+    return std::vector<FarShell<T>>{{third == Third::far_every ? gap_min : T(0), k}};
   };
+  const auto far_field = [&](auto& e) { e.far_field = far_field_of(e); };
   // A memory scene with the far field relaxes with it, so that its peak RSS is a far-field run's
   // (the scene relaxed without it held the whole lubricated list).
   std::unique_ptr<Engine<T, M>> scene;
@@ -47,7 +63,7 @@ void BM_Step(benchmark::State& state) {
   if (scheme != e.damping_scheme) e.damping_scheme = scheme, e.setup(); // with damping terms
   if (third == Third::margin_percent) e.prune_margin_of_skin = T(state.range(2)) / 100, e.setup();
   if constexpr (far) // a memory scene relaxed with its far field has it set up already
-    if (e.far_every != int(state.range(2))) far_field(e), e.setup();
+    if (e.far_field != far_field_of(e)) far_field(e), e.setup();
   e.keep_channel_forces(channels);
   const auto rebuilds0 = e.neighbors.rebuild_count(), prunes0 = e.neighbors.prune_count();
   for (auto _ : state) {
@@ -68,7 +84,12 @@ void BM_Step(benchmark::State& state) {
   state.counters["ns/particle-step"] = benchmark::Counter(
       steps * double(n) * 1e-9, benchmark::Counter::kIsRate | benchmark::Counter::kInvert);
   state.counters["pairs/particle"] = double(e.neighbors.pairs.size()) / double(n);
-  if (far) state.counters["far_pairs/particle"] = double(e.neighbors.far_pairs.size()) / double(n);
+  if (far) {
+    double far_pairs = 0;
+    for (const auto& shell : e.neighbors.far_pairs)
+      far_pairs += double(shell.size());
+    state.counters["far_pairs/particle"] = far_pairs / double(n);
+  }
   state.counters["candidates/particle"] = double(e.neighbors.candidate_count()) / double(n);
   if (scheme == DampingScheme::backward_euler)
     state.counters["cg_iterations"] = double(e.implicit.iterations); // of the last half-kick
@@ -119,7 +140,7 @@ benchmark::internal::Benchmark* reg(const std::string& name, Fn fn,
   // lubrication limit, 52.7 us at gap_min = 0.125 mm and eta = 0.1 Pa s, at dt = 3.6 us.
   constexpr auto ev = DampingScheme::explicit_verlet;
   for (int threads : {1, 2})
-    for (int every : {2, 4, 7, 8, 16}) {
+    for (int every : {2, 4, 7, 8, 16, 100000}) {
       reg("far/lubricated/double", BM_Step<double, Lubricated<double>, ev, false, Third::far_every>,
           {"n", "threads", "every"})
           ->Args({6400, threads, every});
@@ -128,6 +149,12 @@ benchmark::internal::Benchmark* reg(const std::string& name, Fn fn,
           {"n", "threads", "every"})
           ->Args({6400, threads, every});
     }
+  // The four shells shear_cell's auto holds in this scene (far_shells_of): the default.
+  for (int threads : {1, 2})
+    reg("far_shells/lubricated/double",
+        BM_Step<double, Lubricated<double>, ev, false, Third::far_shells>,
+        {"n", "threads", "every"})
+        ->Args({6400, threads, 7});
   // Cost per particle-step against N (dry, double, 1 thread). The 1e6 scene takes a while to
   // build (and relaxes only 20 steps), so it runs a fixed, small number of steps.
   for (int n : {1000, 8000, 64000})

@@ -63,7 +63,8 @@ void for_each_interaction(const Engine& e, F&& visit) {
     }
   };
   emit(e.neighbors.pairs, e.pair_forces, false);
-  emit(e.neighbors.far_pairs, e.far_forces, false); // the far field's held forces (Engine)
+  for (std::size_t s = 0; s < e.neighbors.far_pairs.size() && s < e.far_forces.size(); ++s)
+    emit(e.neighbors.far_pairs[s], e.far_forces[s], false); // the far field's held forces (Engine)
   emit(e.neighbors.planes, e.plane_forces, true);
 }
 

@@ -4,13 +4,23 @@
 // reduction in a fixed order (no atomics; bit-identical for any thread count). A model's linear
 // damping part (lubrication) is integrated within the kicks, explicitly or by backward Euler.
 // Optionally the far field (pairs beyond a far gap: lubrication only) is evaluated every few steps
-// and held in between (multiple time stepping; far_every).
+// and held in between, in shells held the longer the wider their gaps (multiple time stepping;
+// far_field).
 #include "core/bodies.hpp"
 #include "core/implicit_damping.hpp"
 #include "core/pair_stage.hpp"
 #include "core/validate.hpp"
 
 namespace dem {
+
+// One shell of the far field (Engine::far_field): the pairs beyond `gap` (m), up to the next
+// shell's, evaluated every `every` force evaluations and held in between.
+template <std::floating_point T>
+struct FarShell {
+  T gap = 0;
+  int every = 1;
+  bool operator==(const FarShell&) const = default;
+};
 
 template <std::floating_point T, PairModel Model>
 class Engine {
@@ -35,17 +45,18 @@ public:
   T prune_margin_of_skin = T(0.25);
   // The far field (NeighborList, far field; multiple time stepping, Streett, Tildesley & Saville
   // 1978: the slow force held between its evaluations, not given as impulses as in r-RESPA,
-  // Tuckerman, Berne & Martyna 1992): with
-  // far_every > 1 the pairs at gaps beyond far_gap + the prune margin at the last prune (m; they
-  // stay beyond far_gap until the next) are evaluated at every far_every-th force evaluation, and
-  // at the first after each rebuild or prune (whose far list is new), and their forces are held
-  // in between; the other pairs every step. Held forces lag the velocities they damp by up to
-  // (far_every - 1) dt: far_gap >= 0 keeps contacts and the stiffest lubrication (the near gaps)
-  // in every step. Needs pruning and the explicit scheme. 1: off.
-  int far_every = 1;
-  T far_gap = 0;
-  std::int64_t far_age = 0; // force evaluations on the present far forces (checkpoints keep it)
-  double time = 0;          // s
+  // Tuckerman, Berne & Martyna 1992), in shells of increasing gap: shell s holds the pairs at gaps
+  // beyond its gap + the prune margin at the last prune (they stay beyond its gap until the next)
+  // and within the next shell's; they are evaluated at every every-th force evaluation, and at
+  // the first after each rebuild or prune (whose far lists are new), and their forces are held in
+  // between; the other pairs every step. Held forces lag the velocities they damp by up to
+  // (every - 1) dt: the first gap >= 0 keeps contacts and the stiffest lubrication (the near
+  // gaps) in every step, and a wider gap's pairs, softer and slower to change, can be held longer
+  // (shear_cell's far_field_shells). Needs pruning and the explicit scheme. Empty: off.
+  std::vector<FarShell<T>> far_field;
+  // Per shell, force evaluations on its present far forces (checkpoints keep them).
+  std::vector<std::int64_t> far_age;
+  double time = 0; // s
   std::int64_t step_count = 0;
   Path path = Path::simd; // scalar: the reference path, for checks
   DampingScheme damping_scheme = DampingScheme::explicit_verlet;
@@ -59,9 +70,10 @@ public:
   NeighborList<T> neighbors;
   using Forces = InteractionForces<T, channels, Model::needs_rotation>;
   Forces pair_forces, plane_forces;
-  // Of neighbors.far_pairs at its last evaluation: one channel's forces (sole_channel, set up from
-  // the model's channel_beyond), so the records are also the channel forces a measurement reads.
-  Forces far_forces;
+  // Per shell, of its far list (neighbors.far_pairs) at its last evaluation: one channel's forces
+  // (sole_channel, set up from the model's channel_beyond), so the records are also the channel
+  // forces a measurement reads.
+  std::vector<Forces> far_forces;
   // Whether the next force evaluations keep each channel's force per interaction, which the
   // stress of each channel and for_each_interaction read (on by default): a step whose forces
   // nobody reads per channel can skip them (ChannelSplit::keep). One channel: nothing to keep.
@@ -97,61 +109,32 @@ public:
     implicit.terms_changed();
     if (!(prune_margin_of_skin >= 0) || !std::isfinite(prune_margin_of_skin))
       reject("prune_margin_of_skin", prune_margin_of_skin, "finite, >= 0 (0 or >= 1: no pruning)");
-    if (far_every < 1) reject("far_every", far_every, "an integer >= 1 (1: no far field)");
-    if (far_every > 1) {
-      if (!(model.max_gap() > 0))
-        throw InputError(fmt::format("far_every = {}: the model acts only in contact (no far "
-                                     "field); allowed: far_every = 1",
-                                     far_every));
-      // A far pair carries no history and its held force is one channel's: beyond far_gap one
-      // force acts, without history (the model's channel_beyond; 0: Hertz-Mindlin and the linear
-      // spring act only in contact), and it should be damping (lubrication), whose lag the hold's
-      // limit bounds.
-      if (!(far_gap >= 0 && far_gap < model.max_gap()))
-        throw InputError(fmt::format("far_gap = {} m; allowed: 0 <= far_gap < the model's range "
-                                     "{} m (far_every = {})",
-                                     far_gap, model.max_gap(), far_every));
-      // The one channel acting there: as the model names it, or a one-channel model's own.
-      int sole_channel = -1;
-      if constexpr (NamesChannelBeyondGap<Model>)
-        sole_channel = model.channel_beyond(far_gap);
-      else if constexpr (channels == 1 && !Model::has_history)
-        sole_channel = 0;
-      else
-        throw InputError(fmt::format("far_every = {}: the model does not name the one channel "
-                                     "acting beyond a gap (channel_beyond); allowed: far_every = 1",
-                                     far_every));
-      if (sole_channel < 0)
-        throw InputError(fmt::format("far_gap = {} m: beyond it the model's forces are not one "
-                                     "channel without history; allowed: a far gap beyond the "
-                                     "range of all forces but one, which keeps no history "
-                                     "(far_every = {})",
-                                     far_gap, far_every));
-      far_forces.sole_channel = sole_channel;
-      if constexpr (channels > 1) far_forces.channels.keep = false;
-      if (!(prune_margin_of_skin > 0 && prune_margin_of_skin < 1))
-        throw InputError(fmt::format("far_every = {} needs a pruned pair list; "
-                                     "prune_margin_of_skin = {}, allowed: 0 < it < 1",
-                                     far_every, prune_margin_of_skin));
-      if (implicit_damping())
-        throw InputError(fmt::format("far_every = {} with damping_scheme = backward_euler; "
-                                     "allowed: far_every = 1, or explicit_verlet",
-                                     far_every));
-    }
+    setup_far_field();
+    std::vector<T> far_gaps;
+    for (const auto& shell : far_field)
+      far_gaps.push_back(shell.gap);
     neighbors.configure(model.max_gap(), skin, model.material_count(), prune_margin_of_skin * skin,
-                        planes, far_every > 1 ? far_gap : T(-1));
+                        planes, far_gaps);
     plane_arrays_ = PlaneArrays<T>(planes);
     find_body_particles();
     if (restored) {
       // The restored lists are not the ones the (empty or earlier) stored forces describe: a new
       // generation, so the pair stage's zero lanes start afresh (InteractionForces::track_zeros).
-      neighbors.pairs.changed(), neighbors.planes.changed(), neighbors.far_pairs.changed();
+      neighbors.pairs.changed(), neighbors.planes.changed();
+      for (auto& far : neighbors.far_pairs)
+        far.changed();
       // The restored far forces are the present ones (far_age tells when they are due), and
       // their sums per particle follow from them exactly; without them, the next force
       // evaluation makes them.
-      if (far_listed() && far_forces.size() == neighbors.far_pairs.size()) {
-        sum_far_field();
-        far_generation_ = neighbors.far_pairs.generation;
+      if (far_listed()) {
+        bool held = false;
+        for (std::size_t s = 0; s < far_field.size(); ++s)
+          if (far_forces[s].size() == neighbors.far_pairs[s].size()) {
+            sum_shell(s);
+            held_[s].generation = neighbors.far_pairs[s].generation;
+            held = true;
+          }
+        if (held) sum_far_field();
       }
       // The next half-kick solves with the checkpoint's damping terms: they must be there.
       if (implicit_damping() && (pair_forces.damping.cn.size() != neighbors.pairs.size() ||
@@ -231,6 +214,7 @@ public:
     evaluate_pairs_on(path, neighbors.planes, plane_forces, nullptr);
     const bool far = far_listed();
     if (far) update_far_field();
+    const Twist<T>& far_sum = far_total();
     implicit.terms_changed();
 #pragma omp parallel
     {
@@ -240,7 +224,7 @@ public:
         sum_on_particle(k, p.radius[k], neighbors, pair_forces, plane_forces, f, t);
         if (far)
           for (int a = 0; a < 3; ++a)
-            f[a] += far_sum_.c[std::size_t(a)][k], t[a] += far_sum_.c[std::size_t(3 + a)][k];
+            f[a] += far_sum.c[std::size_t(a)][k], t[a] += far_sum.c[std::size_t(3 + a)][k];
         const bool free = p.body[k] == free_body;
         if (free)
           for (int a = 0; a < 3; ++a)
@@ -256,12 +240,15 @@ public:
 
   // Every array a checkpoint needs beyond particles and bodies: the lists with their history,
   // under backward Euler the damping terms the next half-kick solves with, and the far forces
-  // held for the next steps (their records, which are also their channel forces).
+  // held for the next steps (their records, which are also their channel forces), one list and
+  // one record array per shell of far_field (a restore sets far_field first).
   template <class F>
   void for_each_state_array(F&& f) {
-    neighbors.for_each_array(f);
+    neighbors.for_each_array(f, far_field.size());
     pair_forces.damping.for_each_array(f), plane_forces.damping.for_each_array(f);
-    f(far_forces.record);
+    far_forces.resize(far_field.size());
+    for (auto& forces : far_forces)
+      f(forces.record);
   }
 
 private:
@@ -281,38 +268,126 @@ private:
     }
   }
 
-  // Whether there is a far list for the present particles (a far field, and lists built for
+  // Checks the far field's shells, and sets up their held state (far_age, far_forces).
+  void setup_far_field() {
+    if (far_field.size() > NeighborList<T>::max_far_shells)
+      throw InputError(fmt::format("{} far shells; allowed: at most {}", far_field.size(),
+                                   NeighborList<T>::max_far_shells));
+    const auto shell_name = [&](std::size_t s) { return fmt::format("far_field[{}]", s); };
+    for (std::size_t s = 0; s < far_field.size(); ++s) {
+      const auto [gap, every] = far_field[s];
+      const std::string name = shell_name(s);
+      if (every < 1) reject(name + ".every", every, "an integer >= 1");
+      if (!(model.max_gap() > 0))
+        throw InputError(fmt::format("{}: the model acts only in contact (no far field); "
+                                     "allowed: no far field",
+                                     name));
+      // A far pair carries no history and its held force is one channel's: beyond the gap one
+      // force acts, without history (the model's channel_beyond; 0: Hertz-Mindlin and the linear
+      // spring act only in contact), and it should be damping (lubrication), whose lag the hold's
+      // limit bounds.
+      const T below = s ? far_field[s - 1].gap : T(0);
+      if (!(s ? gap > below : gap >= 0) || !(gap < model.max_gap()))
+        throw InputError(fmt::format(
+            "{}.gap = {} m; allowed: {} < the model's range {} m", name, gap,
+            s ? fmt::format("{}.gap = {} m < gap", shell_name(s - 1), below) : "0 <= gap",
+            model.max_gap()));
+      // The one channel acting there: as the model names it, or a one-channel model's own.
+      int sole_channel = -1;
+      if constexpr (NamesChannelBeyondGap<Model>)
+        sole_channel = model.channel_beyond(gap);
+      else if constexpr (channels == 1 && !Model::has_history)
+        sole_channel = 0;
+      else
+        throw InputError(fmt::format("{}: the model does not name the one channel acting beyond "
+                                     "a gap (channel_beyond); allowed: no far field",
+                                     name));
+      if (sole_channel < 0)
+        throw InputError(fmt::format("{}.gap = {} m: beyond it the model's forces are not one "
+                                     "channel without history; allowed: a far gap beyond the "
+                                     "range of all forces but one, which keeps no history",
+                                     name, gap));
+      if (!(prune_margin_of_skin > 0 && prune_margin_of_skin < 1))
+        throw InputError(fmt::format("the far field needs a pruned pair list; "
+                                     "prune_margin_of_skin = {}, allowed: 0 < it < 1",
+                                     prune_margin_of_skin));
+      if (implicit_damping())
+        throw InputError("the far field with damping_scheme = backward_euler; allowed: no far "
+                         "field, or explicit_verlet");
+    }
+    const std::size_t shells = far_field.size();
+    far_forces.resize(shells), far_age.resize(shells, 0), held_.resize(shells);
+    for (std::size_t s = 0; s < shells; ++s) {
+      if constexpr (NamesChannelBeyondGap<Model>)
+        far_forces[s].sole_channel = model.channel_beyond(far_field[s].gap);
+      else
+        far_forces[s].sole_channel = 0;
+      if constexpr (channels > 1) far_forces[s].channels.keep = false;
+    }
+  }
+
+  // Whether there are far lists for the present particles (a far field, and lists built for
   // them: a checkpoint restored with another far setting has its lists rebuilt at the next step).
   bool far_listed() const {
-    return neighbors.far_field() && neighbors.far_pairs.first.size() == particles.size() + 1;
-  }
-  // The far forces, evaluated when due (see far_every) and summed per particle into far_sum_.
-  // They are one channel's (far_forces.sole_channel): the measurements of a step read each
-  // channel's force from the records, whichever step evaluated them.
-  void update_far_field() {
     const auto& far = neighbors.far_pairs;
-    if (far.generation == far_generation_ && far_age < far_every) {
-      ++far_age;
-      return;
-    }
-    far_shares.rebalance(omp_get_max_threads());
-    evaluate_pairs_on(path, neighbors.far_pairs, far_forces, &far_shares);
-    sum_far_field();
-    far_generation_ = far.generation, far_age = 1;
+    return neighbors.far_field() && far.size() == far_field.size() &&
+           std::all_of(far.begin(), far.end(),
+                       [&](const auto& l) { return l.first.size() == particles.size() + 1; });
   }
-  // far_sum_ from far_forces: per particle, in list order (a fixed order).
-  void sum_far_field() {
+  // Each shell's far forces, evaluated when due (see far_field) and summed per particle into its
+  // sum, and the shells' sums into far_sum_. They are one channel's (far_forces[s].sole_channel):
+  // the measurements of a step read each channel's force from the records, whichever step
+  // evaluated them.
+  void update_far_field() {
+    bool evaluated = false;
+    for (std::size_t s = 0; s < far_field.size(); ++s) {
+      const auto& far = neighbors.far_pairs[s];
+      auto& held = held_[s];
+      if (far.generation == held.generation && far_age[s] < far_field[s].every) {
+        ++far_age[s];
+        continue;
+      }
+      held.shares.rebalance(omp_get_max_threads());
+      evaluate_pairs_on(path, neighbors.far_pairs[s], far_forces[s], &held.shares);
+      sum_shell(s);
+      held.generation = far.generation, far_age[s] = 1, evaluated = true;
+    }
+    if (evaluated) sum_far_field();
+  }
+  // Shell s's sum per particle from its far forces, in list order (a fixed order).
+  void sum_shell(std::size_t s) {
     const auto& p = particles;
-    if (far_sum_.c[0].size() != p.size()) far_sum_.reset(p.size());
+    auto& sum = held_[s].sum;
+    if (sum.c[0].size() != p.size()) sum.reset(p.size());
 #pragma omp parallel for schedule(static)
     for (std::size_t k = 0; k < p.size(); ++k) {
       T f[3], t[3];
-      sum_on_lists(k, p.radius[k], f, t,
-                   Summed<T, channels, Model::needs_rotation>{neighbors.far_pairs, far_forces});
+      sum_on_lists(
+          k, p.radius[k], f, t,
+          Summed<T, channels, Model::needs_rotation>{neighbors.far_pairs[s], far_forces[s]});
       for (int a = 0; a < 3; ++a)
-        far_sum_.c[std::size_t(a)][k] = f[a], far_sum_.c[std::size_t(3 + a)][k] = t[a];
+        sum.c[std::size_t(a)][k] = f[a], sum.c[std::size_t(3 + a)][k] = t[a];
     }
   }
+  // far_sum_: the shells' sums added in shell order (a fixed order); one shell's is its own.
+  void sum_far_field() {
+    if (held_.size() < 2) return;
+    const std::size_t n = particles.size();
+    if (far_sum_.c[0].size() != n) far_sum_.reset(n);
+    for (std::size_t a = 0; a < 6; ++a) {
+      T* __restrict to = far_sum_.c[a].data();
+      const T* __restrict first = held_[0].sum.c[a].data();
+#pragma omp parallel for schedule(static)
+      for (std::size_t k = 0; k < n; ++k) {
+        T v = first[k];
+        for (std::size_t s = 1; s < held_.size(); ++s)
+          v += held_[s].sum.c[a][k];
+        to[k] = v;
+      }
+    }
+  }
+  // The far forces and torques summed per particle (forces, then torques).
+  const Twist<T>& far_total() const { return held_.size() == 1 ? held_[0].sum : far_sum_; }
 
   bool implicit_damping() const {
     return LinearDamping<Model> && damping_scheme == DampingScheme::backward_euler;
@@ -436,10 +511,16 @@ private:
 
   PlaneArrays<T> plane_arrays_;
   std::vector<std::size_t> body_particles_;
-  ThreadShares far_shares;           // how the threads divide the far list
-  std::uint64_t far_generation_ = 0; // the far list far_forces was evaluated on
-  Twist<T> far_sum_;                 // far_forces summed per particle (forces, then torques)
-  Twist<T> correction_;              // damping forces of the last kick's dv, per particle
+  // Per far shell: how the threads divide its list, the list generation its forces were
+  // evaluated on, and its forces summed per particle (forces, then torques).
+  struct Held {
+    ThreadShares shares;
+    std::uint64_t generation = 0;
+    Twist<T> sum;
+  };
+  std::vector<Held> held_;
+  Twist<T> far_sum_;    // with several shells, their sums added
+  Twist<T> correction_; // damping forces of the last kick's dv, per particle
 };
 
 } // namespace dem

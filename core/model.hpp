@@ -59,7 +59,7 @@ concept LinearDamping = PairModel<M> &&
 // A model that can say which one of its output channels carries all of its force on a pair at
 // any gap above `gap` (m), no part with history acting there: that channel, or -1 where no single
 // one does (parts of several channels act there, or none, or one with history). The far field
-// holds such pairs' forces in one array (Engine::far_every).
+// holds such pairs' forces in one array (Engine::far_field).
 template <class M>
 concept NamesChannelBeyondGap = PairModel<M> && requires(const M& m, typename M::real gap) {
   { m.channel_beyond(gap) } -> std::convertible_to<int>;

@@ -17,12 +17,13 @@
 // full block as one padded SIMD batch, so the list's end, which moves at every prune, changes no
 // entry's arithmetic).
 //
-// A far field (multiple time stepping: slow forces evaluated less often, Engine::far_every): with a
-// far gap g_far at or above the range of every force with history (0 for Hertz-Mindlin) and below
-// the model's range, each prune also splits the selection: `pairs` takes the candidates within
-// g_far + margin, `far_pairs` the rest within range + margin. Until the next prune a far pair stays
-// at a gap above g_far (the margin is the prune's guarantee), so it is never in contact and holds
-// no history: the engine evaluates it less often (Engine::far_every).
+// A far field (multiple time stepping: slow forces evaluated less often, Engine::far_field): with
+// far gaps g_0 < g_1 < ... at or above the range of every force with history (0 for Hertz-Mindlin)
+// and below the model's range, each prune also splits the selection into shells: `pairs` takes the
+// candidates within g_0 + margin, `far_pairs[s]` those beyond g_s + margin and within
+// g_(s+1) + margin (the last: within range + margin). Until the next prune a pair of shell s stays
+// at a gap above g_s (the margin is the prune's guarantee), so it is never in contact and holds no
+// history: the engine evaluates each shell less often, the farther the less (Engine::far_field).
 #include "core/carried_history.hpp"
 #include "core/cell_list.hpp"
 #include "core/pair_search.hpp"
@@ -45,10 +46,12 @@ public:
   using index = index_t<T>;
 
   Interactions<T> pairs, planes;
-  // With a far field (far_gap >= 0 and pruning): the candidates beyond the far gap + margin within
-  // range + margin, in candidate order; it holds no history arrays (its pairs never touch until
-  // the next prune). Else empty.
-  Interactions<T> far_pairs;
+  // With a far field (far gaps and pruning), one list per shell: the candidates beyond its far
+  // gap + margin and within the next one's (the last: range + margin), in candidate order; they
+  // hold no history arrays (their pairs never touch until the next prune). Else none.
+  std::vector<Interactions<T>> far_pairs;
+  // At most this many shells (select_pruned screens a block for each in SIMD lanes).
+  static constexpr std::size_t max_far_shells = 8;
 
   // range: the largest surface gap at which any model acts (0 for contact-only models);
   // prune_margin (m): how far past the range the pruned list reaches (pruning only for
@@ -56,19 +59,25 @@ public:
   // A configuration other than the present lists were built with (range, skin, margin, number
   // of materials, far gap; a restored checkpoint's included), or other planes, makes them stale:
   // the next check rebuilds them (built_for is false); so does another box (upkeep: the cells and
-  // the wrapped positions are the box's). far_gap (m): where the far field starts (file comment);
-  // negative: none.
+  // the wrapped positions are the box's). far_gaps (m, increasing): where each shell of the far
+  // field starts (file comment); none: no far field.
   void configure(T range, T skin, int n_materials, T prune_margin = 0,
-                 std::span<const Plane<T>> walls = {}, T far_gap = -1) {
+                 std::span<const Plane<T>> walls = {}, std::span<const T> far_gaps = {}) {
+    if (far_gaps.size() > max_far_shells)
+      throw std::invalid_argument(
+          fmt::format("{} far shells: at most {}", far_gaps.size(), max_far_shells));
     gap_range_ = range, skin_ = skin, n_materials_ = n_materials, prune_margin_ = prune_margin;
-    far_gap_ = far_gap;
-    if (built_with_ != std::vector<T>{range, skin, prune_margin, T(n_materials), far_gap} ||
-        built_walls_ != flattened(walls))
-      x0_.clear();
+    far_gaps_.assign(far_gaps.begin(), far_gaps.end());
+    if (built_with_ != configuration() || built_walls_ != flattened(walls)) x0_.clear();
   }
+  // Every array, for checkpoints; `far_shells`: how many far lists there are (a restore reads
+  // them before configure).
   template <class F>
-  void for_each_array(F&& f) {
-    pairs.for_each_array(f), planes.for_each_array(f), far_pairs.for_each_array(f);
+  void for_each_array(F&& f, std::size_t far_shells) {
+    far_pairs.resize(far_shells);
+    pairs.for_each_array(f), planes.for_each_array(f);
+    for (auto& far : far_pairs)
+      far.for_each_array(f);
     f(x0_), f(y0_), f(z0_);
     f(candidates_.a), f(candidates_.b), f(candidate_of_), f(x_pruned_), f(y_pruned_), f(z_pruned_);
     f(built_with_), f(shift_), f(built_walls_), f(built_box_);
@@ -76,8 +85,11 @@ public:
   T skin() const { return skin_; }
   T gap_range() const { return gap_range_; }
   bool pruning() const { return prune_margin_ > 0 && prune_margin_ < skin_; }
-  // Whether the pruned selection splits off a far list (file comment).
-  bool far_field() const { return pruning() && far_gap_ >= 0 && far_gap_ < gap_range_; }
+  // Whether the pruned selection splits off far lists (file comment).
+  bool far_field() const {
+    return pruning() && !far_gaps_.empty() && far_gaps_.front() >= 0 &&
+           far_gaps_.back() < gap_range_;
+  }
   std::int64_t rebuild_count() const { return rebuilds_; }
   std::int64_t prune_count() const { return prunes_; }
   // The pairs listed at the last rebuild (with pruning; else `pairs` itself).
@@ -188,7 +200,7 @@ public:
     } else {
       // No pruning: no candidates or prune positions (pruned_build() is false), no far list.
       candidates_ = {}, candidate_of_ = {}, x_pruned_ = {}, y_pruned_ = {}, z_pruned_ = {};
-      far_pairs = {};
+      far_pairs.clear();
       build_pairs(p, box, pairs);
     }
     finish_pairs(p);
@@ -197,7 +209,7 @@ public:
 
     x0_ = p.x, y0_ = p.y, z0_ = p.z;
     if (pruning()) x_pruned_ = p.x, y_pruned_ = p.y, z_pruned_ = p.z;
-    built_with_ = {gap_range_, skin_, prune_margin_, T(n_materials_), far_gap_};
+    built_with_ = configuration();
     built_walls_ = flattened(walls);
     const auto b = flattened(box);
     built_box_.assign(b.begin(), b.end());
@@ -328,7 +340,7 @@ private:
 
   // The candidates within range + prune margin at the present positions, in candidate order:
   // their sides into pairs.a, pairs.b and their candidate indices into candidate_of_; with a far
-  // field, those beyond the far gap + margin into far_pairs instead (a, b). Threads take
+  // field, those beyond a far gap + margin into its shell's far list instead (a, b). Threads take
   // contiguous ranges of candidates and write them in thread order (the same list for any thread
   // count); `carry`: each thread first keeps aside the old pruned list's entries of its range that
   // have a history (in contact: a few per particle), for prune's merge. The test runs in SIMD
@@ -338,22 +350,42 @@ private:
     const std::size_t n = candidates_.size();
     const int threads = omp_get_max_threads();
     auto& part = thread_selected_;
-    auto& far_part = thread_far_;
-    fresh_parts(part, threads), fresh_parts(far_part, threads), fresh_parts(thread_live_, threads);
-    const bool split = far_field();
-    const T reach_extra = gap_range_ + prune_margin_, near_extra = far_gap_ + prune_margin_;
+    const std::size_t shells = far_field() ? far_gaps_.size() : 0;
+    thread_far_.resize(shells), far_from_.resize(shells);
+    for (auto& far_part : thread_far_)
+      fresh_parts(far_part, threads);
+    fresh_parts(part, threads), fresh_parts(thread_live_, threads);
+    const T reach_extra = gap_range_ + prune_margin_;
+    std::array<T, max_far_shells> shell_extra{};
+    for (std::size_t s = 0; s < shells; ++s)
+      shell_extra[s] = far_gaps_[s] + prune_margin_;
+    far_pairs.resize(shells);
     const NearestImages<T> image(box);
     // Of the separations (dx, dy, dz) at contact distance `contact` (the sum of the radii): the
-    // lanes within range + margin, and of those the lanes beyond the far gap + margin (none
-    // without a far field).
+    // lanes within range + margin, and of those the lanes beyond each far gap + margin (nested,
+    // the gaps increasing; none without a far field).
     struct Picks {
-      std::uint32_t in, far;
+      std::uint32_t in;
+      std::array<std::uint32_t, max_far_shells> beyond;
+      // The list of a lane in range: 0 the near list, s + 1 far shell s.
+      std::size_t list_of(int lane) const {
+        std::size_t s = 0;
+        while (s < beyond.size() && (beyond[s] >> lane & 1u))
+          ++s;
+        return s;
+      }
     };
     const auto within = [&](auto dx, auto dy, auto dz, auto contact) {
       dx = image(dx, 0), dy = image(dy, 1), dz = image(dz, 2);
       const auto d2 = dx * dx + dy * dy + dz * dz;
-      const std::uint32_t in = simd::lane_bits(within_reach(d2, contact, reach_extra));
-      return Picks{in, split ? in & ~simd::lane_bits(within_reach(d2, contact, near_extra)) : 0u};
+      Picks picks{simd::lane_bits(within_reach(d2, contact, reach_extra)), {}};
+      for (std::size_t s = 0; s < shells; ++s)
+        picks.beyond[s] = picks.in & ~simd::lane_bits(within_reach(d2, contact, shell_extra[s]));
+      return picks;
+    };
+    // Where the candidate c of list `list` (Picks::list_of) goes.
+    const auto put = [&](std::size_t t, std::size_t list, std::size_t c) {
+      (list == 0 ? part[t] : thread_far_[list - 1][t]).push_back(ListIndex(c));
     };
     using B = xsimd::batch<T>;
     using I = index_of<B>;
@@ -362,8 +394,6 @@ private:
     {
       const auto t = static_cast<std::size_t>(omp_get_thread_num());
       const auto nt = static_cast<std::size_t>(omp_get_num_threads());
-      auto& mine = part[t];
-      auto& mine_far = far_part[t];
       const std::size_t blocks = n / W, first = blocks * t / nt, last = blocks * (t + 1) / nt;
       if (carry) {
         const auto from = [&](std::size_t c) {
@@ -386,7 +416,7 @@ private:
                                    at(p.z, ia) - at(p.z, ib), at(p.radius, ia) + at(p.radius, ib));
         for (std::uint32_t in = picks.in; in; in &= in - 1) {
           const int lane = std::countr_zero(in);
-          (picks.far >> lane & 1 ? mine_far : mine).push_back(ListIndex(c + std::size_t(lane)));
+          put(t, picks.list_of(lane), c + std::size_t(lane));
         }
       }
       if (t + 1 == nt) {
@@ -394,7 +424,7 @@ private:
           const auto i = std::size_t(candidates_.a[c]), j = std::size_t(candidates_.b[c]);
           const Picks picks =
               within(p.x[i] - p.x[j], p.y[i] - p.y[j], p.z[i] - p.z[j], p.radius[i] + p.radius[j]);
-          if (picks.in) (picks.far ? mine_far : mine).push_back(ListIndex(c));
+          if (picks.in) put(t, picks.list_of(0), c);
         }
       }
       // The old list is read (carry) before any thread writes the new one in its storage.
@@ -409,18 +439,18 @@ private:
             candidate_of_[q] = c, pairs.a[q] = candidates_.a[std::size_t(c)],
             pairs.b[q] = candidates_.b[std::size_t(c)];
           });
-      if (split)
+      for (std::size_t s = 0; s < shells; ++s) {
+        auto& far = far_pairs[s];
         write_parts(
-            far_part, {t}, far_from_,
+            thread_far_[s], {t}, far_from_[s],
             [&](std::size_t total) {
-              resize_for_overwrite(far_pairs.a, total), resize_for_overwrite(far_pairs.b, total);
+              resize_for_overwrite(far.a, total), resize_for_overwrite(far.b, total);
             },
             [&](std::size_t q, ListIndex c) {
-              far_pairs.a[q] = candidates_.a[std::size_t(c)],
-              far_pairs.b[q] = candidates_.b[std::size_t(c)];
+              far.a[q] = candidates_.a[std::size_t(c)], far.b[q] = candidates_.b[std::size_t(c)];
             });
+      }
     }
-    if (!split) far_pairs = {};
   }
 
   // Indexes the pair lists per particle, zero histories, material types.
@@ -430,9 +460,10 @@ private:
       label(list, p, [&](std::size_t j) { return p.material[j]; });
     };
     finish(pairs, true);
-    // A far pair stays beyond the far gap (>= the range of any force with history) until the
+    // A far pair stays beyond its far gap (>= the range of any force with history) until the
     // next prune: it never needs one.
-    if (far_field()) finish(far_pairs, false);
+    for (auto& far : far_pairs)
+      finish(far, false);
   }
 
   // Every pair within range + skin into `out` (a, b): the pair list itself, or the candidates.
@@ -516,11 +547,18 @@ private:
   }
 
   CellList<T> cells_;
-  T gap_range_ = 0, skin_ = 0, prune_margin_ = 0, far_gap_ = -1;
+  T gap_range_ = 0, skin_ = 0, prune_margin_ = 0;
+  std::vector<T> far_gaps_; // m, increasing: where each far shell starts (none: no far field)
+  // What the lists are built for (built_with_): range, skin, prune margin (m), materials, far gaps.
+  std::vector<T> configuration() const {
+    std::vector<T> c{gap_range_, skin_, prune_margin_, T(n_materials_)};
+    c.insert(c.end(), far_gaps_.begin(), far_gaps_.end());
+    return c;
+  }
   int n_materials_ = 1;
   std::int64_t rebuilds_ = 0, prunes_ = 0;
   std::vector<T> x0_, y0_, z0_; // positions at the last rebuild
-  std::vector<T> built_with_;   // range, skin, prune margin (m) and materials of the present lists
+  std::vector<T> built_with_;   // the configuration() of the present lists
   // The planes of the last rebuild: point (m), normal and material (the entries' labels), 7 each.
   std::vector<T> built_walls_;
   std::vector<T> built_box_; // the box of the last rebuild: lower, upper (m), periodic (0 or 1)
@@ -545,8 +583,9 @@ private:
   std::vector<std::vector<std::pair<ListIndex, ListIndex>>> thread_parts_;
   typename Interactions<T>::IndexScratch index_scratch_; // both lists' finish
   std::vector<std::vector<ListIndex>> thread_selected_;  // per thread, select_pruned's picks
-  std::vector<std::vector<ListIndex>> thread_far_;       // and its far ones (far field)
-  std::vector<std::size_t> far_from_;                    // where each thread's far ones start
+  // Per far shell, per thread, its picks of the shell, and where each thread's start.
+  std::vector<std::vector<std::vector<ListIndex>>> thread_far_;
+  std::vector<std::vector<std::size_t>> far_from_;
 };
 
 } // namespace dem

@@ -1,6 +1,7 @@
 #pragma once
 // Reading case files (TOML, through toml++) strictly: every key is known, typed and range-checked,
 // and a misspelled key is an error that lists the allowed ones. Shared by the case binaries.
+#include "core/engine.hpp"
 #include "core/error.hpp"
 #include "core/implicit_damping.hpp"
 #include "models/compose.hpp"
@@ -166,18 +167,21 @@ inline DampingScheme lubrication_integrator(const toml::table& t, const std::str
   reject(where + " integrator", "\"" + s + "\"", "\"explicit\" or \"implicit\"");
 }
 
-// The far field (Engine::far_every, far_gap): far_every (an integer >= 1, default 1: none) and
-// far_gap (m, default 0: every pair not in contact, as shear_cell's far_field_gap). The engine
-// checks them at setup.
-struct FarField {
-  int every = 1;
-  double gap = 0;
-};
-inline FarField far_field(const toml::table& t, const std::string& where) {
+// The far field (Engine::far_field), one shell: far_every (an integer >= 1, default 1: none) and
+// far_gap (m, default 0: every pair not in contact, as shear_cell's far_field_gap), below the
+// lubrication's range gap_max (m); the engine checks the rest at setup.
+template <std::floating_point T>
+std::vector<FarShell<T>> far_field(const toml::table& t, const std::string& where, double gap_max) {
   const double every = number(t, where, "far_every", 1.0);
   if (!(every >= 1) || every != std::floor(every) || every > 1e6)
     reject(where + " far_every", every, "an integer, 1 (no far field) to 1e6");
-  return {int(every), number(t, where, "far_gap", 0.0)};
+  const double gap = number(t, where, "far_gap", 0.0);
+  if (every == 1) return {};
+  if (!(gap >= 0 && gap < gap_max))
+    throw InputError(fmt::format("{} far_gap = {} m; allowed: 0 <= far_gap < gap_max = {} m "
+                                 "(far_every = {})",
+                                 where, gap, gap_max, every));
+  return {{T(gap), int(every)}};
 }
 
 inline toml::table parse_file(const std::string& path) {

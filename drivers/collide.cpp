@@ -81,8 +81,7 @@ int simulate(const toml::table& root, Model model, const fs::path& dir, const Ru
   if constexpr (LinearDamping<Model>) {
     const auto& lub = *root["lubrication"].as_table();
     e.damping_scheme = lubrication_integrator(lub, "[lubrication]");
-    const auto far = far_field(lub, "[lubrication]");
-    e.far_every = far.every, e.far_gap = T(far.gap);
+    e.far_field = far_field<T>(lub, "[lubrication]", double(e.model.max_gap()));
   }
 
   const auto* parts = array_of_tables(root, "particle");

@@ -371,25 +371,34 @@ double choose_dt(const Params& prm, double d_mean, bool lubricated) {
   return dt;
 }
 
-// The far field (Engine::far_every) from far_field_every and far_field_gap. A far force held for
-// K steps damps as an explicit step of K dt would (over a hold, dv = -(c/m*) v K dt), so K dt
-// is held to what choose_dt allows dt: the explicit lubrication limit (lubrication_limit), here
-// with the 12 neighbours at the far gap (at gap_min for any gap below it); the default (0, auto)
-// takes the largest K <= 8 within half of it, as the default dt takes half the limit at gap_min:
-// where lubrication sets dt, that is K = 1 (off), as it is for a dry model, the implicit
-// integrator or an unpruned list. The viscosity is the larger of the two phases'
-// (compression_viscosity prepares the packing). The default far gap is contact: against gap_min
-// it holds the same K at eta = 0.03-1 Pa s, changes mu_eff and phi as little (at eta = 0.1 Pa s,
-// K = 8: -0.4% and -0.02%, gap_min -0.5% and -0.04%) and costs 10-16% less (its every-step list
-// holds the contacts alone); gap_min holds longer past the limit (K dt = 1.75 limits at
-// eta = 1 Pa s, where contact failed), which auto's half never reaches (tools/time_vs_error.py
-// part D, BENCHMARKS.md sessions 17 and 19).
+// The far field (Engine::far_field) from far_field_every, far_field_gap and far_field_shells. A
+// far force held for K steps damps as an explicit step of K dt would (over a hold, dv =
+// -(c/m*) v K dt), so K dt is held to what choose_dt allows dt: the explicit lubrication limit
+// (lubrication_limit), here with the 12 neighbours at the shell's gap (at gap_min for any gap
+// below it). Shell 0 starts at the far gap, shell s at 2^s max(far gap, gap_min) (below gap_max):
+// a wider gap's limit is longer (at 2, 4 and 8 gap_min: 1.4, 2.3 and 6.1 times gap_min's for the
+// default gap_min = <d>/10, mostly the tangential term's ln(R*/delta)), and the hold's lag, a
+// fraction K dt |v|/delta of the force, smaller. The default (far_field_every = 0, auto) holds
+// shell s for the largest K <= 8 * 2^s within half its limit, as the default dt takes half the
+// limit at gap_min; an explicit K holds shell 0 for K steps and shell s for K times its limit over
+// shell 0's. Shells held no longer than the one inside them (or, at the first, than every step)
+// join it. Where lubrication sets dt, auto holds only the wider shells; it holds none for a dry
+// model, the implicit integrator or an unpruned list. The viscosity is the larger of the two
+// phases' (compression_viscosity prepares the packing). The default far gap is contact: against
+// gap_min it holds the same K at eta = 0.03-1 Pa s, changes mu_eff and phi as little (at eta =
+// 0.1 Pa s, K = 8: -0.4% and -0.02%, gap_min -0.5% and -0.04%) and costs 10-16% less (its
+// every-step list holds the contacts alone); gap_min holds longer past the limit (K dt = 1.75
+// limits at eta = 1 Pa s, where contact failed), which auto's half never reaches
+// (tools/time_vs_error.py part D, BENCHMARKS.md sessions 17, 19 and 20).
 template <class T, class Model>
 void set_far_field(const Params& prm, Engine<T, Model>& e, double d_mean) {
-  const double every = prm["far_field_every"];
+  const double every = prm["far_field_every"], shells = prm["far_field_shells"];
   if (every != std::floor(every))
     throw InputError(
         fmt::format("far_field_every = {}; allowed: an integer >= 0 (0: auto)", every));
+  if (shells != std::floor(shells))
+    throw InputError(fmt::format("far_field_shells = {}; allowed: an integer, 1 to {}", shells,
+                                 NeighborList<T>::max_far_shells));
   const double margin_of_skin = prm["prune_margin_of_skin"];
   const bool holdable = e.model.max_gap() > 0 &&
                         prm.text.at("lubrication_integrator") == "explicit" && margin_of_skin > 0 &&
@@ -397,46 +406,61 @@ void set_far_field(const Params& prm, Engine<T, Model>& e, double d_mean) {
   // "gap_min" (the only value below 0, shear_params.hpp) stands for the case's gap_min.
   const double gap_min = gap_min_of(prm, d_mean);
   const double far_gap = prm["far_field_gap"] < 0 ? gap_min : prm["far_field_gap"];
-  if (e.model.max_gap() > 0 && !(far_gap < double(e.model.max_gap())))
+  const double gap_max = double(e.model.max_gap());
+  if (gap_max > 0 && !(far_gap < gap_max))
     throw InputError(fmt::format("far_field_gap = {:.4g} m is not below gap_max = {:.4g} m; "
                                  "allowed: 0 <= far_field_gap < gap_max, or \"gap_min\"",
-                                 far_gap, double(e.model.max_gap())));
+                                 far_gap, gap_max));
   // The viscosity of either phase, the larger (compression_viscosity: the preparation's).
   const double eta = std::max(prm["viscosity"], prm["compression_viscosity"]);
-  const double limit = holdable ? lubrication_limit(prm, d_mean, far_gap, eta) : 0,
-               dt = double(e.dt);
-  e.far_every = every > 0  ? int(every)
-                : holdable ? int(std::clamp(std::floor(0.5 * limit / dt), 1.0, 8.0))
-                           : 1;
-  e.far_gap = T(far_gap);
-  if (e.far_every == 1) return;
-  if (!(e.model.max_gap() > 0))
+  const double dt = double(e.dt);
+  e.far_field.clear();
+  if (every == 1) return; // every pair at every step
+  if (every > 1 && !(gap_max > 0))
     throw InputError(fmt::format("far_field_every = {}: the model is dry (no lubrication to hold); "
                                  "allowed: 0 or 1, or model = lubricated with viscosity > 0",
-                                 e.far_every));
-  if (prm.text.at("lubrication_integrator") != "explicit")
+                                 every));
+  if (every > 1 && prm.text.at("lubrication_integrator") != "explicit")
     throw InputError(fmt::format("far_field_every = {} with lubrication_integrator = implicit "
                                  "(the solve takes every pair's damping); allowed: 0 or 1, or "
                                  "lubrication_integrator = explicit",
-                                 e.far_every));
-  if (!holdable)
+                                 every));
+  if (every > 1 && !holdable)
     throw InputError(fmt::format("far_field_every = {} needs the pruned pair list (its far list); "
                                  "prune_margin_of_skin = {}, allowed: 0 < prune_margin_of_skin < 1",
-                                 e.far_every, margin_of_skin));
-  const double held = e.far_every * dt;
-  fmt::print("shear_cell: far field beyond a gap of {:.3g} m held for {} steps ({:.3g} s; the "
-             "limit is {:.3g} s)\n",
-             far_gap, e.far_every, held, limit);
-  // The limit is the one at gap_min for any far gap below it (lubrication_limit): only a far gap
-  // above gap_min widens it.
-  if (held > limit && prm.text.at("force_dt") != "true")
-    throw InputError(fmt::format(
-        "far_field_every = {}: far_field_every dt = {:.3g} s is above the explicit lubrication "
-        "limit {:.3g} s at a gap of {:.3g} m (far_field_gap = {:.3g} m, gap_min = {:.3g} m); "
-        "allowed: far_field_every <= {}, or a far_field_gap above gap_min (or force_dt = true "
-        "to run anyway)",
-        e.far_every, held, limit, std::max(far_gap, gap_min), far_gap, gap_min,
-        std::max(1, int(std::floor(limit / dt)))));
+                                 every, margin_of_skin));
+  if (!holdable) return; // auto: nothing to hold
+  const auto limit_at = [&](double gap) { return lubrication_limit(prm, d_mean, gap, eta); };
+  const double limit0 = limit_at(far_gap);
+  // Shell s's gap and hold (the rules above), shells beyond gap_max left out.
+  int held_inside = 1; // the hold of the shell inside (the near list: every step)
+  for (int s = 0; s < int(shells); ++s) {
+    const double gap = s == 0 ? far_gap : std::ldexp(std::max(far_gap, gap_min), s);
+    if (!(gap < gap_max)) break;
+    const double limit = limit_at(gap);
+    const double ratio = limit0 > 0 && std::isfinite(limit0) ? limit / limit0 : 1.0;
+    const int k = every > 1 ? int(std::floor(every * ratio))
+                            : int(std::clamp(std::floor(0.5 * limit / dt), 1.0, std::ldexp(8, s)));
+    if (k > held_inside) e.far_field.push_back({T(gap), k}), held_inside = k;
+  }
+  for (std::size_t s = 0; s < e.far_field.size(); ++s) {
+    const double gap = double(e.far_field[s].gap), limit = limit_at(gap);
+    const int k = e.far_field[s].every;
+    const double held = k * dt;
+    fmt::print("shear_cell: far {} beyond a gap of {:.3g} m held for {} steps ({:.3g} s; the "
+               "limit is {:.3g} s)\n",
+               s == 0 ? std::string("field") : fmt::format("shell {}", s), gap, k, held, limit);
+    // The limit is the one at gap_min for any far gap below it (lubrication_limit): only a far
+    // gap above gap_min widens it.
+    if (held > limit && prm.text.at("force_dt") != "true")
+      throw InputError(fmt::format(
+          "far_field_every = {}: far_field_every dt = {:.3g} s is above the explicit lubrication "
+          "limit {:.3g} s at a gap of {:.3g} m (far_field_gap = {:.3g} m, gap_min = {:.3g} m); "
+          "allowed: far_field_every <= {}, or a far_field_gap above gap_min (or force_dt = true "
+          "to run anyway)",
+          k, held, limit, std::max(gap, gap_min), gap, gap_min,
+          std::max(1, int(std::floor(limit / dt)))));
+  }
 }
 
 template <class T, class Model>
@@ -627,7 +651,9 @@ int run(const Params& prm, Model model, const fs::path& dir, const std::string& 
     auto set_viscosity = [&](double eta) {
       if constexpr (std::is_same_v<Model, Lubricated<T>>) {
         e.model.template get<PitoisLubrication<T>>().viscosity = T(eta);
-        e.far_age = e.far_every; // the held far forces are of the old eta: due at the next step
+        // The held far forces are of the old eta: due at the next step.
+        for (std::size_t s = 0; s < e.far_field.size() && s < e.far_age.size(); ++s)
+          e.far_age[s] = e.far_field[s].every;
       }
     };
     if (prm["compression_viscosity"] > 0) set_viscosity(prm["compression_viscosity"]);
@@ -801,9 +827,13 @@ int run(const Params& prm, Model model, const fs::path& dir, const std::string& 
   summary["list_rebuilds"] = st.rebuilds_before + e.neighbors.rebuild_count(); // restarts included
   summary["list_prunes"] = st.prunes_before + e.neighbors.prune_count();
   summary["dt"] = double(e.dt);
-  // The far field the run used (far_field_every = 0 picks K at start-up; 1: none).
-  summary["far_field_every"] = e.far_every;
-  summary["far_field_gap"] = double(e.far_gap);
+  // The far field the run used (far_field_every = 0 picks K at start-up; 1: none): its first
+  // shell's hold and gap, and every shell's.
+  summary["far_field_every"] = e.far_field.empty() ? 1 : e.far_field[0].every;
+  summary["far_field_gap"] = e.far_field.empty() ? 0.0 : double(e.far_field[0].gap);
+  summary["far_field"] = nlohmann::json::array();
+  for (const auto& shell : e.far_field)
+    summary["far_field"].push_back({{"gap_m", double(shell.gap)}, {"every", shell.every}});
   summary["wall_time_s"] = st.wall_s(); // all processes of the run, restarts included
   summary["parameters"] = prm.to_json();
   summary["parameters"]["length_x"] = cell.lx;
@@ -964,7 +994,8 @@ int main(int argc, char** argv) {
                                                         "max_overlap",
                                                         "prune_margin_of_skin",
                                                         "far_field_every",
-                                                        "far_field_gap"};
+                                                        "far_field_gap",
+                                                        "far_field_shells"};
       for (const auto& s : sets) {
         const auto eq = s.find('=');
         const std::string key = s.substr(0, eq);

@@ -74,11 +74,16 @@ inline const std::vector<Key> numeric_keys = {
      "multiple time stepping: lubrication at gaps beyond far_field_gap is evaluated every K steps "
      "and held in between (an integer; 1 = every step; explicit integrator only; 0 = auto: the "
      "largest K <= 8 with K dt within half the explicit lubrication limit at the far gap, or at "
-     "gap_min for a far gap below it)"},
+     "gap_min for a far gap below it; wider shells longer: far_field_shells)"},
     {"far_field_gap", "m", 0, 0, inf, false,
      "where the far field starts: a gap below gap_max (0 = contact: every pair not touching), or "
      "\"gap_min\"",
      gap_min_by_name},
+    {"far_field_shells", "", 4, 1, 8, false,
+     "the far field in up to this many shells (an integer), shell s beyond 2^s max(far_field_gap, "
+     "gap_min) up to gap_max, each held as long as its own limit allows (auto: K <= 8 * 2^s within "
+     "half of it; an explicit far_field_every: K times its limit over the first shell's); 1 = one "
+     "shell"},
     {"gravity", "m/s^2", 0, 0, 1e3, false, "gravity along -z on the free particles (paper: none)"},
     {"implicit_tolerance", "", 0, 0, 0.1, false,
      "lubrication_integrator = implicit: relative residual at which each solve stops; 0 = 1e-6 "

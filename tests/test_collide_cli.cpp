@@ -132,7 +132,7 @@ TEST_CASE("bad scenes stop before running, naming key, value and allowed range")
        "1e6"},
       {"far_gap", "kind = \"dry\"",
        "kind = \"lubricated\"\n[lubrication]\nviscosity = 0.1\nfar_every = 4\nfar_gap = 2e-3",
-       "far_gap = 0.002 m; allowed: 0 <= far_gap < the model's range 0.00125 m"},
+       "[lubrication] far_gap = 0.002 m; allowed: 0 <= far_gap < gap_max = 0.00125 m"},
   };
   for (const auto& c : cases) {
     const auto r = run_collide(replace(base, c.from, c.to), c.name);

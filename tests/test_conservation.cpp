@@ -3,11 +3,11 @@
 // that contacts and lubricated gaps form. Claim (Newton's third law and the lever arms R_i + gap/2,
 // R_j + gap/2 that add to |r_ij|): total momentum and total angular momentum (orbital + spin) are
 // conserved to round-off; velocity Verlet keeps both exactly, so the bound is eps times the number
-// of steps times the scale of the summed terms. With the far field held (Engine::far_every = 4
-// beyond a gap of 0.25 mm) the held forces are still equal and opposite: momentum to round-off as
-// before. Angular momentum is not exact there: a held force acts along the line of centres of its
-// evaluation, not of the present positions, so its pair's orbital and spin torques cancel only to
-// within |F| times how far the pair turned over the hold (not checked).
+// of steps times the scale of the summed terms. With the far field held (Engine::far_field: one
+// shell, 4 steps beyond a gap of 0.25 mm) the held forces are still equal and opposite: momentum to
+// round-off as before. Angular momentum is not exact there: a held force acts along the line of
+// centres of its evaluation, not of the present positions, so its pair's orbital and spin torques
+// cancel only to within |F| times how far the pair turned over the hold (not checked).
 #include "models/compose.hpp"
 #include "scenes.hpp"
 #include <doctest/doctest.h>
@@ -39,9 +39,9 @@ TEST_CASE_TEMPLATE("momentum and angular momentum are conserved by frictional lu
   }
   e.dt = T(2e-6);
   SUBCASE("every pair at every step") {}
-  SUBCASE("the far field held for 4 steps") { e.far_every = 4, e.far_gap = T(2.5e-4); }
+  SUBCASE("the far field held for 4 steps") { e.far_field = {{T(2.5e-4), 4}}; }
   e.setup();
-  if (e.far_every > 1) REQUIRE(e.neighbors.far_pairs.size() > 1000);
+  if (!e.far_field.empty()) REQUIRE(e.neighbors.far_pairs[0].size() > 1000);
   auto totals = [&] {
     std::array<double, 6> s{}, scale{};
     for (std::size_t k = 0; k < p.size(); ++k) {
@@ -67,7 +67,7 @@ TEST_CASE_TEMPLATE("momentum and angular momentum are conserved by frictional lu
     contacts += e.pair_forces.force(0, q).x != 0;
   CHECK(contacts > 100);
   const double eps = std::numeric_limits<T>::epsilon();
-  for (int a = 0; a < (e.far_every > 1 ? 3 : 6); ++a) {
+  for (int a = 0; a < (e.far_field.empty() ? 6 : 3); ++a) {
     // Each step rounds every velocity twice and every position once: the drift of a sum of N
     // terms is bounded by ~ 4 eps * steps * (sum of magnitudes), far above the typical sqrt(steps).
     const double bound = 4 * eps * steps * std::max(scale[a], scale_after[a]);

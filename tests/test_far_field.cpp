@@ -1,5 +1,6 @@
-// The far field (Engine::far_every, NeighborList's far list): pairs beyond a far gap evaluated
-// every few steps, their forces held in between (multiple time stepping).
+// The far field (Engine::far_field, NeighborList's far lists): pairs beyond a far gap evaluated
+// every few steps, their forces held in between, in shells held the longer the wider their gaps
+// (multiple time stepping).
 #include "collisions.hpp"
 #include "core/contacts.hpp"
 #include "scenes.hpp"
@@ -16,15 +17,20 @@ using test::dense_lubricated;
 
 // Scene: test::dense_start (3000 spheres placed at random between two walls, random velocities
 // and spins, dt 2e-5 s) with the lubricated springs of test::dense_lubricated (range a gap of
-// 0.4 mm); far_every = `every` beyond a gap of `far_gap` (default 0.1 mm, a quarter of the range).
+// 0.4 mm); the far field `shells` (none: every pair at every step).
 template <class T>
-Engine<T, decltype(dense_lubricated<T>())> dense_scene(int every, double far_gap = 1e-4) {
+Engine<T, decltype(dense_lubricated<T>())> dense_scene(std::vector<FarShell<T>> shells) {
   Engine<T, decltype(dense_lubricated<T>())> e(dense_lubricated<T>());
   test::dense_start(e);
-  e.far_every = every;
-  e.far_gap = T(far_gap);
+  e.far_field = std::move(shells);
   return e;
 }
+// One shell beyond 0.1 mm (a quarter of the range) held for 4 steps, and three: beyond contact
+// for 2 steps, 0.1 mm for 4, 0.2 mm for 8.
+template <class T>
+const std::vector<FarShell<T>> one_shell{{T(1e-4), 4}};
+template <class T>
+const std::vector<FarShell<T>> three_shells{{T(0), 2}, {T(1e-4), 4}, {T(2e-4), 8}};
 
 template <class E>
 double gap_of(const E& e, std::size_t i, std::size_t j) {
@@ -47,65 +53,86 @@ std::multiset<std::pair<std::int64_t, std::int64_t>> id_pairs(const E& e,
 }
 } // namespace
 
-// Claims, in the dense scene with far_every = 4, over 400 steps (prunes and rebuilds included):
+// Claims, in the dense scene with its far field in shells (below), over 400 steps (prunes and
+// rebuilds included):
 // - at setup the near and far lists together hold exactly the pairs of the unsplit pruned list,
 //   and every 100 steps (against all pairs, brute force) they hold each pair within the range
-//   once, and each pair within the far gap in the near list;
-// - at every step each far pair is at a gap above the far gap (the prune's guarantee), the far
-//   list holds no history arrays (its pairs never touch), and the far forces were evaluated within
-//   the last 4 force evaluations, and at the first after each prune or rebuild (the far list is new
+//   once, and each pair within the first far gap in the near list;
+// - at every step each pair of shell s is at a gap above its gap g_s (the prune's guarantee) and,
+//   but in the last shell, below g_(s+1) + twice the prune margin (within g_(s+1) + margin at the
+//   prune, and each particle moves less than half the margin until the next); the far lists hold
+//   no history arrays (their pairs never touch); shell s's forces were evaluated within its last
+//   every_s force evaluations, and at the first after each prune or rebuild (its list is new
 //   then);
 // - what a measurement reads (for_each_interaction: near, far and plane records) sums on every
 //   particle to the force the step applied, to round-off: the sums add the same terms in another
 //   order, so they differ by at most (terms) eps (sum of |terms|) per component; and every far
 //   pair's record is the viscous channel's (the one force beyond the far gap).
-// Far gaps: 0.1 mm, and 0 (contact: the drivers' default), where the near list holds the contacts
-// and the pairs within the prune margin of touching.
+// Far field: one shell beyond 0.1 mm; one beyond 0 (contact: the drivers' default), where the
+// near list holds the contacts and the pairs within the prune margin of touching; three shells
+// (three_shells).
 TEST_CASE("far field: the split lists, their gaps and the held forces a measurement reads") {
   omp_set_num_threads(1);
-  double far_gap = 1e-4;
+  std::vector<FarShell<double>> shells = one_shell<double>;
   SUBCASE("beyond a gap of 0.1 mm") {}
-  SUBCASE("beyond contact") { far_gap = 0; }
-  auto plain = dense_scene<double>(1);
-  auto e = dense_scene<double>(4, far_gap);
+  SUBCASE("beyond contact") { shells = {{0, 4}}; }
+  SUBCASE("three shells") { shells = three_shells<double>; }
+  auto plain = dense_scene<double>({});
+  auto e = dense_scene<double>(shells);
   plain.setup(), e.setup();
+  const std::size_t S = shells.size();
   REQUIRE(e.neighbors.far_field());
-  REQUIRE(e.neighbors.far_pairs.size() > 1000);
+  REQUIRE(e.neighbors.far_pairs.size() == S);
   auto split = id_pairs(e, e.neighbors.pairs);
-  for (const auto& pr : id_pairs(e, e.neighbors.far_pairs))
-    split.insert(pr);
+  for (const auto& far : e.neighbors.far_pairs) {
+    REQUIRE(far.size() > 1000);
+    for (const auto& pr : id_pairs(e, far))
+      split.insert(pr);
+  }
   CHECK(split == id_pairs(plain, plain.neighbors.pairs));
+  const double margin = double(e.prune_margin_of_skin * e.skin);
 
   std::int64_t prunes = e.neighbors.prune_count(), rebuilds = e.neighbors.rebuild_count();
-  std::int64_t changes = 0, held = 0;
-  for (int s = 0; s < 400; ++s) {
+  std::int64_t changes = 0;
+  std::vector<std::int64_t> held(S, 0);
+  for (int step = 0; step < 400; ++step) {
     e.step();
-    const auto& far = e.neighbors.far_pairs;
-    double closest = 1;
-    for (std::size_t q = 0; q < far.size(); ++q)
-      closest = std::min(closest, gap_of(e, std::size_t(far.a[q]), std::size_t(far.b[q])));
-    INFO("step " << s);
-    CHECK(closest > double(e.far_gap));
-    CHECK((far.hx.empty() && far.hy.empty() && far.hz.empty()));
-    CHECK(e.neighbors.pairs.hx.size() == e.neighbors.pairs.size());
-    CHECK(e.far_age >= 1);
-    CHECK(e.far_age <= 4);
+    INFO("step " << step);
     const bool changed =
         e.neighbors.prune_count() != prunes || e.neighbors.rebuild_count() != rebuilds;
-    if (changed) {
-      CHECK(e.far_age == 1);
-      ++changes;
+    changes += changed;
+    for (std::size_t s = 0; s < S; ++s) {
+      INFO("shell " << s);
+      const auto& far = e.neighbors.far_pairs[s];
+      double closest = 1, farthest = 0;
+      for (std::size_t q = 0; q < far.size(); ++q) {
+        const double g = gap_of(e, std::size_t(far.a[q]), std::size_t(far.b[q]));
+        closest = std::min(closest, g), farthest = std::max(farthest, g);
+      }
+      CHECK(closest > double(shells[s].gap));
+      if (s + 1 < S) CHECK(farthest < double(shells[s + 1].gap) + 2 * margin);
+      CHECK((far.hx.empty() && far.hy.empty() && far.hz.empty()));
+      CHECK(e.far_age[s] >= 1);
+      CHECK(e.far_age[s] <= shells[s].every);
+      if (changed) CHECK(e.far_age[s] == 1);
+      held[s] += e.far_age[s] > 1;
     }
-    held += e.far_age > 1;
+    CHECK(e.neighbors.pairs.hx.size() == e.neighbors.pairs.size());
     prunes = e.neighbors.prune_count(), rebuilds = e.neighbors.rebuild_count();
-    if (s % 100 == 0) {
+    if (step % 100 == 0) {
       const auto n = e.particles.size();
-      std::map<std::pair<std::size_t, std::size_t>, int> listed; // +1 near, +10 far
-      for (const Interactions<double>* l : {&std::as_const(e.neighbors.pairs), &far})
-        for (std::size_t q = 0; q < l->size(); ++q) {
-          const auto i = std::size_t(l->a[q]), j = std::size_t(l->b[q]);
-          listed[{std::min(i, j), std::max(i, j)}] += l == &far ? 10 : 1;
+      // Per pair: how often it is listed, and where (0: near, s + 1: shell s).
+      std::map<std::pair<std::size_t, std::size_t>, std::pair<int, std::size_t>> listed;
+      const auto note = [&](const Interactions<double>& l, std::size_t where) {
+        for (std::size_t q = 0; q < l.size(); ++q) {
+          const auto i = std::size_t(l.a[q]), j = std::size_t(l.b[q]);
+          auto& entry = listed[{std::min(i, j), std::max(i, j)}];
+          ++entry.first, entry.second = where;
         }
+      };
+      note(e.neighbors.pairs, 0);
+      for (std::size_t s = 0; s < S; ++s)
+        note(e.neighbors.far_pairs[s], s + 1);
       int missing = 0, twice = 0, far_within = 0;
       const auto& p = e.particles;
       // z is not periodic; radii are at most 0.75 mm (test::random_spheres)
@@ -116,9 +143,10 @@ TEST_CASE("far field: the split lists, their gaps and the held forces a measurem
           const double g = gap_of(e, i, j);
           if (!(g < double(e.model.max_gap()))) continue;
           const auto it = listed.find({i, j});
-          const int code = it == listed.end() ? 0 : it->second;
-          missing += code == 0, twice += code == 11 || code == 2 || code == 20;
-          far_within += code == 10 && g <= double(e.far_gap);
+          missing += it == listed.end();
+          if (it == listed.end()) continue;
+          twice += it->second.first > 1;
+          far_within += it->second.second > 0 && g <= double(shells[0].gap);
         }
       CHECK(missing == 0);
       CHECK(twice == 0);
@@ -129,8 +157,9 @@ TEST_CASE("far field: the split lists, their gaps and the held forces a measurem
       for_each_interaction(e, [&](const auto& r) {
         if (!r.plane) {
           const auto it = listed.find({std::min(r.a, r.b), std::max(r.a, r.b)});
-          if (it != listed.end() && it->second == 10)
-            ++far_records, far_off_channel += r.channel != e.far_forces.sole_channel;
+          if (it != listed.end() && it->second.second > 0)
+            ++far_records,
+                far_off_channel += r.channel != e.far_forces[it->second.second - 1].sole_channel;
         }
         const double f[3] = {r.force.x, r.force.y, r.force.z};
         for (int a = 0; a < 3; ++a) {
@@ -141,7 +170,8 @@ TEST_CASE("far field: the split lists, their gaps and the held forces a measurem
         if (!r.plane) ++terms[r.b];
       });
       CHECK(far_records > 0);
-      CHECK(e.far_forces.sole_channel == 1); // viscous
+      for (const auto& forces : e.far_forces)
+        CHECK(forces.sole_channel == 1); // viscous
       CHECK(far_off_channel == 0);
       const double eps = std::numeric_limits<double>::epsilon();
       for (std::size_t k = 0; k < n; ++k) {
@@ -151,23 +181,27 @@ TEST_CASE("far field: the split lists, their gaps and the held forces a measurem
       }
     }
   }
-  // Power: the lists changed during the run, and a third of the steps or more held the far
-  // forces (at most 3 of 4 can; the scene relaxes at first, so prunes come often).
+  // Power: the lists changed during the run, and each shell held its forces at a third or more
+  // of the steps it could (a shell held K steps can at (K - 1)/K of them; the scene relaxes at
+  // first, so prunes come often).
   CHECK(changes >= 3);
-  CHECK(3 * held > 400);
+  for (std::size_t s = 0; s < S; ++s)
+    CHECK(3 * held[s] * shells[s].every > 400 * (shells[s].every - 1));
 }
 
 // Claim: the far field keeps the engine's fixed-order sums, so 1 and 2 threads give the same
-// trajectories bit for bit (float and double), through prunes, rebuilds and held steps.
+// trajectories bit for bit (float and double), through prunes, rebuilds and held steps, with
+// three shells (their sums added in shell order).
 TEST_CASE_TEMPLATE("far field: 1 and 2 threads give bit-identical trajectories", T, float, double) {
   const auto run = [](int threads) {
     omp_set_num_threads(threads);
-    auto e = dense_scene<T>(4);
+    auto e = dense_scene<T>(three_shells<T>);
     e.setup();
     e.run(300);
     CHECK(e.neighbors.prune_count() >= 2);
     CHECK(e.neighbors.rebuild_count() >= 2);
-    CHECK(!e.neighbors.far_pairs.a.empty());
+    for (const auto& far : e.neighbors.far_pairs)
+      CHECK(!far.a.empty());
     omp_set_num_threads(1);
     return e.particles;
   };
@@ -199,12 +233,13 @@ TEST_CASE("far field: a held lubrication force lags the every-step one by at mos
     e.particles.add(r1 + r2 + gap0, 0, 0, r2, 2650);
     e.particles.vx = {v0 / 2, -v0 / 2};
     e.dt = 2e-7;
-    e.far_every = every, e.far_gap = far_gap;
+    if (every > 1) e.far_field = {{T(far_gap), every}};
     e.setup();
     return e;
   };
   auto plain = make(1), held = make(K);
   REQUIRE(held.neighbors.far_pairs.size() == 1);
+  REQUIRE(held.neighbors.far_pairs[0].size() == 1);
   REQUIRE(held.neighbors.pairs.size() == 0);
   const double m1 = plain.particles.mass[0], m2 = plain.particles.mass[1];
   const double m_star = m1 * m2 / (m1 + m2);
@@ -216,7 +251,7 @@ TEST_CASE("far field: a held lubrication force lags the every-step one by at mos
   while (gap(plain) > far_gap && steps < 200000) {
     plain.step(), held.step(), ++steps;
     variation += std::abs(plain.particles.fx[0] - force), force = plain.particles.fx[0];
-    held_seen |= held.far_age == K;
+    held_seen |= held.far_age[0] == K;
     const double bound = 2 * (K - 1) * plain.dt * variation / m_star;
     worst = std::max(worst, std::abs(relative_v(held) - relative_v(plain)) / bound);
   }
@@ -264,7 +299,7 @@ TEST_CASE("far field: one channel acts beyond the far gap (channel_beyond)") {
 // Bad far-field settings are refused at setup, naming the key, the value and what is allowed.
 TEST_CASE("far field: bad settings are refused at setup") {
   const auto message = [](auto&& edit) {
-    auto e = dense_scene<double>(4);
+    auto e = dense_scene<double>(three_shells<double>);
     edit(e);
     try {
       e.setup();
@@ -273,30 +308,35 @@ TEST_CASE("far field: bad settings are refused at setup") {
     }
     return std::string("no error");
   };
-  using E = decltype(dense_scene<double>(4));
-  CHECK(message([](E& e) { e.far_every = 0; }).find("far_every = 0 is not allowed") !=
-        std::string::npos);
-  CHECK(message([](E& e) { e.far_gap = 4e-4; })
-            .find("far_gap = 0.0004 m; allowed: 0 <= far_gap "
-                  "< the model's range 0.0004 m") != std::string::npos);
-  CHECK(message([](E& e) { e.far_gap = -1e-5; }).find("far_gap = -1e-05 m") != std::string::npos);
-  CHECK(message([](E& e) {
-          e.prune_margin_of_skin = 0;
-        }).find("far_every = 4 needs a pruned pair list; prune_margin_of_skin = 0") !=
-        std::string::npos);
-  CHECK(message([](E& e) {
-          e.damping_scheme = DampingScheme::backward_euler;
-        }).find("far_every = 4 with damping_scheme = backward_euler") != std::string::npos);
+  using E = decltype(dense_scene<double>({}));
+  const auto refuses = [&](auto&& edit, const std::string& text) {
+    const std::string got = message(edit);
+    INFO(got);
+    CHECK(got.find(text) != std::string::npos);
+  };
+  refuses([](E& e) { e.far_field[1].every = 0; }, "far_field[1].every = 0 is not allowed");
+  refuses([](E& e) { e.far_field[2].gap = 4e-4; },
+          "far_field[2].gap = 0.0004 m; allowed: far_field[1].gap = 0.0001 m < gap < the model's "
+          "range 0.0004 m");
+  refuses([](E& e) { e.far_field[1].gap = 0; },
+          "far_field[1].gap = 0 m; allowed: far_field[0].gap = 0 m < gap");
+  refuses([](E& e) { e.far_field[0].gap = -1e-5; },
+          "far_field[0].gap = -1e-05 m; allowed: 0 <= gap");
+  refuses([](E& e) { e.prune_margin_of_skin = 0; },
+          "the far field needs a pruned pair list; prune_margin_of_skin = 0");
+  refuses([](E& e) { e.damping_scheme = DampingScheme::backward_euler; },
+          "the far field with damping_scheme = backward_euler");
+  refuses([](E& e) { e.far_field.resize(9, {3e-4, 8}); }, "9 far shells; allowed: at most 8");
   CHECK(message([](E&) {}) == "no error");
   // A model that acts only in contact has no far field to hold.
   Engine<double, LinearSpring<double>> springs(test::dense_springs<double>());
   test::dense_start(springs);
-  springs.far_every = 4;
+  springs.far_field = {{0, 4}};
   try {
     springs.setup();
-    FAIL("a contact-only model took far_every = 4");
+    FAIL("a contact-only model took a far field");
   } catch (const InputError& x) {
-    CHECK(std::string(x.what()).find("far_every = 4: the model acts only in contact") !=
+    CHECK(std::string(x.what()).find("far_field[0]: the model acts only in contact") !=
           std::string::npos);
   }
 }

@@ -9,6 +9,7 @@
 #include <fstream>
 #include <map>
 #include <nlohmann/json.hpp>
+#include <regex>
 #include <sstream>
 
 namespace fs = std::filesystem;
@@ -303,6 +304,75 @@ TEST_CASE("bad input stops before anything runs") {
 }
 
 namespace {
+// A far shell as shear_cell prints it at start-up: its gap (m), hold K, K dt and limit (s).
+struct PrintedShell {
+  double gap;
+  int every;
+  double held, limit;
+};
+std::vector<PrintedShell> printed_shells(const std::string& sets) {
+  const auto r =
+      dem_test::run_driver("shear_cell", "--check" + sets,
+                           (fs::temp_directory_path() / "dem_shear_far_shells.log").string());
+  REQUIRE_MESSAGE(r.code == 0, r.log);
+  const std::regex line(R"(far (?:field|shell \d+) beyond a gap of (\S+) m held for (\d+) steps )"
+                        R"(\((\S+) s; the limit is (\S+) s\))");
+  std::vector<PrintedShell> shells;
+  for (auto it = std::sregex_iterator(r.log.begin(), r.log.end(), line);
+       it != std::sregex_iterator(); ++it)
+    shells.push_back(
+        {std::stod((*it)[1]), std::stoi((*it)[2]), std::stod((*it)[3]), std::stod((*it)[4])});
+  return shells;
+}
+} // namespace
+
+// The far field's shells (far_field_shells, default 4), as auto holds them. The small cell's
+// gap_min is <d>/10 = 0.125 mm and gap_max <d> = 1.25 mm, so four shells start at 0, 0.25, 0.5 and
+// 1 mm (2^s gap_min). Claims: each shell is held for the largest K <= 8 * 2^s with K dt within
+// half its limit (K + 1 steps would pass it), the holds grow outward (a shell held no longer than
+// the one inside joins it), and the limits grow with the gap. At eta = 0.05 Pa s contacts set dt
+// and every shell holds; at 1 Pa s the stiffer lubrication leaves the inner shells at K = 1, and
+// the far field starts at the first shell auto holds (0.5 mm). far_field_shells = 1 is the single
+// far field of the first gap; a fraction or more than 8 shells are refused, naming the key.
+TEST_CASE("far_field_shells: auto holds each shell as long as half its own limit allows") {
+  const std::string lubricated = small + " --set model=lubricated";
+  const double gap_min = 1.25e-4;
+  const auto check_auto = [&](const std::vector<PrintedShell>& shells, int first_shell) {
+    for (std::size_t s = 0; s < shells.size(); ++s) {
+      const auto& sh = shells[s];
+      const int index = first_shell + int(s); // its shell number s in 2^s gap_min
+      INFO("shell " << index << " at " << sh.gap << " m");
+      CHECK(sh.gap == doctest::Approx(index == 0 ? 0.0 : std::ldexp(gap_min, index)));
+      const double dt = sh.held / sh.every, cap = std::ldexp(8.0, index);
+      CHECK(sh.held <= 0.5 * sh.limit * (1 + 1e-9));
+      CHECK((sh.every == cap || (sh.every + 1) * dt > 0.5 * sh.limit * (1 - 1e-9)));
+      if (s > 0) {
+        CHECK(sh.every > shells[s - 1].every);
+        CHECK(sh.limit > shells[s - 1].limit);
+      }
+    }
+  };
+  const auto thin = printed_shells(lubricated + " --set viscosity=0.05");
+  REQUIRE(thin.size() == 4);
+  check_auto(thin, 0);
+  const auto thick = printed_shells(lubricated + " --set viscosity=1");
+  REQUIRE(thick.size() >= 1);
+  CHECK(thick.size() < 4);
+  CHECK(thick[0].gap > gap_min);
+  check_auto(thick, 4 - int(thick.size()));
+  const auto one = printed_shells(lubricated + " --set viscosity=0.05 --set far_field_shells=1");
+  REQUIRE(one.size() == 1);
+  CHECK(one[0].gap == 0.0);
+  CHECK(one[0].every == thin[0].every);
+  std::string log;
+  run_cell("far_shells_fraction", lubricated + " --set far_field_shells=2.5", 2, &log);
+  CHECK(log.find("far_field_shells = 2.5; allowed: an integer, 1 to 8") != std::string::npos);
+  run_cell("far_shells_many", lubricated + " --set far_field_shells=9", 2, &log);
+  CHECK(log.find("far_field_shells = 9 is not allowed; allowed: 1 <= far_field_shells <= 8") !=
+        std::string::npos);
+}
+
+namespace {
 // Runs `sets` whole, then interrupted (SIGTERM) after each log marker and restarted: the restarted
 // run's summary, time series and final snapshot must equal the unbroken run's byte for byte.
 json check_restart(const std::string& name, const std::string& sets,
@@ -366,9 +436,9 @@ TEST_CASE("implicit lubrication restarts bit-identically (its damping terms are 
                 {"compressed to sigma"});
 }
 
-// The far field's held forces, their age and the split lists are in the checkpoint: interrupted
-// (at whichever step of a 4-step hold the signal lands), the run goes on exactly as the unbroken
-// one.
+// The far field's held forces, their age and the split lists are in the checkpoint, shell by
+// shell: interrupted (at whichever step of the holds the signal lands), the run goes on exactly as
+// the unbroken one.
 TEST_CASE(
     "a held far field restarts bit-identically (its held forces and their age are checkpointed)") {
   const auto full = check_restart(
@@ -379,6 +449,10 @@ TEST_CASE(
       {"compressed to sigma"});
   CHECK(full["far_field_every"] == 4); // the run held its far field
   CHECK(full["far_field_gap"] == 0.0); // beyond contact, the default
+  // In four shells (the default far_field_shells), the wider held longer.
+  REQUIRE(full["far_field"].size() == 4);
+  for (std::size_t s = 1; s < 4; ++s)
+    CHECK(full["far_field"][s]["every"] > full["far_field"][s - 1]["every"]);
 }
 
 // far_field_gap = "gap_min" is the case's gap_min (here its default <d>/10, <d> = 1.25 mm), and

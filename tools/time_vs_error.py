@@ -26,9 +26,11 @@ D. The far field (part "far"; shear_cell's far_field_every K: lubrication beyond
    held for K steps): from one prepared, sheared packing per viscosity (FAR_VISCOSITIES; 500
    spheres as in B, double, the default dt), K = 1, 2, 4, 8, 16 and auto (far_field_every = 0)
    as new runs of FAR_STRAIN (shear_cell --from, force_dt = true: a K above the hold's limit is
-   tried, not refused), with the far field beyond gap_min and beyond contact (FAR_GAPS): mu_eff
-   and phi against K = 1 from the same state, K dt against the hold's limit (as shear_cell
-   prints it), and the cost per simulated second of the shear alone.
+   tried, not refused), with the far field in one shell beyond gap_min and beyond contact
+   (FAR_GAPS), and in four shells beyond contact (far_field_shells = 4, the default: K is the first
+   shell's, the wider ones held longer): mu_eff and phi against K = 1 from the same state, K dt
+   against the hold's limit (as shear_cell prints it; with shells the largest over them), and the
+   cost per simulated second of the shear alone.
    Writes far_field.csv, far_field.md and far_field.png into --out.
 """
 import argparse
@@ -336,21 +338,25 @@ FAR_EVERY = (1, 2, 4, 8, 16, 0)  # 0: auto (shear_cell picks K; its summary says
 FAR_STRAIN = 3.0  # of each run from the prepared state (averaged from TRANSIENT on)
 # far_field_gap: gap_min, or 0 m (the default: every pair not in contact is far).
 FAR_GAPS = {"gap_min": "gap_min", "0": "contact"}
+# far_field_shells: one (as above), and four beyond contact (the default).
+FAR_SHELLS = 4
 # The noise floor: K = 1 again with dt larger by this factor. Flow decorrelates runs that differ in
 # the last bits (chaos, strongest in the near-dry flow at small eta), so a change of K smaller than
 # this run's change from K = 1 is not resolved by the window.
 NUDGE = 1 + 1e-6
 
 
-def far_run(args, eta, every, gap, nudge=False):
+def far_run(args, eta, every, gap, nudge=False, shells=1):
     """One run of part D: (summary with window means, cost, K dt / limit), or (None, the stop
-    line, K dt / limit); the ratio is None where no far field ran."""
+    line, K dt / limit); the ratio (the largest over the shells) is None where no far field
+    ran."""
     prep = os.path.join(args.out, f"far_prep_{eta}")
     case = os.path.join(args.out, f"far_{eta}_{every or 'auto'}" +
-                        ("" if gap == "gap_min" else f"_gap{gap}") + ("_nudged" if nudge else ""))
+                        ("" if gap == "gap_min" else f"_gap{gap}") + ("_nudged" if nudge else "") +
+                        ("" if shells == 1 else f"_shells{shells}"))
     cmd = [os.path.join(args.build, "drivers", "shear_cell"), "--from", prep, "--out", case]
-    sets = [f"far_field_every={every}", f"far_field_gap={gap}", f"shear_strain={FAR_STRAIN}",
-            "transient_strain=0", "force_dt=true"]
+    sets = [f"far_field_every={every}", f"far_field_gap={gap}", f"far_field_shells={shells}",
+            f"shear_strain={FAR_STRAIN}", "transient_strain=0", "force_dt=true"]
     state = json.load(open(os.path.join(prep, "summary.json")))
     if nudge:
         sets.append(f"dt={state['dt'] * NUDGE!r}")
@@ -359,9 +365,9 @@ def far_run(args, eta, every, gap, nudge=False):
     s, stop = run_shear_cell(cmd, case)
     # shear_cell prints the hold and its limit before it steps, so a run that blew up has them.
     log = os.path.join(case, "shear_cell.log")
-    held = re.search(r"held for \d+ steps \((\S+) s; the limit is (\S+) s\)",
-                     open(log).read()) if os.path.exists(log) else None
-    ratio = float(held.group(1)) / float(held.group(2)) if held else None
+    held = re.findall(r"held for \d+ steps \((\S+) s; the limit is (\S+) s\)",
+                      open(log).read()) if os.path.exists(log) else []
+    ratio = max(float(h) / float(limit) for h, limit in held) if held else None
     if s is None:
         return None, stop, ratio
     start = state["final"]["time"]
@@ -380,26 +386,31 @@ def far_part(args):
             subprocess.run(cmd, check=True, capture_output=True,
                            env=dict(os.environ, OMP_NUM_THREADS="1"))
     # K = 1 has no far field: one reference per viscosity, and its nudged twin.
-    runs = [(eta, k, g, False) for eta in FAR_VISCOSITIES for g in FAR_GAPS for k in FAR_EVERY
+    runs = [(eta, k, g, False, 1) for eta in FAR_VISCOSITIES for g in FAR_GAPS for k in FAR_EVERY
             if k != 1 or g == "gap_min"]
-    runs = sorted(runs + [(eta, 1, "gap_min", True) for eta in FAR_VISCOSITIES],
+    runs += [(eta, k, "0", False, FAR_SHELLS) for eta in FAR_VISCOSITIES for k in FAR_EVERY
+             if k != 1]
+    runs = sorted(runs + [(eta, 1, "gap_min", True, 1) for eta in FAR_VISCOSITIES],
                   key=lambda r: FAR_VISCOSITIES.index(r[0]))
     with concurrent.futures.ThreadPoolExecutor(args.jobs) as pool:
         done = list(pool.map(lambda r: far_run(args, *r), runs))
     rows, refs = [], {}
-    for (eta, every, gap, nudge), (s, cost, ratio) in zip(runs, done):
+    for (eta, every, gap, nudge, shells), (s, cost, ratio) in zip(runs, done):
         if every == 1 and not nudge:
             if s is None:
                 sys.exit(f"time_vs_error: the reference run (eta = {eta}, K = 1) failed")
             refs[eta] = s
         row = {"test": "far_field", "viscosity": eta, "far_field_every": every,
-               "far_from": FAR_GAPS[gap], "auto": every == 0, "nudged": nudge}
+               "far_from": FAR_GAPS[gap], "shells": shells, "auto": every == 0, "nudged": nudge}
         if ratio is not None:
             row["hold_over_limit"] = ratio
         if s is None:
             row["failed"] = cost
         else:
-            row["far_field_every"] = s["far_field_every"]  # auto's pick
+            row["far_field_every"] = s["far_field_every"]  # auto's pick (the first shell's)
+            # Each shell's hold and gap, as the run took them.
+            row["holds"] = "/".join(str(h["every"]) for h in s["far_field"]) or "1"
+            row["shell_gaps_mm"] = "/".join(f"{h['gap_m'] * 1e3:.3g}" for h in s["far_field"])
             row["dt_s"] = s["dt"]
             row["cost_s_per_sim_s"] = cost
             row.update(changes(s, refs[eta]))
@@ -407,29 +418,34 @@ def far_part(args):
             row["far_from"] = "none"  # no far field ran (K = 1, or auto's pick)
         rows.append(row)
     write_csv(os.path.join(args.out, "far_field.csv"), rows)
-    md = ["| eta (Pa s) | far beyond | K | K dt / limit | dt (s) | mu_eff (change vs K = 1) | "
-          "phi (change) | cost (s per simulated s) |", "|---|---|---|---|---|---|---|---|"]
+    md = ["| eta (Pa s) | far beyond | shells | K | holds (shell gaps, mm) | K dt / limit | dt (s) | "
+          "mu_eff (change vs K = 1) | phi (change) | cost (s per simulated s) |",
+          "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         k = f"auto: {r['far_field_every']}" if r["auto"] else r["far_field_every"]
         if r["nudged"]:
             k = f"1, dt x (1 + {NUDGE - 1:.0e})"
         ratio = f"{r['hold_over_limit']:.2f}" if "hold_over_limit" in r else ""
-        head = f"| {r['viscosity']} | {r['far_from']} | {k} | {ratio} |"
+        holds = f"{r['holds']} ({r['shell_gaps_mm']})" if r.get("shell_gaps_mm") else ""
+        head = (f"| {r['viscosity']} | {r['far_from']} | {r['shells']} | {k} | {holds} | "
+                f"{ratio} |")
         if "failed" in r:
             md.append(f"{head} | failed: {r['failed'][:90]} | | |")
         else:
             md.append(f"{head} {r['dt_s']:.3g} | {shear_cells(r)}")
     write_md(os.path.join(args.out, "far_field.md"), md)
     fig, axs = figure()
-    styles = [(eta, g, mk) for eta, m in zip(FAR_VISCOSITIES, ("o", "s", "^", "v"))
-              for g, mk in zip(FAR_GAPS.values(), (m + "-", m + ":"))]
-    for eta, far_from, mk in styles:
+    styles = [(eta, g, n, mk) for eta, m in zip(FAR_VISCOSITIES, ("o", "s", "^", "v"))
+              for g, n, mk in zip(list(FAR_GAPS.values()) + ["contact"], (1, 1, FAR_SHELLS),
+                                  (m + "-", m + ":", m + "--"))]
+    for eta, far_from, shells, mk in styles:
         sh = [r for r in rows if r["viscosity"] == eta and "failed" not in r and
               not r["auto"] and not r["nudged"] and
-              (r["far_field_every"] == 1 or r["far_from"] == far_from)]
+              (r["far_field_every"] == 1 and r["shells"] == 1 or
+               r["far_from"] == far_from and r["shells"] == shells)]
         k = [r["far_field_every"] for r in sh]
         cost = [r["cost_s_per_sim_s"] for r in sh]
-        tag = f"eta = {eta} Pa s, far beyond {far_from}"
+        tag = f"eta = {eta} Pa s, far beyond {far_from}" + (f", {shells} shells" if shells > 1 else "")
         axs[0].plot(k, [c / cost[0] for c in cost], mk, label=tag)
         error_against_cost(axs[1], sh, mk, tag)
     axs[0].set_xscale("log", base=2)

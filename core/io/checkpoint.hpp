@@ -15,7 +15,7 @@
 namespace dem::io {
 
 inline constexpr char checkpoint_magic[8] = {'D', 'E', 'M', 'C', 'K', 'P', 'T', '\n'};
-inline constexpr std::uint32_t checkpoint_version = 15;
+inline constexpr std::uint32_t checkpoint_version = 16;
 
 inline std::uint64_t fnv1a(const std::string& bytes) {
   std::uint64_t h = 1469598103934665603ull;
@@ -133,7 +133,10 @@ void save_engine(CheckpointWriter& w, E& e) {
     w.scalar(b);
   w.scalar(e.time), w.scalar(e.step_count), w.scalar(e.dt), w.scalar(e.skin);
   w.scalar(e.prune_margin_of_skin);
-  w.scalar(e.far_every), w.scalar(e.far_gap), w.scalar(e.far_age);
+  w.scalar<std::uint64_t>(e.far_field.size());
+  for (std::size_t s = 0; s < e.far_field.size(); ++s)
+    w.scalar(e.far_field[s].gap), w.scalar(e.far_field[s].every),
+        w.scalar(s < e.far_age.size() ? e.far_age[s] : std::int64_t(0));
   e.for_each_state_array([&](auto& v) { w.array(v); });
 }
 
@@ -146,9 +149,13 @@ void load_engine(CheckpointReader& r, E& e) {
   e.time = r.scalar<double>(), e.step_count = r.scalar<std::int64_t>();
   e.dt = r.scalar<typename E::real>(), e.skin = r.scalar<typename E::real>();
   e.prune_margin_of_skin = r.scalar<typename E::real>(); // the restored list's margin
-  // The restored far field: its lists' split and how many steps its forces have been held.
-  e.far_every = r.scalar<int>(), e.far_gap = r.scalar<typename E::real>();
-  e.far_age = r.scalar<std::int64_t>();
+  // The restored far field: its shells' split and how many steps their forces have been held.
+  const auto shells = r.scalar<std::uint64_t>();
+  e.far_field.resize(shells), e.far_age.resize(shells);
+  for (std::size_t s = 0; s < shells; ++s) {
+    e.far_field[s].gap = r.scalar<typename E::real>(), e.far_field[s].every = r.scalar<int>();
+    e.far_age[s] = r.scalar<std::int64_t>();
+  }
   e.for_each_state_array([&](auto& v) { r.array(v); });
 }
 
