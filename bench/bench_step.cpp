@@ -27,13 +27,18 @@ using namespace dem;
 enum class Third { none, margin_percent, far_every, far_every_contact, far_shells };
 
 // The far field shear_cell's auto (far_field_every = 0, far_field_shells = 4) holds for this scene
-// (eta = 0.1 Pa s, dt = 3.6 us, gap_min = 0.125 mm, d_min = 1 mm): shell s from 2^s gap_min, held
-// for the largest K <= 8 * 2^s within half its explicit lubrication limit, 52.7, 73.0, 118.8 and
-// 319.0 us (shear_cell's lines "far shell s beyond a gap of ... held for ..."); `first`: the hold
-// of the first shell, beyond contact (7: auto's).
+// (eta = 0.1 Pa s, dt = 3.6 us, gap_min = 0.125 mm, d_min = 1 mm): beyond contact for K = 7 (the
+// largest within half its explicit lubrication limit, 52.7 us), shell s from 2^s gap_min for 7
+// times its limit over the first's (1.386, 2.255 and 6.054: 73.0, 118.8 and 319.0 us), as
+// shear_cell prints them ("far shell s beyond a gap of ... held for ..."); `first`: the first
+// shell's K (7: auto's).
 template <class T>
 std::vector<FarShell<T>> far_shells_of(int first, T gap_min) {
-  return {{T(0), first}, {2 * gap_min, 10}, {4 * gap_min, 16}, {8 * gap_min, 44}};
+  constexpr double limit_over_first[] = {1.386, 2.255, 6.054}; // shells 1-3
+  std::vector<FarShell<T>> shells{{T(0), first}};
+  for (int s = 1; s <= 3; ++s)
+    shells.push_back({std::ldexp(gap_min, s), int(first * limit_over_first[s - 1])});
+  return shells; // at first = 7: K = 7, 9, 15, 42
 }
 template <class T, class M, DampingScheme scheme = DampingScheme::explicit_verlet,
           bool channels = false, Third third = Third::none>

@@ -377,14 +377,19 @@ double choose_dt(const Params& prm, double d_mean, bool lubricated) {
 // (lubrication_limit), here with the 12 neighbours at the shell's gap (at gap_min for any gap
 // below it). Shell 0 starts at the far gap, shell s at 2^s max(far gap, gap_min) (below gap_max):
 // a wider gap's limit is longer (at 2, 4 and 8 gap_min: 1.4, 2.3 and 6.1 times gap_min's for the
-// default gap_min = <d>/10, mostly the tangential term's ln(R*/delta)), and the hold's lag, a
-// fraction K dt |v|/delta of the force, smaller. The default (far_field_every = 0, auto) holds
-// shell s for the largest K <= 8 * 2^s within half its limit, as the default dt takes half the
-// limit at gap_min; an explicit K holds shell 0 for K steps and shell s for K times its limit over
-// shell 0's. Shells held no longer than the one inside them (or, at the first, than every step)
-// join it. Where lubrication sets dt, auto holds only the wider shells; it holds none for a dry
-// model, the implicit integrator or an unpruned list. The viscosity is the larger of the two
-// phases' (compression_viscosity prepares the packing). The default far gap is contact: against
+// default gap_min = <d>/10, mostly the tangential term's ln(R*/delta)), as its force is weaker,
+// so a hold lags it by a smaller force. Shell 0 is held for K_0 steps: the case's
+// far_field_every, or by default (0, auto) the largest K <= 8 within half its limit, as the
+// default dt takes half the limit at gap_min; shell s for K_0 times its limit over shell 0's (each
+// shell at the same fraction of its own limit). Shells held no longer than the one inside them
+// (or, at the first, than every step) join it. Where lubrication sets dt (K_0 = 1), auto holds
+// only the wider shells; it holds none for a dry model, the implicit integrator or an unpruned
+// list. Four shells (the default) under auto, against every step from the same state
+// (tools/time_vs_error.py part D): mu_eff -0.5% and phi -0.03% at eta = 0.1 Pa s (one shell:
+// -0.4%, -0.02%), no change at 0.3 and 1 Pa s, where one shell held at 0.3 and none at 1, and
+// +0.6% at 0.03, within that flow's noise floor (1.0%); the held wider shells (K up to 48) make it
+// the cheaper (BENCHMARKS.md session 20). The viscosity is the larger of the two phases'
+// (compression_viscosity prepares the packing). The default far gap is contact: against
 // gap_min it holds the same K at eta = 0.03-1 Pa s, changes mu_eff and phi as little (at eta =
 // 0.1 Pa s, K = 8: -0.4% and -0.02%, gap_min -0.5% and -0.04%) and costs 10-16% less (its
 // every-step list holds the contacts alone); gap_min holds longer past the limit (K dt = 1.75
@@ -432,6 +437,7 @@ void set_far_field(const Params& prm, Engine<T, Model>& e, double d_mean) {
   if (!holdable) return; // auto: nothing to hold
   const auto limit_at = [&](double gap) { return lubrication_limit(prm, d_mean, gap, eta); };
   const double limit0 = limit_at(far_gap);
+  const double k0 = every > 1 ? every : std::clamp(std::floor(0.5 * limit0 / dt), 1.0, 8.0);
   // Shell s's gap and hold (the rules above), shells beyond gap_max left out.
   int held_inside = 1; // the hold of the shell inside (the near list: every step)
   for (int s = 0; s < int(shells); ++s) {
@@ -439,8 +445,7 @@ void set_far_field(const Params& prm, Engine<T, Model>& e, double d_mean) {
     if (!(gap < gap_max)) break;
     const double limit = limit_at(gap);
     const double ratio = limit0 > 0 && std::isfinite(limit0) ? limit / limit0 : 1.0;
-    const int k = every > 1 ? int(std::floor(every * ratio))
-                            : int(std::clamp(std::floor(0.5 * limit / dt), 1.0, std::ldexp(8, s)));
+    const int k = int(std::floor(k0 * ratio));
     if (k > held_inside) e.far_field.push_back({T(gap), k}), held_inside = k;
   }
   for (std::size_t s = 0; s < e.far_field.size(); ++s) {

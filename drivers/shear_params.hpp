@@ -81,9 +81,8 @@ inline const std::vector<Key> numeric_keys = {
      gap_min_by_name},
     {"far_field_shells", "", 4, 1, 8, false,
      "the far field in up to this many shells (an integer), shell s beyond 2^s max(far_field_gap, "
-     "gap_min) up to gap_max, each held as long as its own limit allows (auto: K <= 8 * 2^s within "
-     "half of it; an explicit far_field_every: K times its limit over the first shell's); 1 = one "
-     "shell"},
+     "gap_min) up to gap_max, held for far_field_every's K times its explicit lubrication limit "
+     "over the first shell's (each at the same fraction of its own limit); 1 = one shell"},
     {"gravity", "m/s^2", 0, 0, 1e3, false, "gravity along -z on the free particles (paper: none)"},
     {"implicit_tolerance", "", 0, 0, 0.1, false,
      "lubrication_integrator = implicit: relative residual at which each solve stops; 0 = 1e-6 "

@@ -328,24 +328,33 @@ std::vector<PrintedShell> printed_shells(const std::string& sets) {
 
 // The far field's shells (far_field_shells, default 4), as auto holds them. The small cell's
 // gap_min is <d>/10 = 0.125 mm and gap_max <d> = 1.25 mm, so four shells start at 0, 0.25, 0.5 and
-// 1 mm (2^s gap_min). Claims: each shell is held for the largest K <= 8 * 2^s with K dt within
-// half its limit (K + 1 steps would pass it), the holds grow outward (a shell held no longer than
-// the one inside joins it), and the limits grow with the gap. At eta = 0.05 Pa s contacts set dt
-// and every shell holds; at 1 Pa s the stiffer lubrication leaves the inner shells at K = 1, and
-// the far field starts at the first shell auto holds (0.5 mm). far_field_shells = 1 is the single
-// far field of the first gap; a fraction or more than 8 shells are refused, naming the key.
-TEST_CASE("far_field_shells: auto holds each shell as long as half its own limit allows") {
+// 1 mm (2^s gap_min). Claims: the first shell is held for the largest K_0 <= 8 with K_0 dt within
+// half its limit (K_0 + 1 steps would pass it), shell s for K_0 times its limit over the first's
+// (floor; the limits as printed, to 3 digits), so within half its own limit too; the holds grow
+// outward (a shell held no longer than the one inside joins it), as do the limits. At
+// eta = 0.05 Pa s contacts set dt and every shell holds; at 1 Pa s the stiffer lubrication leaves
+// K_0 = 1, the inner shells join the near list, and the far field starts at the first shell held
+// longer (0.5 mm). far_field_shells = 1 is the single far field of the first gap; a fraction or
+// more than 8 shells are refused, naming the key.
+TEST_CASE("far_field_shells: each shell is held at the same fraction of its own limit") {
   const std::string lubricated = small + " --set model=lubricated";
   const double gap_min = 1.25e-4;
-  const auto check_auto = [&](const std::vector<PrintedShell>& shells, int first_shell) {
+  // `first_shell`: the number s of the first printed shell; k0, limit0: the first shell's hold and
+  // limit (printed by a one-shell run when the first shell joined the near list).
+  const auto check_holds = [&](const std::vector<PrintedShell>& shells, int first_shell, int k0,
+                               double limit0) {
+    const double dt = shells[0].held / shells[0].every;
+    CHECK(k0 * dt <= 0.5 * limit0 * (1 + 1e-9));
+    CHECK((k0 == 8 || (k0 + 1) * dt > 0.5 * limit0 * (1 - 1e-9)));
     for (std::size_t s = 0; s < shells.size(); ++s) {
       const auto& sh = shells[s];
       const int index = first_shell + int(s); // its shell number s in 2^s gap_min
       INFO("shell " << index << " at " << sh.gap << " m");
       CHECK(sh.gap == doctest::Approx(index == 0 ? 0.0 : std::ldexp(gap_min, index)));
-      const double dt = sh.held / sh.every, cap = std::ldexp(8.0, index);
-      CHECK(sh.held <= 0.5 * sh.limit * (1 + 1e-9));
-      CHECK((sh.every == cap || (sh.every + 1) * dt > 0.5 * sh.limit * (1 - 1e-9)));
+      CHECK(sh.held <= 0.5 * sh.limit * (1 + 2e-3));
+      const double k = k0 * sh.limit / limit0; // 3-digit limits: k to within 1e-2 k
+      CHECK(sh.every >= int(std::floor(k * (1 - 1e-2))));
+      CHECK(sh.every <= int(std::floor(k * (1 + 1e-2))));
       if (s > 0) {
         CHECK(sh.every > shells[s - 1].every);
         CHECK(sh.limit > shells[s - 1].limit);
@@ -354,16 +363,22 @@ TEST_CASE("far_field_shells: auto holds each shell as long as half its own limit
   };
   const auto thin = printed_shells(lubricated + " --set viscosity=0.05");
   REQUIRE(thin.size() == 4);
-  check_auto(thin, 0);
-  const auto thick = printed_shells(lubricated + " --set viscosity=1");
-  REQUIRE(thick.size() >= 1);
-  CHECK(thick.size() < 4);
-  CHECK(thick[0].gap > gap_min);
-  check_auto(thick, 4 - int(thick.size()));
+  check_holds(thin, 0, thin[0].every, thin[0].limit);
   const auto one = printed_shells(lubricated + " --set viscosity=0.05 --set far_field_shells=1");
   REQUIRE(one.size() == 1);
   CHECK(one[0].gap == 0.0);
   CHECK(one[0].every == thin[0].every);
+  // At 1 Pa s K_0 = 1, so shear_cell prints no line for the first shell: its limit from a
+  // one-shell run held for 2 steps (force_dt: 2 steps may pass the limit).
+  const auto thick = printed_shells(lubricated + " --set viscosity=1");
+  REQUIRE(thick.size() >= 1);
+  CHECK(thick.size() < 4);
+  CHECK(thick[0].gap > gap_min);
+  const auto first =
+      printed_shells(lubricated + " --set viscosity=1 --set far_field_shells=1 --set "
+                                  "far_field_every=2 --set force_dt=true");
+  REQUIRE(first.size() == 1);
+  check_holds(thick, 4 - int(thick.size()), 1, first[0].limit);
   std::string log;
   run_cell("far_shells_fraction", lubricated + " --set far_field_shells=2.5", 2, &log);
   CHECK(log.find("far_field_shells = 2.5; allowed: an integer, 1 to 8") != std::string::npos);
