@@ -49,10 +49,15 @@ struct PitoisLubrication {
     const auto active = k.gap < B(gap_max);
     const B delta = simd::max(k.gap, B(gap_min));
     // G_f = 1 - t with t = 1/sqrt(1 + V/(pi R* delta^2)), written as 1/((1+y)(1+t)), y = pi R*
-    // delta^2/V, t = sqrt(y/(1+y)): no cancellation for small V, and V = inf gives y = 0, G_f = 1.
-    const B y = B(std::numbers::pi_v<T> / coating_volume) * k.r_eff * delta * delta;
-    const B g = B(1) / ((B(1) + y) * (B(1) + simd::sqrt(y / (B(1) + y))));
-    const B cn = B(six_pi * viscosity) * k.r_eff * k.r_eff * g * g / delta;
+    // delta^2/V, t = sqrt(y/(1+y)): no cancellation for small V. V = inf gives y = 0 and G_f = 1
+    // exactly, without the square root and two divisions (the paper's thick coatings, the default).
+    B g2 = B(1);
+    if (std::isfinite(coating_volume)) {
+      const B y = B(std::numbers::pi_v<T> / coating_volume) * k.r_eff * delta * delta;
+      const B g = B(1) / ((B(1) + y) * (B(1) + simd::sqrt(y / (B(1) + y))));
+      g2 = g * g;
+    }
+    const B cn = B(six_pi * viscosity) * k.r_eff * k.r_eff * g2 / delta;
     const B bracket = simd::max(B(T(8) / T(15)) * simd::log(k.r_eff / delta) + B(T(0.9588)), B(0));
     const B ct = B(six_pi * viscosity * tangential) * k.r_eff * bracket;
     return {simd::select(active, cn, B(0)), simd::select(active, ct, B(0))};
