@@ -170,13 +170,13 @@ benchmark::internal::Benchmark* reg(const std::string& name, Fn fn,
   reg("scan/lubricated/double", BM_Step<double, Lubricated<double>>)
       ->Args({1000000, 1})
       ->Iterations(3);
-  // And with the far field (K = 8 beyond contact, the default far gap): its memory per particle.
+  // And with the far field (the default four shells, the first held for K = 8 beyond contact):
+  // its memory per particle.
   reg("scan/far/lubricated/double",
-      BM_Step<double, Lubricated<double>, DampingScheme::explicit_verlet, false,
-              Third::far_every_contact>,
+      BM_Step<double, Lubricated<double>, DampingScheme::explicit_verlet, false, Third::far_shells>,
       {"n", "threads", "every"})
       ->Args({1000000, 1, 8})
-      ->Iterations(3);
+      ->Iterations(48); // a whole cycle of the holds (8, 11, 18, 48): their average cost
   return true;
 }();
 

@@ -374,10 +374,11 @@ private:
     if (held_.size() < 2) return;
     const std::size_t n = particles.size();
     if (far_sum_.c[0].size() != n) far_sum_.reset(n);
+#pragma omp parallel
     for (std::size_t a = 0; a < 6; ++a) {
       T* __restrict to = far_sum_.c[a].data();
       const T* __restrict first = held_[0].sum.c[a].data();
-#pragma omp parallel for schedule(static)
+#pragma omp for schedule(static) nowait
       for (std::size_t k = 0; k < n; ++k) {
         T v = first[k];
         for (std::size_t s = 1; s < held_.size(); ++s)
