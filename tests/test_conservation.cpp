@@ -4,10 +4,11 @@
 // R_j + gap/2 that add to |r_ij|): total momentum and total angular momentum (orbital + spin) are
 // conserved to round-off; velocity Verlet keeps both exactly, so the bound is eps times the number
 // of steps times the scale of the summed terms. With the far field held (Engine::far_field: one
-// shell, 4 steps beyond a gap of 0.25 mm) the held forces are still equal and opposite: momentum to
-// round-off as before. Angular momentum is not exact there: a held force acts along the line of
-// centres of its evaluation, not of the present positions, so its pair's orbital and spin torques
-// cancel only to within |F| times how far the pair turned over the hold (not checked).
+// shell, 4 steps beyond a gap of 0.25 mm; or three shells, 2, 4 and 8 steps beyond 0, 0.25 and
+// 0.5 mm) the held forces are still equal and opposite: momentum to round-off as before. Angular
+// momentum is not exact there: a held force acts along the line of centres of its evaluation, not
+// of the present positions, so its pair's orbital and spin torques cancel only to within |F| times
+// how far the pair turned over the hold (not checked).
 #include "models/compose.hpp"
 #include "scenes.hpp"
 #include <doctest/doctest.h>
@@ -40,8 +41,12 @@ TEST_CASE_TEMPLATE("momentum and angular momentum are conserved by frictional lu
   e.dt = T(2e-6);
   SUBCASE("every pair at every step") {}
   SUBCASE("the far field held for 4 steps") { e.far_field = {{T(2.5e-4), 4}}; }
+  SUBCASE("the far field in three shells, held for 2, 4 and 8 steps") {
+    e.far_field = {{T(0), 2}, {T(2.5e-4), 4}, {T(5e-4), 8}};
+  }
   e.setup();
-  if (!e.far_field.empty()) REQUIRE(e.neighbors.far_pairs[0].size() > 1000);
+  for (const auto& far : e.neighbors.far_pairs) // each shell holds hundreds of pairs or more
+    REQUIRE(far.size() > 500);
   auto totals = [&] {
     std::array<double, 6> s{}, scale{};
     for (std::size_t k = 0; k < p.size(); ++k) {
