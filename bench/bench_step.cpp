@@ -29,9 +29,9 @@ enum class Third { none, margin_percent, far_every, far_every_contact, far_shell
 // The far field shear_cell's auto (far_field_every = 0, far_field_shells = 4) holds for this scene
 // (eta = 0.1 Pa s, dt = 3.6 us, gap_min = 0.125 mm, d_min = 1 mm): beyond contact for K = 7 (the
 // largest within half its explicit lubrication limit, 52.7 us), shell s from 2^s gap_min for 7
-// times its limit over the first's (1.386, 2.255 and 6.054: 73.0, 118.8 and 319.0 us), as
-// shear_cell prints them ("far shell s beyond a gap of ... held for ..."); `first`: the first
-// shell's K (7: auto's).
+// times its limit over the first's (1.386, 2.255 and 6.054: 73.0, 118.8 and 319.0 us, from
+// shear_cell's lubrication_limit; they change with it), as shear_cell prints them ("far shell s
+// beyond a gap of ... held for ..."); `first`: the first shell's K (7: auto's).
 template <class T>
 std::vector<FarShell<T>> far_shells_of(int first, T gap_min) {
   constexpr double limit_over_first[] = {1.386, 2.255, 6.054}; // shells 1-3
@@ -176,7 +176,7 @@ benchmark::internal::Benchmark* reg(const std::string& name, Fn fn,
       BM_Step<double, Lubricated<double>, DampingScheme::explicit_verlet, false, Third::far_shells>,
       {"n", "threads", "every"})
       ->Args({1000000, 1, 8})
-      ->Iterations(48); // a whole cycle of the holds (8, 11, 18, 48): their average cost
+      ->Iterations(48); // the longest hold (8, 11, 18, 48): every shell evaluated again
   return true;
 }();
 

@@ -7,20 +7,14 @@
 // and held in between, in shells held the longer the wider their gaps (multiple time stepping;
 // far_field).
 #include "core/bodies.hpp"
+#include "core/far_shell.hpp"
 #include "core/implicit_damping.hpp"
 #include "core/pair_stage.hpp"
 #include "core/validate.hpp"
+#include <algorithm>
+#include <ranges>
 
 namespace dem {
-
-// One shell of the far field (Engine::far_field): the pairs beyond `gap` (m), up to the next
-// shell's, evaluated every `every` force evaluations and held in between.
-template <std::floating_point T>
-struct FarShell {
-  T gap = 0;
-  int every = 1;
-  bool operator==(const FarShell&) const = default;
-};
 
 template <std::floating_point T, PairModel Model>
 class Engine {
@@ -126,15 +120,16 @@ public:
       // The restored far forces are the present ones (far_age tells when they are due), and
       // their sums per particle follow from them exactly; without them, the next force
       // evaluation makes them.
-      if (far_listed()) {
-        bool held = false;
-        for (std::size_t s = 0; s < far_field.size(); ++s)
-          if (far_forces[s].size() == neighbors.far_pairs[s].size()) {
-            sum_shell(s);
-            held_[s].generation = neighbors.far_pairs[s].generation;
-            held = true;
-          }
-        if (held) sum_far_field();
+      const auto has_forces = [&](std::size_t s) {
+        return far_forces[s].size() == neighbors.far_pairs[s].size();
+      };
+      if (far_listed() &&
+          std::ranges::all_of(std::views::iota(std::size_t(0), far_field.size()), has_forces)) {
+        for (std::size_t s = 0; s < far_field.size(); ++s) {
+          sum_shell(s);
+          held_[s].generation = neighbors.far_pairs[s].generation;
+        }
+        sum_far_field();
       }
       // The next half-kick solves with the checkpoint's damping terms: they must be there.
       if (implicit_damping() && (pair_forces.damping.cn.size() != neighbors.pairs.size() ||
@@ -241,14 +236,17 @@ public:
   // Every array a checkpoint needs beyond particles and bodies: the lists with their history,
   // under backward Euler the damping terms the next half-kick solves with, and the far forces
   // held for the next steps (their records, which are also their channel forces), one list and
-  // one record array per shell of far_field (a restore sets far_field first).
+  // one record array per shell (a restore sizes them first: resize_far_state).
   template <class F>
   void for_each_state_array(F&& f) {
-    neighbors.for_each_array(f, far_field.size());
+    neighbors.for_each_array(f);
     pair_forces.damping.for_each_array(f), plane_forces.damping.for_each_array(f);
-    far_forces.resize(far_field.size());
     for (auto& forces : far_forces)
       f(forces.record);
+  }
+  // Sizes the far lists and forces for the shells of far_field (before a restore fills them).
+  void resize_far_state() {
+    neighbors.far_pairs.resize(far_field.size()), far_forces.resize(far_field.size());
   }
 
 private:
@@ -270,18 +268,28 @@ private:
 
   // Checks the far field's shells, and sets up their held state (far_age, far_forces).
   void setup_far_field() {
-    if (far_field.size() > NeighborList<T>::max_far_shells)
-      throw InputError(fmt::format("{} far shells; allowed: at most {}", far_field.size(),
+    const std::size_t shells = far_field.size();
+    // One held state per shell (none without a far field): a checkpoint writes them all.
+    far_forces.resize(shells), far_age.resize(shells, 0), held_.resize(shells);
+    if (shells == 0) return;
+    if (shells > NeighborList<T>::max_far_shells)
+      throw InputError(fmt::format("{} far shells; allowed: at most {}", shells,
                                    NeighborList<T>::max_far_shells));
+    if (!(model.max_gap() > 0))
+      throw InputError("far_field: the model acts only in contact (no far field); allowed: no "
+                       "far field");
+    if (!(prune_margin_of_skin > 0 && prune_margin_of_skin < 1))
+      throw InputError(fmt::format("the far field needs a pruned pair list; "
+                                   "prune_margin_of_skin = {}, allowed: 0 < it < 1",
+                                   prune_margin_of_skin));
+    if (implicit_damping())
+      throw InputError("the far field with damping_scheme = backward_euler; allowed: no far "
+                       "field, or explicit_verlet");
     const auto shell_name = [&](std::size_t s) { return fmt::format("far_field[{}]", s); };
-    for (std::size_t s = 0; s < far_field.size(); ++s) {
+    for (std::size_t s = 0; s < shells; ++s) {
       const auto [gap, every] = far_field[s];
       const std::string name = shell_name(s);
       if (every < 1) reject(name + ".every", every, "an integer >= 1");
-      if (!(model.max_gap() > 0))
-        throw InputError(fmt::format("{}: the model acts only in contact (no far field); "
-                                     "allowed: no far field",
-                                     name));
       // A far pair carries no history and its held force is one channel's: beyond the gap one
       // force acts, without history (the model's channel_beyond; 0: Hertz-Mindlin and the linear
       // spring act only in contact), and it should be damping (lubrication), whose lag the hold's
@@ -307,21 +315,7 @@ private:
                                      "channel without history; allowed: a far gap beyond the "
                                      "range of all forces but one, which keeps no history",
                                      name, gap));
-      if (!(prune_margin_of_skin > 0 && prune_margin_of_skin < 1))
-        throw InputError(fmt::format("the far field needs a pruned pair list; "
-                                     "prune_margin_of_skin = {}, allowed: 0 < it < 1",
-                                     prune_margin_of_skin));
-      if (implicit_damping())
-        throw InputError("the far field with damping_scheme = backward_euler; allowed: no far "
-                         "field, or explicit_verlet");
-    }
-    const std::size_t shells = far_field.size();
-    far_forces.resize(shells), far_age.resize(shells, 0), held_.resize(shells);
-    for (std::size_t s = 0; s < shells; ++s) {
-      if constexpr (NamesChannelBeyondGap<Model>)
-        far_forces[s].sole_channel = model.channel_beyond(far_field[s].gap);
-      else
-        far_forces[s].sole_channel = 0;
+      far_forces[s].sole_channel = sole_channel;
       if constexpr (channels > 1) far_forces[s].channels.keep = false;
     }
   }

@@ -21,7 +21,7 @@ inline std::uint64_t pair_key(std::int64_t a, std::int64_t b) {
   return (static_cast<std::uint64_t>(a) << 32) | static_cast<std::uint32_t>(b);
 }
 
-// Entries (particle pairs or particle-plane pairs) with history (but for the far list); a or b
+// Entries (particle pairs or particle-plane pairs) with history (but for the far lists); a or b
 // index the partner.
 // NeighborList builds them in chunks of consecutive cells; each chunk holds its entries in contact
 // at the rebuild ("near") and then the rest ("far"), both sorted by a. Contacts last many steps,
@@ -35,7 +35,7 @@ struct Interactions {
   // then reads none).
   std::vector<index> type;
   // History, zero for an entry not in contact, oriented from a to b: a re-ordering that swaps
-  // the sides negates it (CarriedHistory). Empty for a list whose entries never touch (the far
+  // the sides negates it (CarriedHistory). Empty for a list whose entries never touch (a far
   // list): the pair stage then neither loads nor stores one.
   std::vector<T> hx, hy, hz;
   // The entries of particle p, as side a and (in a pair list) as side b, in increasing order:

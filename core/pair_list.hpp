@@ -1,7 +1,7 @@
 #pragma once
 // Verlet pair list (i < j in storage order) with a skin, and the particle-plane list beside it:
 // when to rebuild them and how (sort by cell, search, carry the history over). Each entry carries
-// a 3-component history (the tangential spring; the far list below holds none); a rebuild
+// a 3-component history (the tangential spring; the far lists below hold none); a rebuild
 // carries it to the same pair of stable ids (CarriedHistory), so it survives every re-ordering
 // of the particles.
 //
@@ -31,6 +31,7 @@
 #include <algorithm>
 #include <array>
 #include <cstdint>
+#include <functional>
 #include <initializer_list>
 #include <limits>
 #include <omp.h>
@@ -57,7 +58,7 @@ public:
   // prune_margin (m): how far past the range the pruned list reaches (pruning only for
   // 0 < prune_margin < skin).
   // A configuration other than the present lists were built with (range, skin, margin, number
-  // of materials, far gap; a restored checkpoint's included), or other planes, makes them stale:
+  // of materials, far gaps; a restored checkpoint's included), or other planes, makes them stale:
   // the next check rebuilds them (built_for is false); so does another box (upkeep: the cells and
   // the wrapped positions are the box's). far_gaps (m, increasing): where each shell of the far
   // field starts (file comment); none: no far field.
@@ -66,15 +67,17 @@ public:
     if (far_gaps.size() > max_far_shells)
       throw std::invalid_argument(
           fmt::format("{} far shells: at most {}", far_gaps.size(), max_far_shells));
+    // select_pruned's shells are nested (Picks::list_of): each gap beyond the one before.
+    if (std::adjacent_find(far_gaps.begin(), far_gaps.end(), std::greater_equal<T>()) !=
+        far_gaps.end())
+      throw std::invalid_argument("NeighborList::configure: the far gaps must increase");
     gap_range_ = range, skin_ = skin, n_materials_ = n_materials, prune_margin_ = prune_margin;
     far_gaps_.assign(far_gaps.begin(), far_gaps.end());
     if (built_with_ != configuration() || built_walls_ != flattened(walls)) x0_.clear();
   }
-  // Every array, for checkpoints; `far_shells`: how many far lists there are (a restore reads
-  // them before configure).
+  // Every array, for checkpoints (a restore sizes far_pairs first).
   template <class F>
-  void for_each_array(F&& f, std::size_t far_shells) {
-    far_pairs.resize(far_shells);
+  void for_each_array(F&& f) {
     pairs.for_each_array(f), planes.for_each_array(f);
     for (auto& far : far_pairs)
       far.for_each_array(f);
@@ -198,7 +201,7 @@ public:
                                             std::numeric_limits<ListIndex>::max()));
       select_pruned(p, box, false);
     } else {
-      // No pruning: no candidates or prune positions (pruned_build() is false), no far list.
+      // No pruning: no candidates or prune positions (pruned_build() is false), no far lists.
       candidates_ = {}, candidate_of_ = {}, x_pruned_ = {}, y_pruned_ = {}, z_pruned_ = {};
       far_pairs.clear();
       build_pairs(p, box, pairs);

@@ -306,7 +306,7 @@ inline void store_record(InteractionForces<T, C, M>& out, const E& entries, cons
 }
 
 // Whether the pair stage loads and stores the list's history: a model with history, on a list
-// that holds one (the far list holds none: Interactions).
+// that holds one (the far lists hold none: Interactions).
 template <PairModel Model, class T>
 inline bool loads_history(const Interactions<T>& list) {
   if constexpr (Model::has_history)

@@ -1,8 +1,8 @@
 #pragma once
 // Reading case files (TOML, through toml++) strictly: every key is known, typed and range-checked,
 // and a misspelled key is an error that lists the allowed ones. Shared by the case binaries.
-#include "core/engine.hpp"
 #include "core/error.hpp"
+#include "core/far_shell.hpp"
 #include "core/implicit_damping.hpp"
 #include "models/compose.hpp"
 #include <array>

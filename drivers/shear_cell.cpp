@@ -444,17 +444,29 @@ void set_far_field(const Params& prm, Engine<T, Model>& e, double d_mean) {
     const double gap = s == 0 ? far_gap : std::ldexp(std::max(far_gap, gap_min), s);
     if (!(gap < gap_max)) break;
     const double limit = limit_at(gap);
+    // No viscosity (an infinite limit): every shell as the first, so one shell.
     const double ratio = limit0 > 0 && std::isfinite(limit0) ? limit / limit0 : 1.0;
-    const int k = int(std::floor(k0 * ratio));
+    // Auto also keeps each shell within half its own limit, where dt is past half the first's
+    // (K_0 = 1: a case's dt, or compression_viscosity's limit above the run's).
+    const int k = int(every > 1 ? std::floor(k0 * ratio)
+                                : std::min(std::floor(k0 * ratio), std::floor(0.5 * limit / dt)));
     if (k > held_inside) e.far_field.push_back({T(gap), k}), held_inside = k;
   }
   for (std::size_t s = 0; s < e.far_field.size(); ++s) {
     const double gap = double(e.far_field[s].gap), limit = limit_at(gap);
     const int k = e.far_field[s].every;
     const double held = k * dt;
-    fmt::print("shear_cell: far {} beyond a gap of {:.3g} m held for {} steps ({:.3g} s; the "
-               "limit is {:.3g} s)\n",
+    // Six digits: tests read the hold against the limit from these lines.
+    fmt::print("shear_cell: far {} beyond a gap of {:.3g} m held for {} steps ({:.6g} s; the "
+               "limit is {:.6g} s)\n",
                s == 0 ? std::string("field") : fmt::format("shell {}", s), gap, k, held, limit);
+    if (held > limit && prm.text.at("force_dt") != "true" && gap != far_gap)
+      throw InputError(fmt::format(
+          "far shell {} beyond a gap of {:.3g} m: {} steps ({:.3g} s, far_field_every = {} times "
+          "its limit over the first shell's) are above its explicit lubrication limit {:.3g} s; "
+          "allowed: a smaller far_field_every, or far_field_shells = 1 (or force_dt = true to run "
+          "anyway)",
+          s, gap, k, held, k0, limit));
     // The limit is the one at gap_min for any far gap below it (lubrication_limit): only a far
     // gap above gap_min widens it.
     if (held > limit && prm.text.at("force_dt") != "true")
@@ -653,15 +665,18 @@ int run(const Params& prm, Model model, const fs::path& dir, const std::string& 
   const double u_h = prm["wall_speed"];
   if (st.phase == "compression") {
     // The lubricated model's eta is a run-time value: the preparation may use its own.
-    auto set_viscosity = [&](double eta) {
+    // `held_of_it`: the held far forces are of this eta already (a restart in the phase).
+    auto set_viscosity = [&](double eta, bool held_of_it) {
       if constexpr (std::is_same_v<Model, Lubricated<T>>) {
         e.model.template get<PitoisLubrication<T>>().viscosity = T(eta);
+        if (held_of_it) return;
         // The held far forces are of the old eta: due at the next step.
         for (std::size_t s = 0; s < e.far_field.size() && s < e.far_age.size(); ++s)
           e.far_age[s] = e.far_field[s].every;
       }
     };
-    if (prm["compression_viscosity"] > 0) set_viscosity(prm["compression_viscosity"]);
+    const bool restarted = how.checkpoint && !how.from_state;
+    if (prm["compression_viscosity"] > 0) set_viscosity(prm["compression_viscosity"], restarted);
     auto last_print = std::chrono::steady_clock::now();
     while (e.time < st.t_compress_max) {
       e.run(200);
@@ -685,7 +700,7 @@ int run(const Params& prm, Model model, const fs::path& dir, const std::string& 
     }
     fmt::print("shear_cell: compressed to sigma = {:g} Pa in {:.4g} s ({} steps)\n", sigma, e.time,
                e.step_count);
-    set_viscosity(prm["viscosity"]);
+    set_viscosity(prm["viscosity"], false);
     e.bodies[1].velocity[0] = T(u_h);
     st.phase = "new shear";
   }
@@ -832,8 +847,9 @@ int run(const Params& prm, Model model, const fs::path& dir, const std::string& 
   summary["list_rebuilds"] = st.rebuilds_before + e.neighbors.rebuild_count(); // restarts included
   summary["list_prunes"] = st.prunes_before + e.neighbors.prune_count();
   summary["dt"] = double(e.dt);
-  // The far field the run used (far_field_every = 0 picks K at start-up; 1: none): its first
-  // shell's hold and gap, and every shell's.
+  // The far field the run used (far_field_every = 0 picks K at start-up; 1: none): the innermost
+  // held shell's hold and gap (beyond far_field_gap unless that shell joined the every-step
+  // list), and every shell's.
   summary["far_field_every"] = e.far_field.empty() ? 1 : e.far_field[0].every;
   summary["far_field_gap"] = e.far_field.empty() ? 0.0 : double(e.far_field[0].gap);
   summary["far_field"] = nlohmann::json::array();

@@ -79,10 +79,11 @@ inline const std::vector<Key> numeric_keys = {
      "where the far field starts: a gap below gap_max (0 = contact: every pair not touching), or "
      "\"gap_min\"",
      gap_min_by_name},
-    {"far_field_shells", "", 4, 1, 8, false,
-     "the far field in up to this many shells (an integer), shell s beyond 2^s max(far_field_gap, "
-     "gap_min) up to gap_max, held for far_field_every's K times its explicit lubrication limit "
-     "over the first shell's (each at the same fraction of its own limit); 1 = one shell"},
+    {"far_field_shells", "", 4, 1, 8, false, // at most NeighborList::max_far_shells
+     "the far field in up to this many shells (an integer): shell 0 beyond far_field_gap, shell "
+     "s >= 1 beyond 2^s max(far_field_gap, gap_min) up to gap_max, held for far_field_every's K "
+     "times its explicit lubrication limit over shell 0's (each at the same fraction of its own "
+     "limit); a shell held no longer than the one inside joins it; 1 = one shell"},
     {"gravity", "m/s^2", 0, 0, 1e3, false, "gravity along -z on the free particles (paper: none)"},
     {"implicit_tolerance", "", 0, 0, 0.1, false,
      "lubrication_integrator = implicit: relative residual at which each solve stops; 0 = 1e-6 "

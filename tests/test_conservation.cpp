@@ -45,6 +45,7 @@ TEST_CASE_TEMPLATE("momentum and angular momentum are conserved by frictional lu
     e.far_field = {{T(0), 2}, {T(2.5e-4), 4}, {T(5e-4), 8}};
   }
   e.setup();
+  REQUIRE(e.neighbors.far_pairs.size() == e.far_field.size());
   for (const auto& far : e.neighbors.far_pairs) // each shell holds hundreds of pairs or more
     REQUIRE(far.size() > 500);
   auto totals = [&] {

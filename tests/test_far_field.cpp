@@ -3,8 +3,10 @@
 // (multiple time stepping).
 #include "collisions.hpp"
 #include "core/contacts.hpp"
+#include "core/io/checkpoint.hpp"
 #include "scenes.hpp"
 #include <doctest/doctest.h>
+#include <filesystem>
 #include <map>
 #include <omp.h>
 #include <set>
@@ -200,6 +202,7 @@ TEST_CASE_TEMPLATE("far field: 1 and 2 threads give bit-identical trajectories",
     e.run(300);
     CHECK(e.neighbors.prune_count() >= 2);
     CHECK(e.neighbors.rebuild_count() >= 2);
+    REQUIRE(e.neighbors.far_pairs.size() == 3);
     for (const auto& far : e.neighbors.far_pairs)
       CHECK(!far.a.empty());
     omp_set_num_threads(1);
@@ -210,6 +213,43 @@ TEST_CASE_TEMPLATE("far field: 1 and 2 threads give bit-identical trajectories",
   CHECK(one.x == two.x);
   CHECK(one.vz == two.vz);
   CHECK(one.wz == two.wz);
+}
+
+// Claim: a checkpoint holds each shell's list, held forces and age, so an engine restored from it
+// steps on exactly as the one that wrote it (bit for bit), the checkpoint written mid-hold (after
+// 37 steps or more, once the shells held 2, 4 and 8 steps are at different ages). And one written after the far
+// field was switched off holds no shells and restores as exactly.
+TEST_CASE("far field: a checkpoint restores the shells' held forces and ages exactly") {
+  omp_set_num_threads(1);
+  const auto file = std::filesystem::temp_directory_path() / "dem_far_shells.ckpt";
+  const auto round_trip = [&](auto& e, int steps) {
+    io::CheckpointWriter w;
+    io::save_engine(w, e);
+    w.save(file, nlohmann::json::object());
+    auto restored = dense_scene<double>({});
+    io::CheckpointReader r(file);
+    io::load_engine(r, restored);
+    restored.setup(true);
+    REQUIRE(restored.far_field == e.far_field);
+    CHECK(restored.far_age == e.far_age);
+    e.run(steps), restored.run(steps);
+    CHECK(restored.particles.x == e.particles.x);
+    CHECK(restored.particles.vz == e.particles.vz);
+    CHECK(restored.particles.wx == e.particles.wx);
+  };
+  auto e = dense_scene<double>(three_shells<double>);
+  e.setup();
+  e.run(37);
+  for (int extra = 0; extra < 200 && e.far_age[0] == e.far_age[2]; ++extra) // prunes reset them
+    e.step();
+  REQUIRE(e.far_age[0] != e.far_age[2]); // mid-hold, at different ages
+  round_trip(e, 60);
+  e.far_field.clear();
+  e.setup();
+  e.run(5);
+  CHECK(e.far_forces.empty());
+  round_trip(e, 20);
+  std::filesystem::remove(file);
 }
 
 // Scene: two spheres (R = 0.6 and 0.5 mm) approach head-on from a gap of 1 mm at 0.2 m/s under
@@ -336,7 +376,7 @@ TEST_CASE("far field: bad settings are refused at setup") {
     springs.setup();
     FAIL("a contact-only model took a far field");
   } catch (const InputError& x) {
-    CHECK(std::string(x.what()).find("far_field[0]: the model acts only in contact") !=
+    CHECK(std::string(x.what()).find("far_field: the model acts only in contact") !=
           std::string::npos);
   }
 }

@@ -450,26 +450,22 @@ TEST_CASE("a restored list is kept only under the configuration it was built wit
   built.rebuild(p, box, walls);
   std::vector<std::vector<double>> reals;
   std::vector<std::vector<simd::list_index>> indices;
-  built.for_each_array(
-      [&](auto& v) {
-        if constexpr (std::is_same_v<std::decay_t<decltype(v)>, std::vector<double>>)
-          reals.push_back(v);
-        else
-          indices.push_back(v);
-      },
-      0); // no far field
+  built.for_each_array([&](auto& v) {
+    if constexpr (std::is_same_v<std::decay_t<decltype(v)>, std::vector<double>>)
+      reals.push_back(v);
+    else
+      indices.push_back(v);
+  });
   const auto restore = [&](double restored_skin, double margin,
                            std::span<const Plane<double>> planes) {
     NeighborList<double> nl;
     std::size_t r = 0, i = 0;
-    nl.for_each_array(
-        [&](auto& v) {
-          if constexpr (std::is_same_v<std::decay_t<decltype(v)>, std::vector<double>>)
-            v = reals[r++];
-          else
-            v = indices[i++];
-        },
-        0);
+    nl.for_each_array([&](auto& v) {
+      if constexpr (std::is_same_v<std::decay_t<decltype(v)>, std::vector<double>>)
+        v = reals[r++];
+      else
+        v = indices[i++];
+    });
     nl.configure(0, restored_skin, 1, margin, planes);
     return nl;
   };

@@ -330,7 +330,7 @@ std::vector<PrintedShell> printed_shells(const std::string& sets) {
 // gap_min is <d>/10 = 0.125 mm and gap_max <d> = 1.25 mm, so four shells start at 0, 0.25, 0.5 and
 // 1 mm (2^s gap_min). Claims: the first shell is held for the largest K_0 <= 8 with K_0 dt within
 // half its limit (K_0 + 1 steps would pass it), shell s for K_0 times its limit over the first's
-// (floor; the limits as printed, to 3 digits), so within half its own limit too; the holds grow
+// (floor), so within half its own limit too; the holds grow
 // outward (a shell held no longer than the one inside joins it), as do the limits. At
 // eta = 0.05 Pa s contacts set dt and every shell holds; at 1 Pa s the stiffer lubrication leaves
 // K_0 = 1, the inner shells join the near list, and the far field starts at the first shell held
@@ -340,21 +340,23 @@ TEST_CASE("far_field_shells: each shell is held at the same fraction of its own 
   const std::string lubricated = small + " --set model=lubricated";
   const double gap_min = 1.25e-4;
   // `first_shell`: the number s of the first printed shell; k0, limit0: the first shell's hold and
-  // limit (printed by a one-shell run when the first shell joined the near list).
+  // limit (printed by a one-shell run when the first shell joined the near list). The times are
+  // printed to 6 digits, each within 5e-6 of itself: comparisons of two of them hold to 1e-5.
+  constexpr double digits = 1e-5;
   const auto check_holds = [&](const std::vector<PrintedShell>& shells, int first_shell, int k0,
                                double limit0) {
     const double dt = shells[0].held / shells[0].every;
-    CHECK(k0 * dt <= 0.5 * limit0 * (1 + 1e-9));
-    CHECK((k0 == 8 || (k0 + 1) * dt > 0.5 * limit0 * (1 - 1e-9)));
+    CHECK(k0 * dt <= 0.5 * limit0 * (1 + digits));
+    CHECK((k0 == 8 || (k0 + 1) * dt > 0.5 * limit0 * (1 - digits)));
     for (std::size_t s = 0; s < shells.size(); ++s) {
       const auto& sh = shells[s];
       const int index = first_shell + int(s); // its shell number s in 2^s gap_min
       INFO("shell " << index << " at " << sh.gap << " m");
       CHECK(sh.gap == doctest::Approx(index == 0 ? 0.0 : std::ldexp(gap_min, index)));
-      CHECK(sh.held <= 0.5 * sh.limit * (1 + 2e-3));
-      const double k = k0 * sh.limit / limit0; // 3-digit limits: k to within 1e-2 k
-      CHECK(sh.every >= int(std::floor(k * (1 - 1e-2))));
-      CHECK(sh.every <= int(std::floor(k * (1 + 1e-2))));
+      CHECK(sh.held <= 0.5 * sh.limit * (1 + digits));
+      const double k = k0 * sh.limit / limit0;
+      CHECK(sh.every >= int(std::floor(k * (1 - digits))));
+      CHECK(sh.every <= int(std::floor(k * (1 + digits))));
       if (s > 0) {
         CHECK(sh.every > shells[s - 1].every);
         CHECK(sh.limit > shells[s - 1].limit);
@@ -371,9 +373,7 @@ TEST_CASE("far_field_shells: each shell is held at the same fraction of its own 
   // At 1 Pa s K_0 = 1, so shear_cell prints no line for the first shell: its limit from a
   // one-shell run held for 2 steps (force_dt: 2 steps may pass the limit).
   const auto thick = printed_shells(lubricated + " --set viscosity=1");
-  REQUIRE(thick.size() >= 1);
-  CHECK(thick.size() < 4);
-  CHECK(thick[0].gap > gap_min);
+  REQUIRE(thick.size() == 2); // beyond 0.5 and 1 mm
   const auto first =
       printed_shells(lubricated + " --set viscosity=1 --set far_field_shells=1 --set "
                                   "far_field_every=2 --set force_dt=true");

@@ -151,11 +151,16 @@ void load_engine(CheckpointReader& r, E& e) {
   e.prune_margin_of_skin = r.scalar<typename E::real>(); // the restored list's margin
   // The restored far field: its shells' split and how many steps their forces have been held.
   const auto shells = r.scalar<std::uint64_t>();
+  constexpr std::size_t max_shells = std::decay_t<decltype(e.neighbors)>::max_far_shells;
+  if (shells > max_shells)
+    throw InputError(fmt::format("the checkpoint holds {} far shells; this build reads at most {}",
+                                 shells, max_shells));
   e.far_field.resize(shells), e.far_age.resize(shells);
   for (std::size_t s = 0; s < shells; ++s) {
     e.far_field[s].gap = r.scalar<typename E::real>(), e.far_field[s].every = r.scalar<int>();
     e.far_age[s] = r.scalar<std::int64_t>();
   }
+  e.resize_far_state();
   e.for_each_state_array([&](auto& v) { r.array(v); });
 }
 
