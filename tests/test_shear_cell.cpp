@@ -334,8 +334,9 @@ std::vector<PrintedShell> printed_shells(const std::string& sets) {
 // outward (a shell held no longer than the one inside joins it), as do the limits. At
 // eta = 0.05 Pa s contacts set dt and every shell holds; at 1 Pa s the stiffer lubrication leaves
 // K_0 = 1, the inner shells join the near list, and the far field starts at the first shell held
-// longer (0.5 mm). far_field_shells = 1 is the single far field of the first gap; a fraction or
-// more than 8 shells are refused, naming the key.
+// longer (0.5 mm), and where a case's dt passes half the first shell's limit, auto still holds the
+// wider ones within half their own. far_field_shells = 1 is the single far field of the first gap;
+// a fraction or more than 8 shells are refused, naming the key.
 TEST_CASE("far_field_shells: each shell is held at the same fraction of its own limit") {
   const std::string lubricated = small + " --set model=lubricated";
   const double gap_min = 1.25e-4;
@@ -379,6 +380,13 @@ TEST_CASE("far_field_shells: each shell is held at the same fraction of its own 
                                   "far_field_every=2 --set force_dt=true");
   REQUIRE(first.size() == 1);
   check_holds(thick, 4 - int(thick.size()), 1, first[0].limit);
+  // A case's dt past half the first shell's limit (3.5 us against its 5.3 us): K_0 = 1, and the
+  // wider shells are still held within half their own limits (K_0 times their limit over the
+  // first's would be 2 and 6 steps, 0.59 and 0.66 of them).
+  const auto coarse = printed_shells(lubricated + " --set viscosity=1 --set dt=3.5e-6");
+  REQUIRE(!coarse.empty());
+  for (const auto& sh : coarse)
+    CHECK(sh.held <= 0.5 * sh.limit * (1 + digits));
   std::string log;
   run_cell("far_shells_fraction", lubricated + " --set far_field_shells=2.5", 2, &log);
   CHECK(log.find("far_field_shells = 2.5; allowed: an integer, 1 to 8") != std::string::npos);
