@@ -45,8 +45,8 @@ public:
   // the first after each rebuild or prune (whose far lists are new), and their forces are held in
   // between; the other pairs every step. Held forces lag the velocities they damp by up to
   // (every - 1) dt: the first gap >= 0 keeps contacts and the stiffest lubrication (the near
-  // gaps) in every step, and a wider gap's pairs, softer and slower to change, can be held longer
-  // (shear_cell's far_field_shells). Needs pruning and the explicit scheme. Empty: off.
+  // gaps) in every step, and a wider gap's pairs, softer (a longer explicit limit), can be held
+  // longer (shear_cell's far_field_shells). Needs pruning and the explicit scheme. Empty: off.
   std::vector<FarShell<T>> far_field;
   // Per shell, force evaluations on its present far forces (checkpoints keep them).
   std::vector<std::int64_t> far_age;
