@@ -33,7 +33,7 @@ public:
   template <class V, class A>
   void array(const std::vector<V, A>& v) {
     scalar<std::uint64_t>(v.size());
-    buf_.append(reinterpret_cast<const char*>(v.data()), v.size() * sizeof(V));
+    if (!v.empty()) buf_.append(reinterpret_cast<const char*>(v.data()), v.size() * sizeof(V));
   }
   void text(const std::string& s) {
     scalar<std::uint64_t>(s.size());
@@ -100,7 +100,7 @@ public:
     const auto n = scalar<std::uint64_t>();
     need(n * sizeof(V));
     v.resize(n);
-    std::memcpy(v.data(), data_.data() + pos_, n * sizeof(V));
+    if (n > 0) std::memcpy(v.data(), data_.data() + pos_, n * sizeof(V)); // an empty one: no data()
     pos_ += n * sizeof(V);
   }
   std::string text() {
