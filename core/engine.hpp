@@ -12,7 +12,6 @@
 #include "core/pair_stage.hpp"
 #include "core/validate.hpp"
 #include <algorithm>
-#include <ranges>
 
 namespace dem {
 
@@ -120,11 +119,10 @@ public:
       // The restored far forces are the present ones (far_age tells when they are due), and
       // their sums per particle follow from them exactly; without them, the next force
       // evaluation makes them.
-      const auto has_forces = [&](std::size_t s) {
-        return far_forces[s].size() == neighbors.far_pairs[s].size();
-      };
-      if (far_listed() &&
-          std::ranges::all_of(std::views::iota(std::size_t(0), far_field.size()), has_forces)) {
+      bool all_held = far_listed();
+      for (std::size_t s = 0; all_held && s < far_field.size(); ++s)
+        all_held = far_forces[s].size() == neighbors.far_pairs[s].size();
+      if (all_held) {
         for (std::size_t s = 0; s < far_field.size(); ++s) {
           sum_shell(s);
           held_[s].generation = neighbors.far_pairs[s].generation;
