@@ -26,19 +26,20 @@ using namespace dem;
 // (far_field_shells = 4; the others' holds as auto takes them, far_shells_of).
 enum class Third { none, margin_percent, far_every, far_every_contact, far_shells };
 
-// The far field shear_cell's auto (far_field_every = 0, far_field_shells = 4) holds for this scene
-// (eta = 0.1 Pa s, dt = 3.6 us, gap_min = 0.125 mm, d_min = 1 mm): beyond contact for K = 7 (the
-// largest within half its explicit lubrication limit, 52.7 us), shell s from 2^s gap_min for 7
-// times its limit over the first's (1.386, 2.255 and 6.054: 73.0, 118.8 and 319.0 us, from
-// shear_cell's lubrication_limit; they change with it), as shear_cell prints them ("far shell s
-// beyond a gap of ... held for ..."); `first`: the first shell's K (7: auto's).
-template <class T>
-std::vector<FarShell<T>> far_shells_of(int first, T gap_min) {
-  constexpr double limit_over_first[] = {1.386, 2.255, 6.054}; // shells 1-3
-  std::vector<FarShell<T>> shells{{T(0), first}};
-  for (int s = 1; s <= 3; ++s)
-    shells.push_back({std::ldexp(gap_min, s), int(first * limit_over_first[s - 1])});
-  return shells; // at first = 7: K = 7, 9, 15, 42
+// The four shells shear_cell holds in this scene with the first held for `first` steps
+// (far_field_shells = 4, far_field_every = first, far_field_gap = 0), by its rule (held_shells,
+// with the lubrication limit of the smallest spheres, PitoisLubrication::explicit_limit_s). Its
+// auto holds the first for 7 steps (eta = 0.1 Pa s, dt = 3.6 us, gap_min = 0.125 mm, d_min =
+// 1 mm: the largest K within half its limit, 52.7 us), then shell s from 2^s gap_min for 7 times
+// its limit over the first's: K = 7, 9, 15 and 42.
+template <class T, class M>
+std::vector<FarShell<T>> far_shells_of(const Engine<T, M>& e, int first) {
+  const auto& lub = e.model.template get<PitoisLubrication<T>>();
+  const auto limit_s = [&](double gap) {
+    return lub.explicit_limit_s(bench::d_min, bench::density, gap);
+  };
+  return held_shells<T>(0, double(lub.gap_min), double(lub.gap_max), 4, first, double(e.dt),
+                        limit_s);
 }
 template <class T, class M, DampingScheme scheme = DampingScheme::explicit_verlet,
           bool channels = false, Third third = Third::none>
@@ -48,8 +49,8 @@ void BM_Step(benchmark::State& state) {
       third == Third::far_every || third == Third::far_every_contact || third == Third::far_shells;
   const auto far_field_of = [&](const auto& e) {
     const int k = int(state.range(2));
+    if (third == Third::far_shells) return far_shells_of(e, k);
     const T gap_min = e.model.template get<PitoisLubrication<T>>().gap_min;
-    if (third == Third::far_shells) return far_shells_of<T>(k, gap_min);
     return std::vector<FarShell<T>>{{third == Third::far_every ? gap_min : T(0), k}};
   };
   const auto far_field = [&](auto& e) { e.far_field = far_field_of(e); };

@@ -246,6 +246,13 @@ public:
   void resize_far_state() {
     neighbors.far_pairs.resize(far_field.size()), far_forces.resize(far_field.size());
   }
+  // Why a far field cannot run with the present model, prune margin and scheme (none: it can).
+  FarFieldBlock far_field_block() const {
+    if (!(model.max_gap() > 0)) return FarFieldBlock::contact_only;
+    if (!(prune_margin_of_skin > 0 && prune_margin_of_skin < 1)) return FarFieldBlock::unpruned;
+    if (implicit_damping()) return FarFieldBlock::implicit;
+    return FarFieldBlock::none;
+  }
 
 private:
   // The pair stage on a list of sphere pairs (with `shares`: how the threads divide it) or, with
@@ -273,16 +280,20 @@ private:
     if (shells > NeighborList<T>::max_far_shells)
       throw InputError(fmt::format("{} far shells; allowed: at most {}", shells,
                                    NeighborList<T>::max_far_shells));
-    if (!(model.max_gap() > 0))
+    switch (far_field_block()) {
+    case FarFieldBlock::none:
+      break;
+    case FarFieldBlock::contact_only:
       throw InputError("far_field: the model acts only in contact (no far field); allowed: no "
                        "far field");
-    if (!(prune_margin_of_skin > 0 && prune_margin_of_skin < 1))
+    case FarFieldBlock::unpruned:
       throw InputError(fmt::format("the far field needs a pruned pair list; "
                                    "prune_margin_of_skin = {}, allowed: 0 < it < 1",
                                    prune_margin_of_skin));
-    if (implicit_damping())
+    case FarFieldBlock::implicit:
       throw InputError("the far field with damping_scheme = backward_euler; allowed: no far "
                        "field, or explicit_verlet");
+    }
     const auto shell_name = [&](std::size_t s) { return fmt::format("far_field[{}]", s); };
     for (std::size_t s = 0; s < shells; ++s) {
       const auto [gap, every] = far_field[s];
@@ -361,7 +372,10 @@ private:
         sum.c[std::size_t(a)][k] = f[a], sum.c[std::size_t(3 + a)][k] = t[a];
     }
   }
-  // far_sum_: the shells' sums added in shell order (a fixed order); one shell's is its own.
+  // far_sum_: the shells' sums added in shell order (a fixed order); one shell's is its own. It is
+  // added afresh when any shell changed: updating it by the change would not be exact, and this
+  // pass is ~2% of a step of four shells (perf, bench far_shells at N = 6400; fusing it with the
+  // shells' sums into one pass over the particles made the two 2.3x slower, 15% of the step).
   void sum_far_field() {
     if (held_.size() < 2) return;
     const std::size_t n = particles.size();

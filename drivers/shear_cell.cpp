@@ -316,22 +316,19 @@ double gap_min_of(const Params& prm, double d_mean) {
   return prm["gap_min"] > 0 ? prm["gap_min"] : d_mean / 10;
 }
 
-// The explicit lubrication limit 2 m*/sum(c) (PHYSICS.md, time-step limits) for the smallest
-// pair with 12 neighbours at a gap `gap` (below gap_min: gap_min). Two modes per pair: the normal
-// one, rate c_n/m*, and the slip of the contact point, rate c_t (1/m* + l_a^2/I_a + l_b^2/I_b) =
-// 3.5 c_t/m* for equal spheres (l = R, I = 2/5 m R^2), since the tangential force also spins both
-// spheres. At gap_min = <d>/10 the slip mode binds (3.5 c_t = 4.65 against c_n = 2, in units of
-// 6 pi eta R*). Infinite without viscosity.
+// far_field_gap (m): the key, or gap_min where it names it.
+double far_gap_of(const Params& prm, double d_mean) {
+  return prm["far_field_gap"] == far_gap_is_gap_min ? gap_min_of(prm, d_mean)
+                                                    : prm["far_field_gap"];
+}
+
+// The explicit lubrication limit 2 m*/sum(c) for the smallest pair with 12 neighbours at a gap
+// `gap` (PitoisLubrication::explicit_limit_s) at viscosity `eta`. Infinite without viscosity.
 double lubrication_limit(const Params& prm, double d_mean, double gap, double eta) {
-  const double dmin = prm["diameter_min"];
-  const double m_min = prm["density"] * M_PI / 6 * dmin * dmin * dmin, r_star = dmin / 4;
-  const double delta = std::max(gap, gap_min_of(prm, d_mean));
-  const double c_n = 6 * M_PI * eta * r_star * r_star / delta;
-  const double bracket = std::max(8.0 / 15.0 * std::log(r_star / delta) + 0.9588, 0.0);
-  const double c_t =
-      prm.text.at("lubrication_tangential") == "true" ? 6 * M_PI * eta * r_star * bracket : 0;
-  const double c = 12 * std::max(c_n, 3.5 * c_t);
-  return c > 0 ? 2 * (m_min / 2) / c : inf;
+  PitoisLubrication<double> lub;
+  lub.viscosity = eta, lub.gap_min = gap_min_of(prm, d_mean);
+  lub.tangential = prm.text.at("lubrication_tangential") == "true" ? 1 : 0;
+  return lub.explicit_limit_s(prm["diameter_min"], prm["density"], gap);
 }
 
 // The time step: the case's dt, or the default, checked against the stable step it prints.
@@ -371,30 +368,26 @@ double choose_dt(const Params& prm, double d_mean, bool lubricated) {
   return dt;
 }
 
-// The far field (Engine::far_field) from far_field_every, far_field_gap and far_field_shells. A
-// far force held for K steps damps as an explicit step of K dt would (over a hold, dv =
-// -(c/m*) v K dt), so K dt is held to what choose_dt allows dt: the explicit lubrication limit
-// (lubrication_limit), here with the 12 neighbours at the shell's gap (at gap_min for any gap
-// below it). Shell 0 starts at the far gap, shell s at 2^s max(far gap, gap_min) (below gap_max):
-// a wider gap's limit is longer (at 2, 4 and 8 gap_min: 1.4, 2.3 and 6.1 times gap_min's for the
-// default gap_min = <d>/10, mostly the tangential term's ln(R*/delta)), as its force is weaker,
-// so a hold lags it by a smaller force. Shell 0 is held for K_0 steps: the case's
-// far_field_every, or by default (0, auto) the largest K <= 8 within half its limit, as the
-// default dt takes half the limit at gap_min; shell s for K_0 times its limit over shell 0's (each
-// shell at the same fraction of its own limit). Shells held no longer than the one inside them
-// (or, at the first, than every step) join it. Where lubrication sets dt (K_0 = 1), auto holds
-// only the wider shells; it holds none for a dry model, the implicit integrator or an unpruned
-// list. Four shells (the default) under auto, against every step from the same state
-// (tools/time_vs_error.py part D): mu_eff -0.5% and phi -0.03% at eta = 0.1 Pa s (one shell:
-// -0.4%, -0.02%), no change at 0.3 and 1 Pa s, where one shell held at 0.3 and none at 1, and
-// +0.6% at 0.03, within that flow's noise floor (1.0%); the held wider shells (K up to 48) make it
-// the cheaper (BENCHMARKS.md session 20). The viscosity is the larger of the two phases'
-// (compression_viscosity prepares the packing). The default far gap is contact: against
-// gap_min it holds the same K at eta = 0.03-1 Pa s, changes mu_eff and phi as little (at eta =
-// 0.1 Pa s, K = 8: -0.4% and -0.02%, gap_min -0.5% and -0.04%) and costs 10-16% less (its
-// every-step list holds the contacts alone); gap_min holds longer past the limit (K dt = 1.75
-// limits at eta = 1 Pa s, where contact failed), which auto's half never reaches
-// (tools/time_vs_error.py part D, BENCHMARKS.md sessions 17, 19 and 20).
+// The far field (Engine::far_field) from far_field_every, far_field_gap and far_field_shells:
+// the shells held_shells (core/far_shell.hpp) makes, each hold K dt held to the explicit
+// lubrication limit at the shell's gap (lubrication_limit; at gap_min for any gap below it), as
+// choose_dt holds dt to it at gap_min. Shell 0 starts at the far gap, shell s at 2^s max(far gap,
+// gap_min) (below gap_max): at 2, 4 and 8 gap_min the limit is 1.4, 2.3 and 6.1 times gap_min's
+// for the default gap_min = <d>/10 (mostly the tangential term's ln(R*/delta)), so a hold lags a
+// smaller force. Shell 0 is held for the case's far_field_every, or by default (0, auto) for the
+// largest K <= 8 within half its limit, as the default dt takes half the limit at gap_min. Where
+// lubrication sets dt (K_0 = 1), auto holds only the wider shells; it holds none for a dry model,
+// the implicit integrator or an unpruned list (Engine::far_field_block). Four shells (the
+// default) under auto, against every step from the same state (tools/time_vs_error.py part D):
+// mu_eff -0.5% and phi -0.03% at eta = 0.1 Pa s (one shell: -0.4%, -0.02%), no change at 0.3 and
+// 1 Pa s, where one shell held at 0.3 and none at 1, and +0.6% at 0.03, within that flow's noise
+// floor (1.0%); the held wider shells (K up to 48) make it the cheaper (BENCHMARKS.md session
+// 20). The viscosity is the larger of the two phases' (compression_viscosity prepares the
+// packing). The default far gap is contact: against gap_min it holds the same K at eta = 0.03-1
+// Pa s, changes mu_eff and phi as little (at eta = 0.1 Pa s, K = 8: -0.4% and -0.02%, gap_min
+// -0.5% and -0.04%) and costs 10-16% less (its every-step list holds the contacts alone); gap_min
+// holds longer past the limit (K dt = 1.75 limits at eta = 1 Pa s, where contact failed), which
+// auto's half never reaches (tools/time_vs_error.py part D, BENCHMARKS.md sessions 17, 19 and 20).
 template <class T, class Model>
 void set_far_field(const Params& prm, Engine<T, Model>& e, double d_mean) {
   const double every = prm["far_field_every"], shells = prm["far_field_shells"];
@@ -404,80 +397,59 @@ void set_far_field(const Params& prm, Engine<T, Model>& e, double d_mean) {
   if (shells != std::floor(shells))
     throw InputError(fmt::format("far_field_shells = {}; allowed: an integer, 1 to {}", shells,
                                  NeighborList<T>::max_far_shells));
-  const double margin_of_skin = prm["prune_margin_of_skin"];
-  const bool holdable = e.model.max_gap() > 0 &&
-                        prm.text.at("lubrication_integrator") == "explicit" && margin_of_skin > 0 &&
-                        margin_of_skin < 1;
-  // "gap_min" (the only value below 0, shear_params.hpp) stands for the case's gap_min.
-  const double gap_min = gap_min_of(prm, d_mean);
-  const double far_gap = prm["far_field_gap"] < 0 ? gap_min : prm["far_field_gap"];
+  const double gap_min = gap_min_of(prm, d_mean), far_gap = far_gap_of(prm, d_mean);
   const double gap_max = double(e.model.max_gap());
   if (gap_max > 0 && !(far_gap < gap_max))
     throw InputError(fmt::format("far_field_gap = {:.4g} m is not below gap_max = {:.4g} m; "
                                  "allowed: 0 <= far_field_gap < gap_max, or \"gap_min\"",
                                  far_gap, gap_max));
-  // The viscosity of either phase, the larger (compression_viscosity: the preparation's).
-  const double eta = std::max(prm["viscosity"], prm["compression_viscosity"]);
-  const double dt = double(e.dt);
   e.far_field.clear();
   if (every == 1) return; // every pair at every step
-  if (every > 1 && !(gap_max > 0))
+  // The engine's refusals (Engine::setup_far_field), named by this case's keys.
+  switch (every > 1 ? e.far_field_block() : FarFieldBlock::none) {
+  case FarFieldBlock::none:
+    break;
+  case FarFieldBlock::contact_only:
     throw InputError(fmt::format("far_field_every = {}: the model is dry (no lubrication to hold); "
                                  "allowed: 0 or 1, or model = lubricated with viscosity > 0",
                                  every));
-  if (every > 1 && prm.text.at("lubrication_integrator") != "explicit")
+  case FarFieldBlock::implicit:
     throw InputError(fmt::format("far_field_every = {} with lubrication_integrator = implicit "
                                  "(the solve takes every pair's damping); allowed: 0 or 1, or "
                                  "lubrication_integrator = explicit",
                                  every));
-  if (every > 1 && !holdable)
+  case FarFieldBlock::unpruned:
     throw InputError(fmt::format("far_field_every = {} needs the pruned pair list (its far list); "
                                  "prune_margin_of_skin = {}, allowed: 0 < prune_margin_of_skin < 1",
-                                 every, margin_of_skin));
-  if (!holdable) return; // auto: nothing to hold
-  const auto limit_at = [&](double gap) { return lubrication_limit(prm, d_mean, gap, eta); };
-  const double limit0 = limit_at(far_gap);
-  const double k0 = every > 1 ? every : std::clamp(std::floor(0.5 * limit0 / dt), 1.0, 8.0);
-  // Shell s's gap and hold (the rules above), shells beyond gap_max left out.
-  int held_inside = 1; // the hold of the shell inside (the near list: every step)
-  for (int s = 0; s < int(shells); ++s) {
-    const double gap = s == 0 ? far_gap : std::ldexp(std::max(far_gap, gap_min), s);
-    if (!(gap < gap_max)) break;
-    const double limit = limit_at(gap);
-    // No viscosity (an infinite limit): every shell as the first, so one shell.
-    const double ratio = limit0 > 0 && std::isfinite(limit0) ? limit / limit0 : 1.0;
-    // Auto also keeps each shell within half its own limit, where dt is past half the first's
-    // (K_0 = 1: a case's dt, or compression_viscosity's limit above the run's).
-    const int k = int(every > 1 ? std::floor(k0 * ratio)
-                                : std::min(std::floor(k0 * ratio), std::floor(0.5 * limit / dt)));
-    if (k > held_inside) e.far_field.push_back({T(gap), k}), held_inside = k;
+                                 every, double(e.prune_margin_of_skin)));
   }
+  if (e.far_field_block() != FarFieldBlock::none) return; // auto: nothing to hold
+  // The viscosity of either phase, the larger (compression_viscosity: the preparation's).
+  const double eta = std::max(prm["viscosity"], prm["compression_viscosity"]);
+  const double dt = double(e.dt);
+  const auto limit_at = [&](double gap) { return lubrication_limit(prm, d_mean, gap, eta); };
+  e.far_field = held_shells<T>(far_gap, gap_min, gap_max, int(shells), int(every), dt, limit_at);
   for (std::size_t s = 0; s < e.far_field.size(); ++s) {
-    const double gap = double(e.far_field[s].gap), limit = limit_at(gap);
+    const double gap = double(e.far_field[s].gap);
     const int k = e.far_field[s].every;
-    const double held = k * dt;
     // Six digits: tests read the hold against the limit from these lines.
     fmt::print("shear_cell: far {} beyond a gap of {:.3g} m held for {} steps ({:.6g} s; the "
                "limit is {:.6g} s)\n",
-               s == 0 ? std::string("field") : fmt::format("shell {}", s), gap, k, held, limit);
-    if (held > limit && prm.text.at("force_dt") != "true" && gap != far_gap)
-      throw InputError(fmt::format(
-          "far shell {} beyond a gap of {:.3g} m: {} steps ({:.3g} s, far_field_every = {} times "
-          "its limit over the first shell's) are above its explicit lubrication limit {:.3g} s; "
-          "allowed: a smaller far_field_every, or far_field_shells = 1 (or force_dt = true to run "
-          "anyway)",
-          s, gap, k, held, k0, limit));
-    // The limit is the one at gap_min for any far gap below it (lubrication_limit): only a far
-    // gap above gap_min widens it.
-    if (held > limit && prm.text.at("force_dt") != "true")
-      throw InputError(fmt::format(
-          "far_field_every = {}: far_field_every dt = {:.3g} s is above the explicit lubrication "
-          "limit {:.3g} s at a gap of {:.3g} m (far_field_gap = {:.3g} m, gap_min = {:.3g} m); "
-          "allowed: far_field_every <= {}, or a far_field_gap above gap_min (or force_dt = true "
-          "to run anyway)",
-          k, held, limit, std::max(gap, gap_min), gap, gap_min,
-          std::max(1, int(std::floor(limit / dt)))));
+               s == 0 ? std::string("field") : fmt::format("shell {}", s), gap, k, k * dt,
+               limit_at(gap));
   }
+  // A case's hold: within the limit at the far gap, and so every wider shell within its own
+  // (held_shells). The limit is the one at gap_min for any far gap below it: only a far gap above
+  // gap_min widens it.
+  const double limit0 = limit_at(far_gap);
+  if (every > 1 && every * dt > limit0 && prm.text.at("force_dt") != "true")
+    throw InputError(fmt::format(
+        "far_field_every = {}: far_field_every dt = {:.3g} s is above the explicit lubrication "
+        "limit {:.3g} s at a gap of {:.3g} m (far_field_gap = {:.3g} m, gap_min = {:.3g} m); "
+        "allowed: far_field_every <= {}, or a far_field_gap above gap_min (or force_dt = true "
+        "to run anyway)",
+        every, every * dt, limit0, std::max(far_gap, gap_min), far_gap, gap_min,
+        std::max(1, int(std::floor(limit0 / dt)))));
 }
 
 template <class T, class Model>

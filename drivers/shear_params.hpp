@@ -24,8 +24,11 @@ struct Key {
   std::vector<std::pair<std::string, double>> named = {};
 };
 inline const double inf = std::numeric_limits<double>::infinity();
-// far_field_gap's name for the case's gap_min (set_far_field resolves the -1).
-inline const std::vector<std::pair<std::string, double>> gap_min_by_name = {{"gap_min", -1}};
+// far_field_gap's name for the case's gap_min, and the value it stands for (below the key's
+// range; shear_cell's far_gap_of resolves it).
+inline constexpr double far_gap_is_gap_min = -1;
+inline const std::vector<std::pair<std::string, double>> gap_min_by_name = {
+    {"gap_min", far_gap_is_gap_min}};
 inline const std::vector<Key> numeric_keys = {
     {"particles", "", 6400, 10, 1e7, false, "number of free spheres N"},
     {"normal_stress", "Pa", 200, 0, inf, true, "sigma imposed on the bottom wall"},

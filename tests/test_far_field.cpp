@@ -217,8 +217,8 @@ TEST_CASE_TEMPLATE("far field: 1 and 2 threads give bit-identical trajectories",
 
 // Claim: a checkpoint holds each shell's list, held forces and age, so an engine restored from it
 // steps on exactly as the one that wrote it (bit for bit), the checkpoint written mid-hold (after
-// 37 steps or more, once the shells held 2, 4 and 8 steps are at different ages). And one written after the far
-// field was switched off holds no shells and restores as exactly.
+// 37 steps or more, once the shells held 2, 4 and 8 steps are at different ages). And one written
+// after the far field was switched off holds no shells and restores as exactly.
 TEST_CASE("far field: a checkpoint restores the shells' held forces and ages exactly") {
   omp_set_num_threads(1);
   const auto file = std::filesystem::temp_directory_path() / "dem_far_shells.ckpt";
@@ -379,4 +379,33 @@ TEST_CASE("far field: bad settings are refused at setup") {
     CHECK(std::string(x.what()).find("far_field: the model acts only in contact") !=
           std::string::npos);
   }
+}
+
+// held_shells, the rule shear_cell holds its shells by, on a made-up limit that grows linearly
+// with the gap, l(g) = c dt (1 + g/u), so that the expected holds are worked out by hand: shells
+// beyond 0, 2u, 4u and 8u (2^s u) have limits of c, 3c, 5c and 9c steps. Auto holds shell 0 for
+// the largest K <= 8 within half its limit, each wider shell for K_0 times its limit over shell
+// 0's, within half its own; a case's K_0 = 2 scales the same ratios; shells at or beyond gap_max
+// are left out, and a shell held no longer than the one inside joins it. Units of powers of two
+// (dt = 1/8 s, u = 1/4 m), so that every product is exact and each floor lands where worked out.
+TEST_CASE("held_shells: each shell at the same fraction of its own limit, as worked out by hand") {
+  const double dt = 0.125, u = 0.25, wide = 10 * u;
+  const auto rule = [&](double c, int every, double gap_max = 2.5, int shells = 4) {
+    const auto limit = [&](double gap) { return c * dt * (1 + gap / u); };
+    return held_shells<double>(0, u, gap_max, shells, every, dt, limit);
+  };
+  using S = std::vector<FarShell<double>>;
+  // c = 10: K_0 = 5 (half of 10 steps), then 5 x 3, 5 x 5, 5 x 9, each half its own limit.
+  CHECK(rule(10, 0) == S{{0, 5}, {2 * u, 15}, {4 * u, 25}, {8 * u, 45}});
+  CHECK(rule(10, 2) == S{{0, 2}, {2 * u, 6}, {4 * u, 10}, {8 * u, 18}});
+  CHECK(rule(10, 1).empty());                                       // every pair at every step
+  CHECK(rule(10, 0, 5 * u) == S{{0, 5}, {2 * u, 15}, {4 * u, 25}}); // 8u is past gap_max
+  CHECK(rule(10, 0, wide, 2) == S{{0, 5}, {2 * u, 15}});            // two shells asked for
+  CHECK(rule(100, 0) == S{{0, 8}, {2 * u, 24}, {4 * u, 40}, {8 * u, 72}}); // K_0 capped at 8
+  // c = 1.5: half of shell 0's limit is under a step (K_0 = 1, it joins the near list); the wider
+  // shells take min(K_0 ratio, half their limit): min(3, 2), min(5, 3), min(9, 6).
+  CHECK(rule(1.5, 0) == S{{2 * u, 2}, {4 * u, 3}, {8 * u, 6}});
+  // A limit flat in the gap: every shell would be held as long as shell 0, so they all join it.
+  const auto flat = [&](double) { return 10 * dt; };
+  CHECK(held_shells<double>(0, u, wide, 4, 0, dt, flat) == S{{0, 5}});
 }

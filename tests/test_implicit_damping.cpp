@@ -87,6 +87,47 @@ TEST_CASE("head-on pair at a = dt c/m* = 10: explicit Verlet grows by (1 - a) pe
   CHECK(imp.u() == doctest::Approx(u0 * std::pow(6.0, -6)).epsilon(3e-9));
 }
 
+// PitoisLubrication::explicit_limit_s (the stable step shear_cell holds dt and each far shell's
+// hold to) against the explicit scheme itself: a touching pair (delta = gap_min: constant
+// coefficients) with one mode excited, whose half-step velocity the explicit steps multiply by
+// 1 - a (the test above; a = dt c/m* = 2 dt/limit), and the full-step one by 1 - a/2 from it:
+// u_n = (1 - a/2)^2 (1 - a)^(n-1) u_0, stable for a < 2, that is dt below the limit. At dt = 0.95
+// and 1.05 limits (|1 - a| = 0.9 and 1.1) 100 steps decay or grow so, to 1e-6: at u0 = 1e-9 m/s
+// the spheres move < 1e-11 m, so delta stays gap_min and the pair turns by < 1e-8 rad (mixing the
+// modes by as little), far inside it. Normal: head-on, tangential term off (c = c_n); slip: the
+// spheres slide past each other along y, where the tangential force also spins both
+// (c = 3.5 c_t for equal spheres). One neighbour each.
+TEST_CASE("explicit lubrication limit: explicit steps of either mode turn unstable just past it") {
+  const double r = 5e-4, u0 = 1e-9;
+  for (const bool slip : {false, true})
+    for (const double fraction : {0.95, 1.05}) {
+      INFO(std::string(slip ? "slip" : "normal") << " mode at " << fraction << " of the limit");
+      PitoisLubrication<double> lub = viscous(0.5);
+      lub.tangential = slip ? 1 : 0;
+      Engine<double, PitoisLubrication<double>> e(test::closed_box<double>(lub));
+      e.particles.add(0, 0, 0, r, 2650);
+      e.particles.add(2 * r, 0, 0, r, 2650); // touching: delta = gap_min
+      if (slip)
+        e.particles.vy = {u0 / 2, -u0 / 2};
+      else
+        e.particles.vx = {u0 / 2, -u0 / 2};
+      e.dt = fraction * lub.explicit_limit_s(2 * r, 2650, 0, 1);
+      e.setup();
+      // The mode's velocity: the approach, or the slip of the contact point (spins about z).
+      const auto u = [&] {
+        const auto& p = e.particles;
+        return slip ? p.vy[0] - p.vy[1] + r * (p.wz[0] + p.wz[1]) : p.vx[0] - p.vx[1];
+      };
+      const double before = u();
+      const int steps = 100;
+      for (int k = 0; k < steps; ++k)
+        e.step();
+      const double a = 2 * fraction;
+      const double growth = std::pow(1 - a / 2, 2) * std::pow(std::abs(1 - a), steps - 1);
+      CHECK(std::abs(u() / before) == doctest::Approx(growth).epsilon(1e-6));
+    }
+}
+
 TEST_CASE("sphere sliding and spinning on a plane: translation and rotation damp together") {
   // Sphere-plane lubrication (R* = R, m* = m) with the sphere moving along x at a fixed height:
   // the contact-point slip u = v_x - l w_y obeys du/dt = -c_t (1/m + l^2/I) u, and the angular

@@ -128,15 +128,13 @@ def shear(build, out, frac, precision, integrator=None, t_c=None):
         sets += [f"dt_fraction={frac}"]
     for s in sets:
         cmd += ["--set", s]
-    s, stop = run_shear_cell(cmd, case)
-    if s is None:
-        return None, stop
-    return s, s["wall_time_s"] / s["final"]["time"]  # compression and shear together
+    return run_shear_cell(cmd, case)  # its cost: compression and shear together
 
 
-def run_shear_cell(cmd, case):
+def run_shear_cell(cmd, case, start=0.0):
     """Runs shear_cell (`cmd`, writing into `case`) on 1 thread unless its result is there:
-    (summary with window means, None), or (None, the stop line) for a run that blew up."""
+    (summary with window means, cost in wall s per simulated s from time `start`), or (None, the
+    stop line) for a run that blew up."""
     # A run that blew up (shear_cell stops it: "stopped: ... has left the cell") is a result and
     # kept as such; any other failure is an error of this study. Delete --out to run afresh.
     failed = case + ".failed"
@@ -158,7 +156,7 @@ def run_shear_cell(cmd, case):
             return None, stop[-1]
     s = json.load(open(os.path.join(case, "summary.json")))
     s.update(window_means(os.path.join(case, "timeseries.csv")))
-    return s, None
+    return s, s["wall_time_s"] / (s["final"]["time"] - start)
 
 
 BLOCKS = 5
@@ -362,16 +360,14 @@ def far_run(args, eta, every, gap, nudge=False, shells=1):
         sets.append(f"dt={state['dt'] * NUDGE!r}")
     for s in sets:
         cmd += ["--set", s]
-    s, stop = run_shear_cell(cmd, case)
+    # The cost of the shear from the state.
+    s, cost_or_stop = run_shear_cell(cmd, case, state["final"]["time"])
     # shear_cell prints the hold and its limit before it steps, so a run that blew up has them.
     log = os.path.join(case, "shear_cell.log")
     held = re.findall(r"held for \d+ steps \((\S+) s; the limit is (\S+) s\)",
                       open(log).read()) if os.path.exists(log) else []
     ratio = max(float(h) / float(limit) for h, limit in held) if held else None
-    if s is None:
-        return None, stop, ratio
-    start = state["final"]["time"]
-    return s, s["wall_time_s"] / (s["final"]["time"] - start), ratio  # the shear from the state
+    return s, cost_or_stop, ratio
 
 
 def far_part(args):
