@@ -249,8 +249,8 @@ public:
   // Why a far field cannot run with the present model, prune margin and scheme (none: it can).
   FarFieldBlock far_field_block() const {
     if (!(model.max_gap() > 0)) return FarFieldBlock::contact_only;
-    if (!(prune_margin_of_skin > 0 && prune_margin_of_skin < 1)) return FarFieldBlock::unpruned;
     if (implicit_damping()) return FarFieldBlock::implicit;
+    if (!(prune_margin_of_skin > 0 && prune_margin_of_skin < 1)) return FarFieldBlock::unpruned;
     return FarFieldBlock::none;
   }
 
@@ -286,13 +286,13 @@ private:
     case FarFieldBlock::contact_only:
       throw InputError("far_field: the model acts only in contact (no far field); allowed: no "
                        "far field");
+    case FarFieldBlock::implicit:
+      throw InputError("the far field with damping_scheme = backward_euler; allowed: no far "
+                       "field, or explicit_verlet");
     case FarFieldBlock::unpruned:
       throw InputError(fmt::format("the far field needs a pruned pair list; "
                                    "prune_margin_of_skin = {}, allowed: 0 < it < 1",
                                    prune_margin_of_skin));
-    case FarFieldBlock::implicit:
-      throw InputError("the far field with damping_scheme = backward_euler; allowed: no far "
-                       "field, or explicit_verlet");
     }
     const auto shell_name = [&](std::size_t s) { return fmt::format("far_field[{}]", s); };
     for (std::size_t s = 0; s < shells; ++s) {

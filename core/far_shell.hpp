@@ -20,8 +20,8 @@ struct FarShell {
 enum class FarFieldBlock {
   none,         // it can
   contact_only, // the model acts only in contact: nothing beyond a gap to hold
-  unpruned,     // no pruned pair list, so no far lists (NeighborList, pruning)
   implicit,     // backward Euler solves with every pair's damping at every step
+  unpruned,     // no pruned pair list, so no far lists (NeighborList, pruning)
 };
 
 // The shells of a far field of a damping force (multiple time stepping). A damping force held for

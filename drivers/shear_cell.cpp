@@ -429,27 +429,25 @@ void set_far_field(const Params& prm, Engine<T, Model>& e, double d_mean) {
   const double dt = double(e.dt);
   const auto limit_at = [&](double gap) { return lubrication_limit(prm, d_mean, gap, eta); };
   e.far_field = held_shells<T>(far_gap, gap_min, gap_max, int(shells), int(every), dt, limit_at);
+  // A case's hold is refused where shell 0 (its ratio is 1: K = far_field_every) passes its
+  // limit, and so is within it every wider shell (held_shells). The limit is the one at gap_min
+  // for any far gap below it: only a far gap above gap_min widens it.
   for (std::size_t s = 0; s < e.far_field.size(); ++s) {
-    const double gap = double(e.far_field[s].gap);
+    const double gap = double(e.far_field[s].gap), limit = limit_at(gap);
     const int k = e.far_field[s].every;
     // Six digits: tests read the hold against the limit from these lines.
     fmt::print("shear_cell: far {} beyond a gap of {:.3g} m held for {} steps ({:.6g} s; the "
                "limit is {:.6g} s)\n",
-               s == 0 ? std::string("field") : fmt::format("shell {}", s), gap, k, k * dt,
-               limit_at(gap));
+               s == 0 ? std::string("field") : fmt::format("shell {}", s), gap, k, k * dt, limit);
+    if (s == 0 && every > 1 && k * dt > limit && prm.text.at("force_dt") != "true")
+      throw InputError(fmt::format(
+          "far_field_every = {}: far_field_every dt = {:.3g} s is above the explicit lubrication "
+          "limit {:.3g} s at a gap of {:.3g} m (far_field_gap = {:.3g} m, gap_min = {:.3g} m); "
+          "allowed: far_field_every <= {}, or a far_field_gap above gap_min (or force_dt = true "
+          "to run anyway)",
+          k, k * dt, limit, std::max(gap, gap_min), far_gap, gap_min,
+          std::max(1, int(std::floor(limit / dt)))));
   }
-  // A case's hold: within the limit at the far gap, and so every wider shell within its own
-  // (held_shells). The limit is the one at gap_min for any far gap below it: only a far gap above
-  // gap_min widens it.
-  const double limit0 = limit_at(far_gap);
-  if (every > 1 && every * dt > limit0 && prm.text.at("force_dt") != "true")
-    throw InputError(fmt::format(
-        "far_field_every = {}: far_field_every dt = {:.3g} s is above the explicit lubrication "
-        "limit {:.3g} s at a gap of {:.3g} m (far_field_gap = {:.3g} m, gap_min = {:.3g} m); "
-        "allowed: far_field_every <= {}, or a far_field_gap above gap_min (or force_dt = true "
-        "to run anyway)",
-        every, every * dt, limit0, std::max(far_gap, gap_min), far_gap, gap_min,
-        std::max(1, int(std::floor(limit0 / dt)))));
 }
 
 template <class T, class Model>

@@ -48,8 +48,8 @@ struct PitoisLubrication {
   // gap_min), with G_f <= 1 taken as 1. Two modes per pair: the normal one, rate c_n/m*, and the
   // slip of the contact point, rate c_t (1/m* + l_a^2/I_a + l_b^2/I_b) = 3.5 c_t/m* for equal
   // spheres (l = R, I = 2/5 m R^2), since the tangential force also spins both spheres. At
-  // gap_min = d/10 the slip mode binds (3.5 c_t = 4.65 against c_n = 2, in units of
-  // 6 pi eta R*). Infinite without viscosity.
+  // gap_min = d/8 (shear_cell's <d>/10 for its smallest spheres, d = 0.8 <d>) the slip mode binds
+  // (3.5 c_t = 4.65 against c_n = 2, in units of 6 pi eta R*). Infinite without viscosity.
   double explicit_limit_s(double diameter_m, double density_kg_m3, double gap_m,
                           int neighbours = 12) const {
     const double pi = std::numbers::pi, eta = double(viscosity);

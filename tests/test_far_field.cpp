@@ -405,7 +405,16 @@ TEST_CASE("held_shells: each shell at the same fraction of its own limit, as wor
   // c = 1.5: half of shell 0's limit is under a step (K_0 = 1, it joins the near list); the wider
   // shells take min(K_0 ratio, half their limit): min(3, 2), min(5, 3), min(9, 6).
   CHECK(rule(1.5, 0) == S{{2 * u, 2}, {4 * u, 3}, {8 * u, 6}});
+  // A far gap past the unit gap (2u, c = 10): the wider shells from 2^s times it (4u, 8u; 16u is
+  // past gap_max). Shell 0's limit is 30 steps, so K_0 = 8 (the cap), then floor(8 x 50/30) = 13
+  // and 8 x 90/30 = 24 steps.
+  const auto limit = [&](double gap) { return 10 * dt * (1 + gap / u); };
+  CHECK(held_shells<double>(2 * u, u, wide, 4, 0, dt, limit) ==
+        S{{2 * u, 8}, {4 * u, 13}, {8 * u, 24}});
   // A limit flat in the gap: every shell would be held as long as shell 0, so they all join it.
   const auto flat = [&](double) { return 10 * dt; };
   CHECK(held_shells<double>(0, u, wide, 4, 0, dt, flat) == S{{0, 5}});
+  // Nothing damps (an infinite limit): auto holds one shell for the longest K, 8.
+  const auto none = [](double) { return std::numeric_limits<double>::infinity(); };
+  CHECK(held_shells<double>(0, u, wide, 4, 0, dt, none) == S{{0, 8}});
 }

@@ -93,10 +93,10 @@ TEST_CASE("head-on pair at a = dt c/m* = 10: explicit Verlet grows by (1 - a) pe
 // 1 - a (the test above; a = dt c/m* = 2 dt/limit), and the full-step one by 1 - a/2 from it:
 // u_n = (1 - a/2)^2 (1 - a)^(n-1) u_0, stable for a < 2, that is dt below the limit. At dt = 0.95
 // and 1.05 limits (|1 - a| = 0.9 and 1.1) 100 steps decay or grow so, to 1e-6: at u0 = 1e-9 m/s
-// the spheres move < 1e-11 m, so delta stays gap_min and the pair turns by < 1e-8 rad (mixing the
-// modes by as little), far inside it. Normal: head-on, tangential term off (c = c_n); slip: the
-// spheres slide past each other along y, where the tangential force also spins both
-// (c = 3.5 c_t for equal spheres). One neighbour each.
+// the spheres move < 1e-10 m, so delta stays gap_min, and the pair turns by < 1e-7 rad (the
+// slip's undamped drift), mixing the modes in the second order of that, far inside it. Normal:
+// head-on, tangential term off (c = c_n); slip: the spheres slide past each other along y, where
+// the tangential force also spins both (c = 3.5 c_t for equal spheres). One neighbour each.
 TEST_CASE("explicit lubrication limit: explicit steps of either mode turn unstable just past it") {
   const double r = 5e-4, u0 = 1e-9;
   for (const bool slip : {false, true})
