@@ -162,10 +162,11 @@ benchmark::internal::Benchmark* reg(const std::string& name, Fn fn,
         {"n", "threads", "every"})
         ->Args({6400, threads, 7});
   // Cost per particle-step against N (dry, double, 1 thread). The 1e6 scene takes a while to
-  // build (and relaxes only 20 steps), so it runs a fixed, small number of steps.
+  // build (and relaxes only 20 steps), so it runs a fixed number of steps: the 48 of scan/far
+  // below, so that the two compare over the same window.
   for (int n : {1000, 8000, 64000})
     reg("scan/dry/double", BM_Step<double, Dry<double>>)->Args({n, 1});
-  reg("scan/dry/double", BM_Step<double, Dry<double>>)->Args({1000000, 1})->Iterations(5);
+  reg("scan/dry/double", BM_Step<double, Dry<double>>)->Args({1000000, 1})->Iterations(48);
   // The same million-particle scene lubricated: with the dry run, the memory per particle
   // (peak RSS, README "Benchmarks") of each model.
   reg("scan/lubricated/double", BM_Step<double, Lubricated<double>>)
