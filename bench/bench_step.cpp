@@ -141,7 +141,8 @@ benchmark::internal::Benchmark* reg(const std::string& name, Fn fn,
         {"n", "threads", "margin_percent"})
         ->Args({6400, 1, percent});
   }
-  // The far field held for K steps (multiple time stepping), N = 6400: step/lubricated is K = 1.
+  // The far field held for K steps (multiple time stepping), N = 6400: step/lubricated is K = 1,
+  // and K = 100000 holds past every window, so that it times the every-step part alone.
   // K = 7 is shear_cell's auto for this scene: the largest K dt within half the explicit
   // lubrication limit, 52.7 us at gap_min = 0.125 mm and eta = 0.1 Pa s, at dt = 3.6 us.
   constexpr auto ev = DampingScheme::explicit_verlet;

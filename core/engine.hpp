@@ -338,9 +338,9 @@ private:
                        [&](const auto& l) { return l.first.size() == particles.size() + 1; });
   }
   // Each shell's far forces, evaluated when due (see far_field) and summed per particle into its
-  // sum, and the shells' sums into far_sum_. They are one channel's (far_forces[s].sole_channel):
-  // the measurements of a step read each channel's force from the records, whichever step
-  // evaluated them.
+  // sum, and with several shells their sums into far_sum_ (far_total). They are one channel's
+  // (far_forces[s].sole_channel): the measurements of a step read each channel's force from the
+  // records, whichever step evaluated them.
   void update_far_field() {
     bool evaluated = false;
     for (std::size_t s = 0; s < far_field.size(); ++s) {

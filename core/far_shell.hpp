@@ -46,7 +46,7 @@ std::vector<FarShell<T>> held_shells(double far_gap, double unit_gap, double gap
   int held_inside = 1; // the hold of the shell inside (the near list: every step)
   for (int s = 0; s < shells; ++s) {
     const double gap = s == 0 ? far_gap : std::ldexp(std::max(far_gap, unit_gap), s);
-    if (!(gap < gap_max)) break;
+    if (!(T(gap) < T(gap_max))) break; // as stored: a float gap may round up to gap_max
     const double limit = limit_s(gap);
     // Nothing damps (an infinite limit): every shell as the first, so one shell.
     const double ratio = limit0 > 0 && std::isfinite(limit0) ? limit / limit0 : 1.0;

@@ -184,6 +184,33 @@ std::vector<FarShell<T>> far_field(const toml::table& t, const std::string& wher
   return {{T(gap), int(every)}};
 }
 
+// A case's words for the far field's refusals (Engine::far_field_block): `hold`, the setting that
+// asked for a far field ("far_field_every = 4"); `off`, the values that ask for none; `wet`, what
+// a model with lubrication takes; the keys of the lubrication integrator and the prune margin.
+struct FarFieldKeys {
+  std::string hold, off, wet, integrator, margin;
+};
+// Throws where the engine `e` cannot run its far field, naming the case's keys (the engine's own
+// refusals at setup name its fields).
+template <class E>
+void refuse_far_field(const E& e, const FarFieldKeys& k) {
+  switch (e.far_field_block()) {
+  case FarFieldBlock::none:
+    return;
+  case FarFieldBlock::contact_only:
+    throw InputError(fmt::format(
+        "{}: the model is dry (no lubrication to hold); allowed: {}, or {}", k.hold, k.off, k.wet));
+  case FarFieldBlock::implicit:
+    throw InputError(fmt::format("{} with {} = implicit (the solve takes every pair's damping); "
+                                 "allowed: {}, or {} = explicit",
+                                 k.hold, k.integrator, k.off, k.integrator));
+  case FarFieldBlock::unpruned:
+    throw InputError(fmt::format("{} needs the pruned pair list (its far list); {} = {}, allowed: "
+                                 "0 < {} < 1",
+                                 k.hold, k.margin, double(e.prune_margin_of_skin), k.margin));
+  }
+}
+
 inline toml::table parse_file(const std::string& path) {
   try {
     return toml::parse_file(path);

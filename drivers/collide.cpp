@@ -82,6 +82,10 @@ int simulate(const toml::table& root, Model model, const fs::path& dir, const Ru
     const auto& lub = *root["lubrication"].as_table();
     e.damping_scheme = lubrication_integrator(lub, "[lubrication]");
     e.far_field = far_field<T>(lub, "[lubrication]", double(e.model.max_gap()));
+    if (!e.far_field.empty())
+      refuse_far_field(e, {fmt::format("[lubrication] far_every = {}", e.far_field[0].every),
+                           "far_every = 1", "a [lubrication] table with viscosity > 0",
+                           "[lubrication] integrator", "[run] prune_margin_of_skin"});
   }
 
   const auto* parts = array_of_tables(root, "particle");

@@ -390,6 +390,7 @@ double choose_dt(const Params& prm, double d_mean, bool lubricated) {
 // auto's half never reaches (tools/time_vs_error.py part D, BENCHMARKS.md sessions 17, 19 and 20).
 template <class T, class Model>
 void set_far_field(const Params& prm, Engine<T, Model>& e, double d_mean) {
+  static_assert(max_far_field_shells == NeighborList<T>::max_far_shells);
   const double every = prm["far_field_every"], shells = prm["far_field_shells"];
   if (every != std::floor(every))
     throw InputError(
@@ -399,31 +400,17 @@ void set_far_field(const Params& prm, Engine<T, Model>& e, double d_mean) {
                                  NeighborList<T>::max_far_shells));
   const double gap_min = gap_min_of(prm, d_mean), far_gap = far_gap_of(prm, d_mean);
   const double gap_max = double(e.model.max_gap());
-  if (gap_max > 0 && !(far_gap < gap_max))
+  if (gap_max > 0 && !(T(far_gap) < e.model.max_gap())) // as stored (a float may round up)
     throw InputError(fmt::format("far_field_gap = {:.4g} m is not below gap_max = {:.4g} m; "
                                  "allowed: 0 <= far_field_gap < gap_max, or \"gap_min\"",
                                  far_gap, gap_max));
   e.far_field.clear();
   if (every == 1) return; // every pair at every step
-  // The engine's refusals (Engine::setup_far_field), named by this case's keys.
-  switch (every > 1 ? e.far_field_block() : FarFieldBlock::none) {
-  case FarFieldBlock::none:
-    break;
-  case FarFieldBlock::contact_only:
-    throw InputError(fmt::format("far_field_every = {}: the model is dry (no lubrication to hold); "
-                                 "allowed: 0 or 1, or model = lubricated with viscosity > 0",
-                                 every));
-  case FarFieldBlock::implicit:
-    throw InputError(fmt::format("far_field_every = {} with lubrication_integrator = implicit "
-                                 "(the solve takes every pair's damping); allowed: 0 or 1, or "
-                                 "lubrication_integrator = explicit",
-                                 every));
-  case FarFieldBlock::unpruned:
-    throw InputError(fmt::format("far_field_every = {} needs the pruned pair list (its far list); "
-                                 "prune_margin_of_skin = {}, allowed: 0 < prune_margin_of_skin < 1",
-                                 every, double(e.prune_margin_of_skin)));
-  }
-  if (e.far_field_block() != FarFieldBlock::none) return; // auto: nothing to hold
+  // Auto holds none where the engine cannot run a far field; a case's hold is refused there.
+  if (every == 0 && e.far_field_block() != FarFieldBlock::none) return;
+  input::refuse_far_field(e, {fmt::format("far_field_every = {}", every), "0 or 1",
+                              "model = lubricated with viscosity > 0", "lubrication_integrator",
+                              "prune_margin_of_skin"});
   // The viscosity of either phase, the larger (compression_viscosity: the preparation's).
   const double eta = std::max(prm["viscosity"], prm["compression_viscosity"]);
   const double dt = double(e.dt);
@@ -641,7 +628,7 @@ int run(const Params& prm, Model model, const fs::path& dir, const std::string& 
         e.model.template get<PitoisLubrication<T>>().viscosity = T(eta);
         if (held_of_it) return;
         // The held far forces are of the old eta: due at the next step.
-        for (std::size_t s = 0; s < e.far_field.size() && s < e.far_age.size(); ++s)
+        for (std::size_t s = 0; s < e.far_field.size(); ++s)
           e.far_age[s] = e.far_field[s].every;
       }
     };

@@ -24,6 +24,8 @@ struct Key {
   std::vector<std::pair<std::string, double>> named = {};
 };
 inline const double inf = std::numeric_limits<double>::infinity();
+// far_field_shells' largest value (shear_cell asserts it is NeighborList::max_far_shells).
+inline constexpr int max_far_field_shells = 8;
 // far_field_gap's name for the case's gap_min, and the value it stands for (below the key's
 // range; shear_cell's far_gap_of resolves it).
 inline constexpr double far_gap_is_gap_min = -1;
@@ -82,11 +84,12 @@ inline const std::vector<Key> numeric_keys = {
      "where the far field starts: a gap below gap_max (0 = contact: every pair not touching), or "
      "\"gap_min\"",
      gap_min_by_name},
-    {"far_field_shells", "", 4, 1, 8, false, // at most NeighborList::max_far_shells
+    {"far_field_shells", "", 4, 1, max_far_field_shells, false,
      "the far field in up to this many shells (an integer): shell 0 beyond far_field_gap, shell "
      "s >= 1 beyond 2^s max(far_field_gap, gap_min) up to gap_max, held for far_field_every's K "
      "times its explicit lubrication limit over shell 0's (each at the same fraction of its own "
-     "limit); a shell held no longer than the one inside joins it; 1 = one shell"},
+     "limit; auto also within half its own); a shell held no longer than the one inside joins "
+     "it; 1 = one shell"},
     {"gravity", "m/s^2", 0, 0, 1e3, false, "gravity along -z on the free particles (paper: none)"},
     {"implicit_tolerance", "", 0, 0, 0.1, false,
      "lubrication_integrator = implicit: relative residual at which each solve stops; 0 = 1e-6 "

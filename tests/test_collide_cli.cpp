@@ -133,6 +133,11 @@ TEST_CASE("bad scenes stop before running, naming key, value and allowed range")
       {"far_gap", "kind = \"dry\"",
        "kind = \"lubricated\"\n[lubrication]\nviscosity = 0.1\nfar_every = 4\nfar_gap = 2e-3",
        "[lubrication] far_gap = 0.002 m; allowed: 0 <= far_gap < gap_max = 0.00125 m"},
+      // The engine's refusal in the case's words (input::refuse_far_field).
+      {"far_implicit", "kind = \"dry\"",
+       "kind = \"lubricated\"\n[lubrication]\nviscosity = 0.1\nintegrator = \"implicit\"\n"
+       "far_every = 4",
+       "[lubrication] far_every = 4 with [lubrication] integrator = implicit"},
   };
   for (const auto& c : cases) {
     const auto r = run_collide(replace(base, c.from, c.to), c.name);

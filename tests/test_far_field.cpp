@@ -240,9 +240,16 @@ TEST_CASE("far field: a checkpoint restores the shells' held forces and ages exa
   auto e = dense_scene<double>(three_shells<double>);
   e.setup();
   e.run(37);
-  for (int extra = 0; extra < 200 && e.far_age[0] == e.far_age[2]; ++extra) // prunes reset them
+  // Mid-hold: every shell's next step uses its restored held forces (age < K), at different ages.
+  const auto mid_hold = [&] {
+    bool held = e.far_age[0] != e.far_age[2];
+    for (std::size_t s = 0; s < e.far_field.size(); ++s)
+      held = held && e.far_age[s] < e.far_field[s].every;
+    return held;
+  };
+  for (int extra = 0; extra < 200 && !mid_hold(); ++extra) // prunes reset them
     e.step();
-  REQUIRE(e.far_age[0] != e.far_age[2]); // mid-hold, at different ages
+  REQUIRE(mid_hold());
   round_trip(e, 60);
   e.far_field.clear();
   e.setup();

@@ -9,6 +9,7 @@
 #include <filesystem>
 #include <fstream>
 #include <nlohmann/json.hpp>
+#include <stdexcept>
 #include <string>
 #include <vector>
 
@@ -133,10 +134,13 @@ void save_engine(CheckpointWriter& w, E& e) {
     w.scalar(b);
   w.scalar(e.time), w.scalar(e.step_count), w.scalar(e.dt), w.scalar(e.skin);
   w.scalar(e.prune_margin_of_skin);
+  // One held state per shell (Engine::setup sizes them): the reader sizes them by the shells.
+  if (e.far_age.size() != e.far_field.size() || e.far_forces.size() != e.far_field.size() ||
+      e.neighbors.far_pairs.size() != e.far_field.size())
+    throw std::logic_error("save_engine: far_field changed since Engine::setup");
   w.scalar<std::uint64_t>(e.far_field.size());
   for (std::size_t s = 0; s < e.far_field.size(); ++s)
-    w.scalar(e.far_field[s].gap), w.scalar(e.far_field[s].every),
-        w.scalar(s < e.far_age.size() ? e.far_age[s] : std::int64_t(0));
+    w.scalar(e.far_field[s].gap), w.scalar(e.far_field[s].every), w.scalar(e.far_age[s]);
   e.for_each_state_array([&](auto& v) { w.array(v); });
 }
 
