@@ -165,9 +165,12 @@ benchmark::internal::Benchmark* reg(const std::string& name, Fn fn,
   // Cost per particle-step against N (dry, double, 1 thread). The 1e6 scene takes a while to
   // build (and relaxes only 20 steps), so it runs a fixed number of steps: the 48 of scan/far
   // below, so that the two compare over the same window.
-  for (int n : {1000, 8000, 64000})
-    reg("scan/dry/double", BM_Step<double, Dry<double>>)->Args({n, 1});
-  reg("scan/dry/double", BM_Step<double, Dry<double>>)->Args({1000000, 1})->Iterations(48);
+  // On 1 and 2 threads, each from the same relaxed scene (at 1e6 built again for each run).
+  for (int threads : {1, 2}) {
+    for (int n : {1000, 8000, 64000})
+      reg("scan/dry/double", BM_Step<double, Dry<double>>)->Args({n, threads});
+    reg("scan/dry/double", BM_Step<double, Dry<double>>)->Args({1000000, threads})->Iterations(48);
+  }
   // The same million-particle scene lubricated: with the dry run, the memory per particle
   // (peak RSS, README "Benchmarks") of each model.
   reg("scan/lubricated/double", BM_Step<double, Lubricated<double>>)
