@@ -322,12 +322,25 @@ double far_gap_of(const Params& prm, double d_mean) {
                                                     : prm["far_field_gap"];
 }
 
+// The case's lubrication (paper Eq. 4) at viscosity `eta` (Pa s).
+template <class T>
+PitoisLubrication<T> lubrication_of(const Params& prm, double d_mean, double eta) {
+  PitoisLubrication<T> lub;
+  lub.viscosity = T(eta);
+  lub.gap_min = T(gap_min_of(prm, d_mean));
+  lub.gap_max = T(prm["gap_max"] > 0 ? prm["gap_max"] : d_mean);
+  lub.coating_volume = T(prm["coating_volume"]);
+  lub.tangential = prm.text.at("lubrication_tangential") == "true" ? T(1) : T(0);
+  return lub;
+}
+
 // The explicit lubrication limit 2 m*/sum(c) for the smallest pair with 12 neighbours at a gap
-// `gap` (PitoisLubrication::explicit_limit_s) at viscosity `eta`. Infinite without viscosity.
+// `gap` (PitoisLubrication::explicit_limit_s) at viscosity `eta`, for the thickest film: G_f <= 1
+// taken as 1 (an infinite coating volume), so that it bounds the step for any coating. Infinite
+// without viscosity.
 double lubrication_limit(const Params& prm, double d_mean, double gap, double eta) {
-  PitoisLubrication<double> lub;
-  lub.viscosity = eta, lub.gap_min = gap_min_of(prm, d_mean);
-  lub.tangential = prm.text.at("lubrication_tangential") == "true" ? 1 : 0;
+  auto lub = lubrication_of<double>(prm, d_mean, eta);
+  lub.coating_volume = inf;
   return lub.explicit_limit_s(prm["diameter_min"], prm["density"], gap);
 }
 
@@ -893,12 +906,7 @@ int dispatch(const Params& prm, const fs::path& dir, const Launch& how) {
     return run<T>(prm, DryFrictionless<T>(HertzMindlin<T, false>({mat}, {})), dir,
                   name + ", frictionless", how);
   if (dry) return run<T>(prm, Dry<T>(contact), dir, name, how);
-  PitoisLubrication<T> lub;
-  lub.viscosity = T(prm["viscosity"]);
-  lub.gap_min = T(gap_min_of(prm, d_mean));
-  lub.gap_max = T(prm["gap_max"] > 0 ? prm["gap_max"] : d_mean);
-  lub.coating_volume = T(prm["coating_volume"]);
-  lub.tangential = prm.text.at("lubrication_tangential") == "true" ? T(1) : T(0);
+  const auto lub = lubrication_of<T>(prm, d_mean, prm["viscosity"]);
   lub.validate();
   return run<T>(prm, Lubricated<T>(contact, lub), dir, "lubricated", how);
 }

@@ -44,22 +44,21 @@ struct PitoisLubrication {
 
   // The explicit scheme's stable step 2 m*/sum(c) (PHYSICS.md, time-step limits; a force linear
   // in the velocity, taken at the half-step velocity, multiplies it by 1 - c dt/m* per step) for
-  // a sphere of diameter d among `neighbours` equal ones, each at a gap `gap_m` (below gap_min:
-  // gap_min), with G_f <= 1 taken as 1. Two modes per pair: the normal one, rate c_n/m*, and the
-  // slip of the contact point, rate c_t (1/m* + l_a^2/I_a + l_b^2/I_b) = 3.5 c_t/m* for equal
+  // a sphere of diameter d among `neighbours` equal ones, each at a gap `gap_m`, with this
+  // model's coefficients there (damping). Two modes per pair: the normal one, rate c_n/m*, and
+  // the slip of the contact point, rate c_t (1/m* + l_a^2/I_a + l_b^2/I_b) = 3.5 c_t/m* for equal
   // spheres (l = R, I = 2/5 m R^2), since the tangential force also spins both spheres. At
   // gap_min = d/8 (shear_cell's <d>/10 for its smallest spheres, d = 0.8 <d>) the slip mode binds
   // (3.5 c_t = 4.65 against c_n = 2, in units of 6 pi eta R*). Infinite without viscosity.
   double explicit_limit_s(double diameter_m, double density_kg_m3, double gap_m,
                           int neighbours = 12) const {
-    const double pi = std::numbers::pi, eta = double(viscosity);
-    const double m_star = density_kg_m3 * pi / 6 * diameter_m * diameter_m * diameter_m / 2;
-    const double r_star = diameter_m / 4, delta = std::max(gap_m, double(gap_min));
-    const double c_n = 6 * pi * eta * r_star * r_star / delta;
-    const double bracket = std::max(8.0 / 15.0 * std::log(r_star / delta) + 0.9588, 0.0);
-    const double c_t = 6 * pi * eta * double(tangential) * r_star * bracket;
-    const double c = neighbours * std::max(c_n, 3.5 * c_t);
-    return c > 0 ? 2 * m_star / c : std::numeric_limits<double>::infinity();
+    PairKinematics<T> pair{};
+    pair.gap = T(gap_m), pair.r_eff = T(diameter_m / 4); // R* of two equal spheres
+    const Damping<T> c = damping(pair);
+    const double m_star =
+        density_kg_m3 * std::numbers::pi / 6 * diameter_m * diameter_m * diameter_m / 2;
+    const double rate = neighbours * std::max(double(c.normal), 3.5 * double(c.tangential));
+    return rate > 0 ? 2 * m_star / rate : std::numeric_limits<double>::infinity();
   }
   int material_count() const { return 1; }
 
