@@ -52,6 +52,11 @@ public:
   double time = 0; // s
   std::int64_t step_count = 0;
   Path path = Path::simd; // scalar: the reference path, for checks
+  // From this many particles on, the pair stage prefetches side b's positions ahead of its screen
+  // (core/pair_stage.hpp, prefetch_side_b): dry, 1 thread, N = 64000 -7% and 1e6 -15% per step;
+  // at N <= 8000, where the particles sit in cache, the prefetches cost 0-3% (BENCHMARKS.md
+  // session 22). 0: always. The forces do not depend on it.
+  std::size_t prefetch_from_particles = 32768;
   DampingScheme damping_scheme = DampingScheme::explicit_verlet;
   ImplicitDamping<T, Model::needs_rotation> implicit; // its tolerance; the last solve's counts
 
@@ -259,10 +264,11 @@ private:
   // none, on the plane list.
   void evaluate_pairs_on(Path which, Interactions<T>& list, Forces& out, ThreadShares* shares) {
     if (shares) {
+      const bool prefetch = particles.size() >= prefetch_from_particles;
       if (which == Path::simd)
-        evaluate_pairs<Path::simd>(model, particles, box, list, out, dt, shares);
+        evaluate_pairs<Path::simd>(model, particles, box, list, out, dt, shares, prefetch);
       else
-        evaluate_pairs<Path::scalar>(model, particles, box, list, out, dt, shares);
+        evaluate_pairs<Path::scalar>(model, particles, box, list, out, dt, shares, prefetch);
     } else {
       if (which == Path::simd)
         evaluate_planes<Path::simd>(model, particles, plane_arrays_, list, out, dt);

@@ -508,15 +508,34 @@ void evaluate_pending(const Model& model, const Particles<T>& p, const NearestIm
   pair_picked(model, p, image, list, out, dt, e);
 }
 
-// Sphere-sphere: interactions [q, q + width(B)). `flatten` inlines the model into the block: left
-// to itself GCC calls HertzMindlin::evaluate out of line in some translation units (perf: ~15% of
-// the step in bench_step), passing the kinematics through memory.
+// How many entries ahead the pair stage prefetches side b's positions and radii, what the screen
+// gathers first: once the particles no longer fit the caches, those gathers wait on memory (perf,
+// N = 1e6 dry: the first gathers of side b hold ~45% of pair_block's samples), and a gather's
+// indices are nothing a hardware prefetcher can follow. 32, 64 and 128 entries ran alike at 1e6
+// (BENCHMARKS.md session 22).
+inline constexpr std::size_t prefetch_ahead = 64;
+template <std::size_t W, class T>
+inline void prefetch_side_b(const Particles<T>& p, const Interactions<T>& list, std::size_t q) {
+  if (q + prefetch_ahead + W > list.size()) return;
+  const auto* ahead = list.b.data() + q + prefetch_ahead;
+  for (std::size_t l = 0; l < W; ++l) {
+    const auto j = std::size_t(ahead[l]);
+    __builtin_prefetch(p.x.data() + j), __builtin_prefetch(p.y.data() + j);
+    __builtin_prefetch(p.z.data() + j), __builtin_prefetch(p.radius.data() + j);
+  }
+}
+
+// Sphere-sphere: interactions [q, q + width(B)); `prefetch`: side b's positions prefetch_ahead
+// entries on (prefetch_side_b). `flatten` inlines the model into the block: left to itself GCC
+// calls HertzMindlin::evaluate out of line in some translation units (perf: ~15% of the step in
+// bench_step), passing the kinematics through memory.
 template <class B, PairModel Model, class T, int C, bool M, class P>
 [[gnu::flatten]] inline void pair_block(const Model& model, const Particles<T>& p,
                                         const NearestImages<T>& image, Interactions<T>& list,
                                         InteractionForces<T, C, M>& out, T dt, std::size_t q,
-                                        Pending<P>& pending) {
+                                        Pending<P>& pending, bool prefetch) {
   const Gathered<B> b{simd::load_index<index_of<B>>(list.b.data() + q)};
+  if (prefetch) prefetch_side_b<lanes<B>::width>(p, list, q);
   with_side_a<B>(list, q, [&](const auto& a) {
     const PairSeparation<B> s = pair_separation<B>(p, image, a, b);
     const std::uint32_t lanes_in_range = lanes_within(s, model.max_gap());
@@ -620,18 +639,20 @@ void evaluate_all(const Interactions<T>& list, InteractionForces<T, C, M>& out, 
       list, out, [&](const auto& entries, auto&) { block(entries); }, [](auto&) {});
 }
 
-// `shares`: how the threads divide the list (by default equally).
+// `shares`: how the threads divide the list (by default equally); `prefetch`: side b's positions
+// ahead of the screen (detail::prefetch_side_b; for particles beyond the caches: Engine).
 template <Path path = Path::simd, PairModel Model, class T, int C, bool M>
 void evaluate_pairs(const Model& model, const Particles<T>& p, const Box<T>& box,
                     Interactions<T>& list, InteractionForces<T, C, M>& out, T dt,
-                    ThreadShares* shares = nullptr) {
+                    ThreadShares* shares = nullptr, bool prefetch = false) {
   out.track_zeros(list, block_width<path, T>);
   const NearestImages<T> image(box);
   evaluate_all<path>(
       list, out,
       [&]<class E>(const E& entries, auto& pending) {
         if constexpr (detail::is_run<E>)
-          detail::pair_block<typename E::batch>(model, p, image, list, out, dt, entries.q, pending);
+          detail::pair_block<typename E::batch>(model, p, image, list, out, dt, entries.q, pending,
+                                                prefetch);
         else
           detail::pair_picked(model, p, image, list, out, dt, entries);
       },
