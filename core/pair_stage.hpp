@@ -525,10 +525,25 @@ inline void prefetch_side_b(const Particles<T>& p, const Interactions<T>& list, 
   }
 }
 
+// The velocities, spins and masses of both sides of the entries `lanes` of the block at q, which
+// wait in the queue for a full batch (Pending): at large N they are not in cache when the batch is
+// evaluated (N = 1e6 dry: 86-88 -> 83 ms per step; BENCHMARKS.md session 22).
+template <class T>
+inline void prefetch_kinematics(const Particles<T>& p, const Interactions<T>& list, std::size_t q,
+                                std::uint32_t lanes) {
+  for (; lanes; lanes &= lanes - 1) {
+    const std::size_t e = q + std::size_t(std::countr_zero(lanes));
+    for (const std::size_t k : {std::size_t(list.a[e]), std::size_t(list.b[e])})
+      for (const auto* v : {&p.vx, &p.vy, &p.vz, &p.wx, &p.wy, &p.wz, &p.mass})
+        __builtin_prefetch(v->data() + k);
+  }
+}
+
 // Sphere-sphere: interactions [q, q + width(B)); `prefetch`: side b's positions prefetch_ahead
-// entries on (prefetch_side_b). `flatten` inlines the model into the block: left to itself GCC
-// calls HertzMindlin::evaluate out of line in some translation units (perf: ~15% of the step in
-// bench_step), passing the kinematics through memory.
+// entries on (prefetch_side_b), and the kinematics of the entries queued (prefetch_kinematics).
+// `flatten` inlines the model into the block: left to itself GCC calls HertzMindlin::evaluate out
+// of line in some translation units (perf: ~15% of the step in bench_step), passing the kinematics
+// through memory.
 template <class B, PairModel Model, class T, int C, bool M, class P>
 [[gnu::flatten]] inline void pair_block(const Model& model, const Particles<T>& p,
                                         const NearestImages<T>& image, Interactions<T>& list,
@@ -544,6 +559,7 @@ template <class B, PairModel Model, class T, int C, bool M, class P>
       if (out.pick_sparse && unsigned(std::popcount(lanes_in_range)) < Pending<P>::sparse_below) {
         for (std::size_t l = 0; l < Pending<P>::W; ++l) // branch-free append of the lanes in range
           pending.q[pending.n] = index_t<T>(q + l), pending.n += (lanes_in_range >> l) & 1u;
+        if (prefetch) prefetch_kinematics(p, list, q, lanes_in_range);
         if (pending.n >= Pending<P>::W) evaluate_pending(model, p, image, list, out, dt, pending);
         return;
       }
