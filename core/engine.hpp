@@ -53,8 +53,9 @@ public:
   std::int64_t step_count = 0;
   Path path = Path::simd; // scalar: the reference path, for checks
   // From this many particles on, the pair stage prefetches side b's positions ahead of its screen
-  // (core/pair_stage.hpp, prefetch_side_b): dry, 1 thread, N = 64000 -7% and 1e6 -15% per step;
-  // at N <= 8000, where the particles sit in cache, the prefetches cost 0-3% (BENCHMARKS.md
+  // and the kinematics of the entries it queues (core/pair_stage.hpp, prefetch_side_b and
+  // prefetch_kinematics): dry, 1 thread, N = 1e6 109 -> 83 ms per step, 64000 -5..-18%; at
+  // N <= 8000, where the particles sit in cache, the prefetches cost 0-3% (BENCHMARKS.md
   // session 22). 0: always. The forces do not depend on it.
   std::size_t prefetch_from_particles = 32768;
   DampingScheme damping_scheme = DampingScheme::explicit_verlet;

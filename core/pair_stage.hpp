@@ -656,7 +656,8 @@ void evaluate_all(const Interactions<T>& list, InteractionForces<T, C, M>& out, 
 }
 
 // `shares`: how the threads divide the list (by default equally); `prefetch`: side b's positions
-// ahead of the screen (detail::prefetch_side_b; for particles beyond the caches: Engine).
+// ahead of the screen and the queued entries' kinematics (detail::prefetch_side_b,
+// prefetch_kinematics; for particles beyond the caches: Engine).
 template <Path path = Path::simd, PairModel Model, class T, int C, bool M>
 void evaluate_pairs(const Model& model, const Particles<T>& p, const Box<T>& box,
                     Interactions<T>& list, InteractionForces<T, C, M>& out, T dt,

@@ -120,8 +120,8 @@ struct DenseRun {
   // The prune margin as a fraction of the skin (negative: the engine's default); what the run
   // did: prunes, rebuilds, and the sums over steps of the pruned pairs and of the candidates.
   double prune_of_skin = -1;
-  bool implicit = false;                       // lubrication by backward Euler
-  std::size_t prefetch_from_particles = 32768; // Engine's (the default: none for 3000 particles)
+  bool implicit = false;        // lubrication by backward Euler
+  bool prefetch_always = false; // Engine::prefetch_from_particles = 0 (its default: none here)
   std::int64_t prunes = 0, rebuilds = 0;
   std::size_t pair_steps = 0, candidate_steps = 0;
 };
@@ -135,7 +135,7 @@ Particles<T> dense_run(int threads, DenseRun* run = nullptr, Model model = dense
   test::dense_start(e);
   if (run) e.pair_forces.pick_sparse = e.plane_forces.pick_sparse = run->pick_sparse;
   if (run && run->prune_of_skin >= 0) e.prune_margin_of_skin = T(run->prune_of_skin);
-  if (run) e.prefetch_from_particles = run->prefetch_from_particles;
+  if (run && run->prefetch_always) e.prefetch_from_particles = 0;
   if constexpr (LinearDamping<Model>)
     if (run && run->implicit) e.damping_scheme = DampingScheme::backward_euler;
   const auto fix_split = [&](int s) {
@@ -225,13 +225,14 @@ TEST_CASE_TEMPLATE("a skewed split between 2 threads gives bit-identical positio
   }
 }
 
-// The dense scene with the pair stage prefetching side b's positions ahead of its screen (on from
-// 0 particles; the default starts at 32768, past this scene), on 2 threads. Claim: a prefetch is a
+// The dense scene with the pair stage prefetching side b's positions ahead of its screen and the
+// queued entries' kinematics (on from 0 particles; the default starts at 32768, past this scene),
+// on 2 threads. Claim: a prefetch is a
 // hint, so the trajectories are bit-identical to the run without; under the sanitizers (this test
 // is in their subsets) the prefetch reads no list index out of bounds near the list's end.
 TEST_CASE_TEMPLATE("prefetching side b changes nothing", T, float, double) {
   DenseRun with, without;
-  with.prefetch_from_particles = 0, with.steps = without.steps = 300;
+  with.prefetch_always = true, with.steps = without.steps = 300;
   check_bit_identical(dense_run<T>(2, &without), dense_run<T>(2, &with));
 }
 
