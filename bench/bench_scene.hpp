@@ -200,8 +200,11 @@ build_engine(std::size_t n, int relax_steps, unsigned seed = 7,
   return e;
 }
 
-// Relaxed scenes are built once per (T, model, n) and copied by each benchmark run.
-inline int relax_steps_for(std::size_t n) { return n <= 100000 ? 400 : 20; }
+// Relaxed scenes are built once per (T, model, n) and copied by each benchmark run. The same 400
+// steps at every N, so that the scan against N compares one state of the packing: relaxed 20
+// steps (as it was until session 23), the 1e6 scene held more sparse blocks (pair_picked 20% of
+// the step against 5% at 8000) and stepped at 89 against 77 ns per particle-step.
+inline constexpr int relaxation_steps = 400;
 
 template <std::floating_point T, class M>
 std::map<std::size_t, std::unique_ptr<Engine<T, M>>>& relaxed_cache() {
@@ -215,7 +218,7 @@ std::unique_ptr<Engine<T, M>>
 build_relaxed(std::size_t n, const std::function<void(Engine<T, M>&)>& configure = {}) {
   const int before = omp_get_max_threads();
   omp_set_num_threads(omp_get_num_procs());
-  auto e = build_engine<T, M>(n, relax_steps_for(n), 7, configure);
+  auto e = build_engine<T, M>(n, relaxation_steps, 7, configure);
   omp_set_num_threads(before);
   return e;
 }

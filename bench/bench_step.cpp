@@ -9,7 +9,9 @@
 // bench::relaxed_for_run) and steps on from there, so list rebuilds are
 // included at the rate the dynamics calls for (reported as rebuilds/step).
 #include "bench/bench_scene.hpp"
+#include <algorithm>
 #include <benchmark/benchmark.h>
+#include <chrono>
 #include <string>
 #include <vector>
 
@@ -72,9 +74,18 @@ void BM_Step(benchmark::State& state) {
     if (e.far_field != far_field_of(e)) far_field(e), e.setup();
   e.keep_channel_forces(channels);
   const auto rebuilds0 = e.neighbors.rebuild_count(), prunes0 = e.neighbors.prune_count();
+  // The wall time of each step without list upkeep (no rebuild, no prune), for the steady cost
+  // apart from the upkeep, whose share in a short window depends on whether one falls in it.
+  std::vector<double> steady_s;
+  steady_s.reserve(std::size_t(state.max_iterations));
+  const auto upkeeps = [&] { return e.neighbors.rebuild_count() + e.neighbors.prune_count(); };
   for (auto _ : state) {
+    const auto upkeeps0 = upkeeps();
+    const auto t0 = std::chrono::steady_clock::now();
     e.step();
     benchmark::ClobberMemory();
+    const std::chrono::duration<double> took = std::chrono::steady_clock::now() - t0;
+    if (upkeeps() == upkeeps0) steady_s.push_back(took.count());
   }
   const double steps = double(state.iterations());
   state.counters["rebuilds/step"] = double(e.neighbors.rebuild_count() - rebuilds0) / steps;
@@ -89,6 +100,11 @@ void BM_Step(benchmark::State& state) {
       benchmark::Counter(steps * double(n), benchmark::Counter::kIsRate);
   state.counters["ns/particle-step"] = benchmark::Counter(
       steps * double(n) * 1e-9, benchmark::Counter::kIsRate | benchmark::Counter::kInvert);
+  if (!steady_s.empty()) { // the median steady step
+    const auto mid = steady_s.begin() + std::ptrdiff_t(steady_s.size() / 2);
+    std::nth_element(steady_s.begin(), mid, steady_s.end());
+    state.counters["steady_ns/particle-step"] = *mid * 1e9 / double(n);
+  }
   state.counters["pairs/particle"] = double(e.neighbors.pairs.size()) / double(n);
   if (far) {
     double far_pairs = 0;
@@ -163,13 +179,14 @@ benchmark::internal::Benchmark* reg(const std::string& name, Fn fn,
         {"n", "threads", "every"})
         ->Args({6400, threads, 7});
   // Cost per particle-step against N (dry, double, 1 thread). The 1e6 scene takes a while to
-  // build (and relaxes only 20 steps), so it runs a fixed number of steps: the 48 of scan/far
-  // below, so that the two compare over the same window.
+  // build, so it runs a fixed number of steps: 288, twice its rebuild period (~150 steps; a
+  // rebuild costs 5-8 steps there, a prune ~2), the window of scan/far below, so that
+  // its upkeep is amortised at about the rate of the smaller N's longer windows.
   // On 1 and 2 threads, each from the same relaxed scene (at 1e6 built again for each run).
   for (int threads : {1, 2}) {
     for (int n : {1000, 8000, 64000})
       reg("scan/dry/double", BM_Step<double, Dry<double>>)->Args({n, threads});
-    reg("scan/dry/double", BM_Step<double, Dry<double>>)->Args({1000000, threads})->Iterations(48);
+    reg("scan/dry/double", BM_Step<double, Dry<double>>)->Args({1000000, threads})->Iterations(288);
   }
   // The same million-particle scene lubricated: with the dry run, the memory per particle
   // (peak RSS, README "Benchmarks") of each model.
@@ -182,7 +199,7 @@ benchmark::internal::Benchmark* reg(const std::string& name, Fn fn,
       BM_Step<double, Lubricated<double>, DampingScheme::explicit_verlet, false, Third::far_shells>,
       {"n", "threads", "every"})
       ->Args({1000000, 1, 8})
-      ->Iterations(48); // the longest hold (8, 11, 18, 48): every shell evaluated again
+      ->Iterations(288); // 6 x the longest hold (8, 11, 18, 48): every shell evaluated again
   return true;
 }();
 

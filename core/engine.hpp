@@ -10,6 +10,7 @@
 #include "core/far_shell.hpp"
 #include "core/implicit_damping.hpp"
 #include "core/pair_stage.hpp"
+#include "core/parallel.hpp"
 #include "core/validate.hpp"
 #include <algorithm>
 
@@ -171,15 +172,14 @@ public:
     // The particles' displacements since the last rebuild and since the last prune.
     typename NeighborList<T>::Displacements moved;
     particle_shares.rebalance(omp_get_max_threads());
-#pragma omp parallel
-    {
+    on_threads([&] {
       const auto mine = particle_shares.mine(p.size());
       kick_and_drift(p, bodies, kick_h, dt, mine.first, mine.last);
       const auto mine_moved = neighbors.displacements(p, mine.first, mine.last);
       particle_shares.done(mine);
 #pragma omp critical(dem_displacements)
       moved.merge(mine_moved); // min and max: exact in any order
-    }
+    });
     switch (neighbors.upkeep(p, box, moved)) {
     case NeighborList<T>::Upkeep::rebuild:
       rebuild_lists();
@@ -215,8 +215,7 @@ public:
     if (far) update_far_field();
     const Twist<T>& far_sum = far_total();
     implicit.terms_changed();
-#pragma omp parallel
-    {
+    on_threads([&] {
       const auto mine = particle_shares.mine(p.size());
       for (std::size_t k = mine.first; k < mine.last; ++k) {
         T f[3], t[3];
@@ -233,7 +232,7 @@ public:
         if (free && kick_h > 0) kick_particle(k, kick_h);
       }
       particle_shares.done(mine);
-    }
+    });
     sum_body_forces();
   }
 
@@ -369,15 +368,17 @@ private:
     const auto& p = particles;
     auto& sum = held_[s].sum;
     if (sum.c[0].size() != p.size()) sum.reset(p.size());
-#pragma omp parallel for schedule(static)
-    for (std::size_t k = 0; k < p.size(); ++k) {
-      T f[3], t[3];
-      sum_on_lists(
-          k, p.radius[k], f, t,
-          Summed<T, channels, Model::needs_rotation>{neighbors.far_pairs[s], far_forces[s]});
-      for (int a = 0; a < 3; ++a)
-        sum.c[std::size_t(a)][k] = f[a], sum.c[std::size_t(3 + a)][k] = t[a];
-    }
+    on_threads([&] {
+#pragma omp for schedule(static)
+      for (std::size_t k = 0; k < p.size(); ++k) {
+        T f[3], t[3];
+        sum_on_lists(
+            k, p.radius[k], f, t,
+            Summed<T, channels, Model::needs_rotation>{neighbors.far_pairs[s], far_forces[s]});
+        for (int a = 0; a < 3; ++a)
+          sum.c[std::size_t(a)][k] = f[a], sum.c[std::size_t(3 + a)][k] = t[a];
+      }
+    });
   }
   // far_sum_: the shells' sums added in shell order (a fixed order); one shell's is its own. It is
   // added afresh when any shell changed: updating it by the change would not be exact, and this
@@ -387,18 +388,19 @@ private:
     if (held_.size() < 2) return;
     const std::size_t n = particles.size();
     if (far_sum_.c[0].size() != n) far_sum_.reset(n);
-#pragma omp parallel
-    for (std::size_t a = 0; a < 6; ++a) {
-      T* __restrict to = far_sum_.c[a].data();
-      const T* __restrict first = held_[0].sum.c[a].data();
+    on_threads([&] {
+      for (std::size_t a = 0; a < 6; ++a) {
+        T* __restrict to = far_sum_.c[a].data();
+        const T* __restrict first = held_[0].sum.c[a].data();
 #pragma omp for schedule(static) nowait
-      for (std::size_t k = 0; k < n; ++k) {
-        T v = first[k];
-        for (std::size_t s = 1; s < held_.size(); ++s)
-          v += held_[s].sum.c[a][k];
-        to[k] = v;
+        for (std::size_t k = 0; k < n; ++k) {
+          T v = first[k];
+          for (std::size_t s = 1; s < held_.size(); ++s)
+            v += held_[s].sum.c[a][k];
+          to[k] = v;
+        }
       }
-    }
+    });
   }
   // The far forces and torques summed per particle (forces, then torques).
   const Twist<T>& far_total() const { return held_.size() == 1 ? held_[0].sum : far_sum_; }
@@ -410,10 +412,12 @@ private:
   // to[a][k] += d.c[a][k]: velocities and spins, or forces and torques (rotation: all six).
   void add_twist(const Twist<T>& d, std::array<std::vector<T>*, 6> to) {
     constexpr int dofs = Model::needs_rotation ? 6 : 3;
-#pragma omp parallel for schedule(static)
-    for (std::size_t k = 0; k < particles.size(); ++k)
-      for (int a = 0; a < dofs; ++a)
-        (*to[std::size_t(a)])[k] += d.c[std::size_t(a)][k];
+    on_threads([&] {
+#pragma omp for schedule(static)
+      for (std::size_t k = 0; k < particles.size(); ++k)
+        for (int a = 0; a < dofs; ++a)
+          (*to[std::size_t(a)])[k] += d.c[std::size_t(a)][k];
+    });
   }
 
   // The summed force on every body, in storage order of its particles (a fixed order).

@@ -19,6 +19,7 @@
 // products are blocked sums, so the result is the same for any thread count.
 #include "core/error.hpp"
 #include "core/pair_stage.hpp"
+#include "core/parallel.hpp"
 #include "core/reduce.hpp"
 #include <array>
 #include <cmath>
@@ -117,13 +118,15 @@ public:
     if (sum.c[0].size() != p.size()) sum.reset(p.size()); // every entry is written below
     interaction_forces(p, nl.pairs, dp, x, pf_, false);
     interaction_forces(p, nl.planes, dw, x, wf_, true);
-#pragma omp parallel for schedule(static)
-    for (std::size_t k = 0; k < p.size(); ++k) {
-      T f[3], t[3];
-      sum_on_particle(k, p.radius[k], nl, pf_, wf_, f, t);
-      for (int a = 0; a < 3; ++a)
-        sum.c[a][k] = f[a], sum.c[3 + a][k] = t[a];
-    }
+    on_threads([&] {
+#pragma omp for schedule(static)
+      for (std::size_t k = 0; k < p.size(); ++k) {
+        T f[3], t[3];
+        sum_on_particle(k, p.radius[k], nl, pf_, wf_, f, t);
+        for (int a = 0; a < 3; ++a)
+          sum.c[a][k] = f[a], sum.c[3 + a][k] = t[a];
+      }
+    });
   }
   const Forces& pair_forces() const { return pf_; }
   const Forces& plane_forces() const { return wf_; }
@@ -133,9 +136,11 @@ private:
 
   template <class F>
   static void for_free(const Particles<T>& p, F&& f) {
-#pragma omp parallel for schedule(static)
-    for (std::size_t k = 0; k < p.size(); ++k)
-      if (p.body[k] == free_body) f(k);
+    on_threads([&] {
+#pragma omp for schedule(static)
+      for (std::size_t k = 0; k < p.size(); ++k)
+        if (p.body[k] == free_body) f(k);
+    });
   }
 
   // u . v, or u . P^-1 v: fixed-order sums (thread-count independent); body particles hold zeros.

@@ -10,6 +10,7 @@
 #include "core/model.hpp"
 #include "core/overwrite.hpp"
 #include "core/pair_list.hpp"
+#include "core/parallel.hpp"
 #include "core/particles.hpp"
 #include "core/thread_shares.hpp"
 #include <algorithm>
@@ -152,12 +153,14 @@ struct InteractionForces {
   void add(int c, const InteractionForces<T, 1, moments>& from) {
     constexpr std::size_t added = moments ? moment_slot + 3 : 3;
     const std::size_t m = from.size();
-#pragma omp parallel for schedule(static)
-    for (std::size_t q = 0; q < m; ++q) {
-      for (std::size_t i = 0; i < added; ++i)
-        record[record_width * q + i] += from.record[record_width * q + i];
-      channels.add(c, q, from.force(0, q));
-    }
+    on_threads([&] {
+#pragma omp for schedule(static)
+      for (std::size_t q = 0; q < m; ++q) {
+        for (std::size_t i = 0; i < added; ++i)
+          record[record_width * q + i] += from.record[record_width * q + i];
+        channels.add(c, q, from.force(0, q));
+      }
+    });
   }
   // Keeps the zero lanes if they describe this list (its generation) in blocks of `width`, else
   // starts them afresh; a list without a generation (0) is not tracked.
@@ -630,15 +633,16 @@ void evaluate_all(const Interactions<T>& list, InteractionForces<T, C, M>& out, 
   ThreadShares& split = shares ? *shares : equal;
   // A short list (the plane entries: a few hundred) costs less than waking the other threads.
   constexpr std::size_t min_parallel_blocks = 256;
-#pragma omp parallel if (full >= min_parallel_blocks)
-  {
-    const auto mine = split.mine(full);
-    detail::Pending<Batch> pending;
-    for (std::size_t blk = mine.first; blk < mine.last; ++blk)
-      block(detail::Run<B>{blk * W}, pending);
-    finish(pending);
-    split.done(mine);
-  }
+  on_threads(
+      [&] {
+        const auto mine = split.mine(full);
+        detail::Pending<Batch> pending;
+        for (std::size_t blk = mine.first; blk < mine.last; ++blk)
+          block(detail::Run<B>{blk * W}, pending);
+        finish(pending);
+        split.done(mine);
+      },
+      full >= min_parallel_blocks);
   if constexpr (path == Path::simd)
     if (full * W < n) {
       std::array<index_t<T>, lanes<Batch>::width> q{};

@@ -1,9 +1,11 @@
 // Velocity-Verlet with the linear spring-dashpot test model.
 #include "core/contacts.hpp"
+#include "core/parallel.hpp"
 #include "models/compose.hpp"
 #include "models/linear_spring.hpp"
 #include "scenes.hpp"
 #include <algorithm>
+#include <atomic>
 #include <bit>
 #include <doctest/doctest.h>
 #include <omp.h>
@@ -234,6 +236,40 @@ TEST_CASE_TEMPLATE("prefetching side b changes nothing", T, float, double) {
   DenseRun with, without;
   with.prefetch_always = true, with.steps = without.steps = 300;
   check_bit_identical(dense_run<T>(2, &without), dense_run<T>(2, &with));
+}
+
+// core/parallel.hpp. Claim: with one thread available, or `parallel` false, the body runs once
+// as a plain call on the calling thread (nesting level 0: no region, where libgomp's team of one
+// would be level 1 and pay the team's barrier), which sees a team of one (thread 0 of 1), and an
+// orphaned `omp for` inside takes every iteration once; with 2 threads it runs on both at level
+// 1, and the `omp for` splits the iterations between them, each once. Exact counts.
+TEST_CASE("on_threads runs a team of one as a plain call") {
+  const int before = omp_get_max_threads();
+  for (const int threads : {1, 2})
+    for (const bool parallel : {true, false}) {
+      omp_set_num_threads(threads);
+      const bool team = threads > 1 && parallel;
+      std::atomic<int> bodies{0}, teams_of_one{0}, levels{0};
+      std::vector<std::atomic<int>> visits(100);
+      on_threads(
+          [&] {
+            ++bodies;
+            teams_of_one += omp_get_thread_num() == 0 && omp_get_num_threads() == 1;
+            levels += omp_get_level();
+#pragma omp for schedule(static)
+            for (std::size_t i = 0; i < visits.size(); ++i)
+              ++visits[i];
+          },
+          parallel);
+      CAPTURE(threads);
+      CAPTURE(parallel);
+      CHECK(bodies == (team ? threads : 1));
+      CHECK(teams_of_one == (team ? 0 : 1));
+      CHECK(levels == (team ? threads : 0));
+      for (const auto& v : visits)
+        CHECK(v == 1);
+    }
+  omp_set_num_threads(before);
 }
 
 // Two threads, the second `slow` times slower per item (times fed as items x cost: no clock).
