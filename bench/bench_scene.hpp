@@ -201,9 +201,10 @@ build_engine(std::size_t n, int relax_steps, unsigned seed = 7,
 }
 
 // Relaxed scenes are built once per (T, model, n) and copied by each benchmark run. The same 400
-// steps at every N, so that the scan against N compares one state of the packing: relaxed 20
-// steps (as it was until session 23), the 1e6 scene held more sparse blocks (pair_picked 20% of
-// the step against 5% at 8000) and stepped at 89 against 77 ns per particle-step.
+// steps at every N, so that the scan against N compares one state of the packing: relaxed 20 steps
+// (until session 23), the 1e6 scene stepped at 89.3 ms against 83.0 relaxed 400 (scan/dry, 48
+// steps, each window with one list upkeep; BENCHMARKS.md session 23). At 1e6 the relaxation takes
+// a while: ~20 s dry on 2 threads, ~2 min for the lubricated memory scene.
 inline constexpr int relaxation_steps = 400;
 
 template <std::floating_point T, class M>

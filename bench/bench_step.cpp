@@ -75,7 +75,8 @@ void BM_Step(benchmark::State& state) {
   e.keep_channel_forces(channels);
   const auto rebuilds0 = e.neighbors.rebuild_count(), prunes0 = e.neighbors.prune_count();
   // The wall time of each step without list upkeep (no rebuild, no prune), for the steady cost
-  // apart from the upkeep, whose share in a short window depends on whether one falls in it.
+  // apart from the upkeep, whose share in a short window depends on whether one falls in it. The
+  // median: with the far field it also leaves out most of the steps that evaluate a far shell.
   std::vector<double> steady_s;
   steady_s.reserve(std::size_t(state.max_iterations));
   const auto upkeeps = [&] { return e.neighbors.rebuild_count() + e.neighbors.prune_count(); };

@@ -25,8 +25,9 @@ namespace dem {
 
 class ThreadShares {
 public:
-  // The items [first, last) of n that thread t of `threads` takes (inside a parallel region:
-  // read-only). Equal ranges while the shares are not for `threads` threads.
+  // The items [first, last) of n that thread t of `threads` takes (inside a parallel region, or
+  // on_threads' plain call: read-only). Equal ranges while the shares are not for `threads`
+  // threads.
   std::pair<std::size_t, std::size_t> range(std::size_t n, int t, int threads) const {
     const auto at = [&](int k) {
       if (!for_count(threads)) return n * std::size_t(k) / std::size_t(threads);
@@ -44,7 +45,8 @@ public:
     b.items += double(items), b.seconds += seconds;
   }
 
-  // This thread's range of n items inside a parallel region, with the time it started on them:
+  // This thread's range of n items inside a parallel region (or on_threads' plain call: all n),
+  // with the time it started on them:
   // the pass runs over [first, last), then done(mine) records how long it took.
   struct Mine {
     std::size_t first, last;

@@ -5,7 +5,6 @@
 #include "models/linear_spring.hpp"
 #include "scenes.hpp"
 #include <algorithm>
-#include <atomic>
 #include <bit>
 #include <doctest/doctest.h>
 #include <omp.h>
@@ -241,34 +240,65 @@ TEST_CASE_TEMPLATE("prefetching side b changes nothing", T, float, double) {
 // core/parallel.hpp. Claim: with one thread available, or `parallel` false, the body runs once
 // as a plain call on the calling thread (nesting level 0: no region, where libgomp's team of one
 // would be level 1 and pay the team's barrier), which sees a team of one (thread 0 of 1), and an
-// orphaned `omp for` inside takes every iteration once; with 2 threads it runs on both at level
-// 1, and the `omp for` splits the iterations between them, each once. Exact counts.
+// orphaned `omp for` inside takes every iteration once; with 2 threads it runs on every thread of
+// the team at level 1, and the `omp for` splits the iterations among them, each once. Called by
+// one thread of a team of 2 (in a `single`, nesting off), it opens a region of its own, a team of
+// one at level 2, whose `omp for` again takes every iteration (bound to the caller's team, it
+// would take half, or wait at a barrier the other thread never reaches). Exact counts.
 TEST_CASE("on_threads runs a team of one as a plain call") {
-  const int before = omp_get_max_threads();
+  const int before = omp_get_max_threads(), levels_before = omp_get_max_active_levels();
+  struct Seen {
+    int bodies = 0, team_size = 0, level_sum = 0;
+    std::vector<int> visits = std::vector<int>(100, 0);
+  };
+  const auto run = [](bool parallel) {
+    Seen seen;
+    on_threads(
+        [&] {
+#pragma omp critical(test_on_threads)
+          ++seen.bodies, seen.team_size = omp_get_num_threads(), seen.level_sum += omp_get_level();
+#pragma omp for schedule(static)
+          for (std::size_t i = 0; i < seen.visits.size(); ++i)
+            ++seen.visits[i]; // each iteration on one thread
+        },
+        parallel);
+    return seen;
+  };
+  const auto check_each_once = [](const Seen& seen) {
+    for (const int v : seen.visits)
+      CHECK(v == 1);
+  };
   for (const int threads : {1, 2})
     for (const bool parallel : {true, false}) {
-      omp_set_num_threads(threads);
-      const bool team = threads > 1 && parallel;
-      std::atomic<int> bodies{0}, teams_of_one{0}, levels{0};
-      std::vector<std::atomic<int>> visits(100);
-      on_threads(
-          [&] {
-            ++bodies;
-            teams_of_one += omp_get_thread_num() == 0 && omp_get_num_threads() == 1;
-            levels += omp_get_level();
-#pragma omp for schedule(static)
-            for (std::size_t i = 0; i < visits.size(); ++i)
-              ++visits[i];
-          },
-          parallel);
       CAPTURE(threads);
       CAPTURE(parallel);
-      CHECK(bodies == (team ? threads : 1));
-      CHECK(teams_of_one == (team ? 0 : 1));
-      CHECK(levels == (team ? threads : 0));
-      for (const auto& v : visits)
-        CHECK(v == 1);
+      omp_set_num_threads(threads);
+      const Seen seen = run(parallel);
+      if (threads > 1 && parallel) {
+        CHECK(seen.bodies == seen.team_size);
+        CHECK(seen.level_sum == seen.team_size);
+      } else {
+        CHECK(seen.bodies == 1);
+        CHECK(seen.team_size == 1);
+        CHECK(seen.level_sum == 0);
+      }
+      check_each_once(seen);
     }
+  omp_set_max_active_levels(1);
+  Seen nested;
+  int outer_team = 0;
+#pragma omp parallel num_threads(2)
+#pragma omp single
+  {
+    outer_team = omp_get_num_threads();
+    nested = run(true);
+  }
+  CHECK(outer_team == 2);
+  CHECK(nested.bodies == 1);
+  CHECK(nested.team_size == 1);
+  CHECK(nested.level_sum == 2);
+  check_each_once(nested);
+  omp_set_max_active_levels(levels_before);
   omp_set_num_threads(before);
 }
 
