@@ -368,16 +368,13 @@ private:
     const auto& p = particles;
     auto& sum = held_[s].sum;
     if (sum.c[0].size() != p.size()) sum.reset(p.size());
-    on_threads([&] {
-#pragma omp for schedule(static)
-      for (std::size_t k = 0; k < p.size(); ++k) {
-        T f[3], t[3];
-        sum_on_lists(
-            k, p.radius[k], f, t,
-            Summed<T, channels, Model::needs_rotation>{neighbors.far_pairs[s], far_forces[s]});
-        for (int a = 0; a < 3; ++a)
-          sum.c[std::size_t(a)][k] = f[a], sum.c[std::size_t(3 + a)][k] = t[a];
-      }
+    parallel_for(p.size(), [&](std::size_t k) {
+      T f[3], t[3];
+      sum_on_lists(
+          k, p.radius[k], f, t,
+          Summed<T, channels, Model::needs_rotation>{neighbors.far_pairs[s], far_forces[s]});
+      for (int a = 0; a < 3; ++a)
+        sum.c[std::size_t(a)][k] = f[a], sum.c[std::size_t(3 + a)][k] = t[a];
     });
   }
   // far_sum_: the shells' sums added in shell order (a fixed order); one shell's is its own. It is
@@ -412,11 +409,9 @@ private:
   // to[a][k] += d.c[a][k]: velocities and spins, or forces and torques (rotation: all six).
   void add_twist(const Twist<T>& d, std::array<std::vector<T>*, 6> to) {
     constexpr int dofs = Model::needs_rotation ? 6 : 3;
-    on_threads([&] {
-#pragma omp for schedule(static)
-      for (std::size_t k = 0; k < particles.size(); ++k)
-        for (int a = 0; a < dofs; ++a)
-          (*to[std::size_t(a)])[k] += d.c[std::size_t(a)][k];
+    parallel_for(particles.size(), [&](std::size_t k) {
+      for (int a = 0; a < dofs; ++a)
+        (*to[std::size_t(a)])[k] += d.c[std::size_t(a)][k];
     });
   }
 

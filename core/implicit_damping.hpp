@@ -118,14 +118,11 @@ public:
     if (sum.c[0].size() != p.size()) sum.reset(p.size()); // every entry is written below
     interaction_forces(p, nl.pairs, dp, x, pf_, false);
     interaction_forces(p, nl.planes, dw, x, wf_, true);
-    on_threads([&] {
-#pragma omp for schedule(static)
-      for (std::size_t k = 0; k < p.size(); ++k) {
-        T f[3], t[3];
-        sum_on_particle(k, p.radius[k], nl, pf_, wf_, f, t);
-        for (int a = 0; a < 3; ++a)
-          sum.c[a][k] = f[a], sum.c[3 + a][k] = t[a];
-      }
+    parallel_for(p.size(), [&](std::size_t k) {
+      T f[3], t[3];
+      sum_on_particle(k, p.radius[k], nl, pf_, wf_, f, t);
+      for (int a = 0; a < 3; ++a)
+        sum.c[a][k] = f[a], sum.c[3 + a][k] = t[a];
     });
   }
   const Forces& pair_forces() const { return pf_; }
@@ -136,10 +133,8 @@ private:
 
   template <class F>
   static void for_free(const Particles<T>& p, F&& f) {
-    on_threads([&] {
-#pragma omp for schedule(static)
-      for (std::size_t k = 0; k < p.size(); ++k)
-        if (p.body[k] == free_body) f(k);
+    parallel_for(p.size(), [&](std::size_t k) {
+      if (p.body[k] == free_body) f(k);
     });
   }
 

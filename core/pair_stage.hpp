@@ -153,13 +153,10 @@ struct InteractionForces {
   void add(int c, const InteractionForces<T, 1, moments>& from) {
     constexpr std::size_t added = moments ? moment_slot + 3 : 3;
     const std::size_t m = from.size();
-    on_threads([&] {
-#pragma omp for schedule(static)
-      for (std::size_t q = 0; q < m; ++q) {
-        for (std::size_t i = 0; i < added; ++i)
-          record[record_width * q + i] += from.record[record_width * q + i];
-        channels.add(c, q, from.force(0, q));
-      }
+    parallel_for(m, [&](std::size_t q) {
+      for (std::size_t i = 0; i < added; ++i)
+        record[record_width * q + i] += from.record[record_width * q + i];
+      channels.add(c, q, from.force(0, q));
     });
   }
   // Keeps the zero lanes if they describe this list (its generation) in blocks of `width`, else

@@ -11,6 +11,7 @@
 // omp_get_num_threads() 1, and an orphaned `omp for` takes every iteration, its barrier
 // returning at once. (The release build runs on libomp, CMakeLists.txt, whose team of one makes
 // no system call; the sanitizer build and builds without libomp run on libgomp.)
+#include <cstddef>
 #include <omp.h>
 
 namespace dem {
@@ -28,6 +29,16 @@ void on_threads(F&& body, bool parallel = true) {
   }
 #pragma omp parallel if (parallel)
   body();
+}
+
+// f(i) for i in [0, n), the range split statically among the threads (on_threads).
+template <class F>
+void parallel_for(std::size_t n, F&& f) {
+  on_threads([&] {
+#pragma omp for schedule(static)
+    for (std::size_t i = 0; i < n; ++i)
+      f(i);
+  });
 }
 
 } // namespace dem

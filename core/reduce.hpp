@@ -15,13 +15,10 @@ template <class F>
 std::vector<double> blocked_sum(std::size_t n, std::size_t width, F&& f) {
   const std::size_t blocks = (n + reduce_block - 1) / reduce_block;
   std::vector<double> part(blocks * width, 0.0), total(width, 0.0);
-  on_threads([&] {
-#pragma omp for schedule(static)
-    for (std::size_t b = 0; b < blocks; ++b) {
-      double* acc = part.data() + b * width;
-      for (std::size_t k = b * reduce_block; k < std::min(n, (b + 1) * reduce_block); ++k)
-        f(k, acc);
-    }
+  parallel_for(blocks, [&](std::size_t b) {
+    double* acc = part.data() + b * width;
+    for (std::size_t k = b * reduce_block; k < std::min(n, (b + 1) * reduce_block); ++k)
+      f(k, acc);
   });
   for (std::size_t b = 0; b < blocks; ++b)
     for (std::size_t w = 0; w < width; ++w)
