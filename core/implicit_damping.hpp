@@ -198,7 +198,7 @@ private:
     const Vec3<B> n{at(d.nx), at(d.ny), at(d.nz)};
     const B half_gap = at(d.half_gap), ct = at(d.ct);
     Vec3<B> u, spin = Vec3<B>::zero();
-    detail::with_side_a(list, entries, [&](const auto& a) {
+    detail::with_side_a(list, entries, p.size(), [&](const auto& a) {
       u = detail::read3(a, X[0], X[1], X[2]);
       if constexpr (rotation) spin = (a(p.radius) + half_gap) * detail::read3(a, X[3], X[4], X[5]);
     });

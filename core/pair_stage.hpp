@@ -186,8 +186,8 @@ struct PlaneArrays {
 
 namespace detail {
 
-// The particles (or planes) on one side of a block, read from per-particle arrays: through the
-// lane indices (a gather), or one read broadcast to every lane when all lanes have one particle.
+// The particles (or planes) on one side of a block, read from per-particle arrays through the
+// lane indices (a gather).
 template <class B>
 struct Gathered {
   index_of<B> idx;
@@ -196,31 +196,24 @@ struct Gathered {
     return simd::gather<B>(v.data(), idx);
   }
 };
+// Side a of a batch whose lanes all lie among the W particles from `first` (a list is sorted by
+// a, and a dry list holds a few pairs per particle, so a block spans two to four particles; a
+// lubricated one mostly one): each array is read with one load and each lane picks its particle
+// by offset (simd::window) instead of a gather. In the sheared cell of issue 5, 91% of the pair
+// stage's blocks (BENCHMARKS.md session 24).
 template <class B>
-struct Broadcast {
-  std::size_t k;
+struct Window {
+  std::size_t first;
+  index_of<B> offset;
   template <class T>
   B operator()(const std::vector<T>& v) const {
-    return B(v[k]);
+    return simd::window<B>(v.data() + first, offset);
   }
 };
 template <class Side, class T>
 inline auto read3(const Side& s, const std::vector<T>& x, const std::vector<T>& y,
                   const std::vector<T>& z) {
   return Vec3<decltype(s(x))>{s(x), s(y), s(z)};
-}
-
-// Calls f with side a of the block [q, q + W). Consecutive entries often share it (a lubricated
-// list holds ~22 pairs per particle, so most 8-pair blocks have a single a): then each array is
-// read once and broadcast instead of gathered.
-template <class B, class T, class F>
-inline void with_side_a(const Interactions<T>& list, std::size_t q, F&& f) {
-  using I = index_of<B>;
-  const I idx = simd::load_index<I>(list.a.data() + q);
-  if (simd::all(idx == I(list.a[q])))
-    f(Broadcast<B>{std::size_t(list.a[q])});
-  else
-    f(Gathered<B>{idx});
 }
 
 // The zero lanes of the block starting at q, if its width is the one tracked (the entries past
@@ -277,14 +270,23 @@ struct Picked {
   std::size_t entry(std::size_t lane) const { return std::size_t(q[lane]); }
 };
 
-// Side a of a batch: of a run, as with_side_a(list, q); of picked entries, gathered.
-template <class B, class T, class F>
-inline void with_side_a(const Interactions<T>& list, const Run<B>& run, F&& f) {
-  with_side_a<B>(list, run.q, f);
-}
-template <class B, class T, class F>
-inline void with_side_a(const Interactions<T>& list, const Picked<B>& picked, F&& f) {
-  f(Gathered<B>{picked.load_index(list.a)});
+// Calls f with side a of a batch (a run or picked entries) of a list over n particles: a window
+// when its lanes lie within W particles of the first lane's and those are in the arrays, else
+// gathered.
+template <class T, class E, class F>
+inline void with_side_a(const Interactions<T>& list, const E& entries, std::size_t n, F&& f) {
+  using B = typename E::batch;
+  using I = index_of<B>;
+  using index = index_t<scalar_of<B>>;
+  constexpr std::size_t W = lanes<B>::width;
+  const I idx = entries.load_index(list.a);
+  const std::size_t first = std::size_t(list.a[entries.entry(0)]);
+  const I offset = idx - I(index(first));
+  if (simd::permutes_in_register<B> && first + W <= n &&
+      simd::all((offset >= I(0)) & (offset < I(index(W)))))
+    f(Window<B>{first, offset});
+  else
+    f(Gathered<B>{idx});
 }
 template <class E>
 constexpr bool is_run = false;
@@ -485,8 +487,9 @@ inline Picked<B> pick(const I* q, std::size_t n) {
 }
 
 // Sphere-sphere: a batch of picked entries, every lane evaluated (one out of range gets the
-// model's zeros, PairModel). Out of line (and the model inlined here): pair_block, flattened,
-// would otherwise hold a second copy of the model's code.
+// model's zeros, PairModel); both sides gathered (picked from sparse blocks, their side a seldom
+// fits a window: tried, no gain, BENCHMARKS.md session 24). Out of line (and the model inlined
+// here): pair_block, flattened, would otherwise hold a second copy of the model's code.
 template <class B, PairModel Model, class T, int C, bool M>
 [[gnu::noinline, gnu::flatten]] void
 pair_picked(const Model& model, const Particles<T>& p, const NearestImages<T>& image,
@@ -551,7 +554,7 @@ template <class B, PairModel Model, class T, int C, bool M, class P>
                                         Pending<P>& pending, bool prefetch) {
   const Gathered<B> b{simd::load_index<index_of<B>>(list.b.data() + q)};
   if (prefetch) prefetch_side_b<lanes<B>::width>(p, list, q);
-  with_side_a<B>(list, q, [&](const auto& a) {
+  with_side_a(list, Run<B>{q}, p.size(), [&](const auto& a) {
     const PairSeparation<B> s = pair_separation<B>(p, image, a, b);
     const std::uint32_t lanes_in_range = lanes_within(s, model.max_gap());
     if (!settle_out_of_range<B, Model>(list, out, q, lanes_in_range)) return;
@@ -574,7 +577,7 @@ template <class B, PairModel Model, class T, int C, bool M, class E>
                                          const PlaneArrays<T>& w, Interactions<T>& list,
                                          InteractionForces<T, C, M>& out, T dt, const E& entries) {
   const Gathered<B> b{entries.load_index(list.b)};
-  with_side_a(list, entries, [&](const auto& a) {
+  with_side_a(list, entries, p.size(), [&](const auto& a) {
     const Vec3<B> nrm = read3(b, w.nx, w.ny, w.nz);
     const Vec3<B> r = read3(a, p.x, p.y, p.z) - read3(b, w.px, w.py, w.pz);
     const B dist = dot(r, nrm);

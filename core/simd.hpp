@@ -254,5 +254,44 @@ inline B gather(const S* base, const I& idx) {
     return B::gather(base, idx);
   }
 }
+// Lane l reads base[offset[l]] for offsets in [0, W): one load of base[0, W) and a permute
+// within the register (AVX-512; AVX2 for 8 floats and, as pairs of floats, for 4 doubles),
+// elsewhere a gather of the same values. A hardware gather of 8 doubles took ~6x a load and a
+// permute on this machine (BENCHMARKS.md session 24).
+template <class B>
+constexpr bool permutes_in_register = std::is_arithmetic_v<B> ||
+#if defined(__AVX512F__)
+                                      lanes<B>::width * sizeof(scalar_of<B>) == 64 ||
+#endif
+#if defined(__AVX2__)
+                                      lanes<B>::width * sizeof(scalar_of<B>) == 32 ||
+#endif
+                                      false;
+template <class B, class S, class I>
+inline B window(const S* base, const I& offset) {
+  if constexpr (std::is_arithmetic_v<B>) {
+    return base[offset];
+  } else {
+#if defined(__AVX512F__)
+    if constexpr (std::is_same_v<S, double> && B::size == 8)
+      return B(_mm512_maskz_permutexvar_pd(__mmask8(0xff), offset, _mm512_loadu_pd(base)));
+    if constexpr (std::is_same_v<S, float> && B::size == 16)
+      return B(_mm512_maskz_permutexvar_ps(__mmask16(0xffff), offset, _mm512_loadu_ps(base)));
+#endif
+#if defined(__AVX2__)
+    if constexpr (std::is_same_v<S, float> && B::size == 8)
+      return B(_mm256_permutevar8x32_ps(_mm256_loadu_ps(base), offset));
+    if constexpr (std::is_same_v<S, double> && B::size == 4) {
+      // Double k is floats 2k and 2k + 1: each 64-bit lane's index pair (2k, 2k + 1).
+      const __m256i twice = _mm256_add_epi64(offset, offset);
+      const __m256i pair = _mm256_or_si256(
+          twice, _mm256_slli_epi64(_mm256_add_epi64(twice, _mm256_set1_epi64x(1)), 32));
+      return B(_mm256_castps_pd(
+          _mm256_permutevar8x32_ps(_mm256_castpd_ps(_mm256_loadu_pd(base)), pair)));
+    }
+#endif
+    return gather<B>(base, offset);
+  }
+}
 } // namespace simd
 } // namespace dem

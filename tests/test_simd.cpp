@@ -163,3 +163,40 @@ TEST_CASE_TEMPLATE("store_records, scatter and lane_bits address lane by lane", 
   CHECK(simd::lane_bits(B::load_aligned(v) > B(0)) == expected);
   CHECK(simd::lane_bits(T(1) > T(0)) == 1u);
 }
+
+// Claim: side a of a run is read through a window (one load and a permute) exactly where its
+// lanes lie among the W particles from the first lane's and those W are in the arrays, else
+// gathered, and either way lane l reads x[a[q + l]]. Exact: the reads only move values. The
+// blocks: two particles per lane pair (a window), a stride of 2 (spans 2W - 1: gathered), a
+// first lane above the rest (a list's near and far parts meet: negative offsets, gathered), all
+// lanes one particle (a window), and a window that would run past the arrays' end (gathered).
+TEST_CASE_TEMPLATE("side a of a run: a window where it fits, else a gather, the same values", T,
+                   float, double) {
+  using B = xsimd::batch<T>;
+  constexpr std::size_t W = B::size, n = 4 * W;
+  std::vector<T> x(n);
+  for (std::size_t k = 0; k < n; ++k)
+    x[k] = T(k) + T(0.5);
+  Interactions<T> list;
+  std::vector<bool> fits;
+  const auto block = [&](auto&& a_of_lane, bool window) {
+    for (std::size_t l = 0; l < W; ++l)
+      list.a.push_back(simd::list_index(a_of_lane(l)));
+    fits.push_back(window && simd::permutes_in_register<B>);
+  };
+  block([](std::size_t l) { return 3 + l / 2; }, true);
+  block([](std::size_t l) { return 3 + 2 * l; }, false);
+  block([](std::size_t l) { return l == 0 ? 9 : 8; }, false);
+  block([](std::size_t) { return 7; }, true);
+  block([](std::size_t l) { return n - 3 + l % 3; }, false);
+  for (std::size_t blk = 0; blk < fits.size(); ++blk) {
+    const std::size_t q = blk * W;
+    detail::with_side_a(list, detail::Run<B>{q}, n, [&](const auto& a) {
+      CHECK(std::is_same_v<std::decay_t<decltype(a)>, detail::Window<B>> == fits[blk]);
+      alignas(64) T read[W];
+      a(x).store_aligned(read);
+      for (std::size_t l = 0; l < W; ++l)
+        CHECK(read[l] == x[std::size_t(list.a[q + l])]);
+    });
+  }
+}
