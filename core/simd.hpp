@@ -230,20 +230,40 @@ inline void store_transposed(S* dst, const std::array<B, R>& rows) {
   store_records<R>([dst](std::size_t l) { return dst + l * R; }, rows);
 }
 template <class B, class S, class I>
-inline B gather(const S* base, const I& idx) {
+[[gnu::always_inline]] inline B gather(const S* base, const I& idx) {
   if constexpr (std::is_arithmetic_v<B>) {
     return base[idx];
   } else {
 #if defined(__AVX512F__)
-    // xsimd 8.1 routes these gathers to a lane-by-lane fallback (measured: the float SIMD kernel
-    // ran slower than scalar); the hardware gather returns the same values. The masked form with
-    // a zeroed source: GCC 12 warns of the unmasked form's undefined source register.
-    if constexpr (std::is_same_v<S, float> && B::size == 16)
-      return B(_mm512_mask_i32gather_ps(_mm512_setzero_ps(), __mmask16(0xffff), idx, base,
-                                        sizeof(float)));
-    if constexpr (std::is_same_v<S, double> && B::size == 8)
-      return B(
-          _mm512_mask_i64gather_pd(_mm512_setzero_pd(), __mmask8(0xff), idx, base, sizeof(double)));
+    // Lane by lane: a scalar load per lane, assembled by inserts. On this project's machine (AMD
+    // EPYC, family 26) that beat the hardware gather: 3.4 against 5.0 ns for 8 doubles in a loop,
+    // and the sheared cell of issue 5 ran 8% faster (BENCHMARKS.md session 24). xsimd 8.1's own
+    // fallback (a broadcast and a blend per lane) ran ~10x slower ("The gather fix"). Always
+    // inlined: out of line (GCC's choice in the implicit step's mat-vec) each gather was a call.
+    if constexpr (std::is_same_v<S, float> && B::size == 16) {
+      alignas(64) std::int32_t i[16];
+      idx.store_aligned(i);
+      const auto quad = [base](const std::int32_t* j) {
+        __m128 v = _mm_load_ss(base + j[0]);
+        v = _mm_insert_ps(v, _mm_load_ss(base + j[1]), 0x10);
+        v = _mm_insert_ps(v, _mm_load_ss(base + j[2]), 0x20);
+        return _mm_insert_ps(v, _mm_load_ss(base + j[3]), 0x30);
+      };
+      const __m256 lo = _mm256_insertf128_ps(_mm256_castps128_ps256(quad(i)), quad(i + 4), 1);
+      const __m256 hi = _mm256_insertf128_ps(_mm256_castps128_ps256(quad(i + 8)), quad(i + 12), 1);
+      return B(_mm512_castpd_ps(_mm512_insertf64x4(_mm512_castpd256_pd512(_mm256_castps_pd(lo)),
+                                                   _mm256_castps_pd(hi), 1)));
+    }
+    if constexpr (std::is_same_v<S, double> && B::size == 8) {
+      alignas(64) std::int64_t i[8];
+      idx.store_aligned(i);
+      const auto pair = [base](const std::int64_t* j) {
+        return _mm_loadh_pd(_mm_load_sd(base + j[0]), base + j[1]);
+      };
+      const __m256d lo = _mm256_insertf128_pd(_mm256_castpd128_pd256(pair(i)), pair(i + 2), 1);
+      const __m256d hi = _mm256_insertf128_pd(_mm256_castpd128_pd256(pair(i + 4)), pair(i + 6), 1);
+      return B(_mm512_insertf64x4(_mm512_castpd256_pd512(lo), hi, 1));
+    }
 #endif
 #if defined(__AVX2__)
     if constexpr (std::is_same_v<S, float> && B::size == 8)
@@ -256,8 +276,8 @@ inline B gather(const S* base, const I& idx) {
 }
 // Lane l reads base[offset[l]] for offsets in [0, W): one load of base[0, W) and a permute
 // within the register (AVX-512; AVX2 for 8 floats and, as pairs of floats, for 4 doubles),
-// elsewhere a gather of the same values. A hardware gather of 8 doubles took ~6x a load and a
-// permute on this machine (BENCHMARKS.md session 24).
+// elsewhere a gather of the same values. A gather of 8 doubles took 5-6x a load and a permute
+// on this machine (BENCHMARKS.md session 24).
 template <class B>
 constexpr bool permutes_in_register = std::is_arithmetic_v<B> ||
 #if defined(__AVX512F__)
@@ -268,7 +288,7 @@ constexpr bool permutes_in_register = std::is_arithmetic_v<B> ||
 #endif
                                       false;
 template <class B, class S, class I>
-inline B window(const S* base, const I& offset) {
+[[gnu::always_inline]] inline B window(const S* base, const I& offset) {
   if constexpr (std::is_arithmetic_v<B>) {
     return base[offset];
   } else {
