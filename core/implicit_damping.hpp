@@ -203,7 +203,7 @@ private:
       if constexpr (rotation) spin = (a(p.radius) + half_gap) * detail::read3(a, X[3], X[4], X[5]);
     });
     if (!plane) {
-      const detail::Gathered<B> b{entries.load_index(list.b)};
+      const detail::Gathered<B> b(list.b, entries);
       u -= detail::read3(b, X[0], X[1], X[2]);
       if constexpr (rotation) spin += (b(p.radius) + half_gap) * detail::read3(b, X[3], X[4], X[5]);
     }

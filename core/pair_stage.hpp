@@ -190,10 +190,16 @@ namespace detail {
 // lane indices (a gather).
 template <class B>
 struct Gathered {
-  index_of<B> idx;
+  // The lanes' indices, copied from the list (E: detail::Run or detail::Picked) so that each
+  // gather reads them from memory (simd::gather_at) instead of out of a register.
+  alignas(32) simd::list_index at[lanes<B>::width];
+  template <class E>
+  Gathered(const std::vector<simd::list_index>& side, const E& entries) {
+    entries.copy_index(side, at);
+  }
   template <class T>
   B operator()(const std::vector<T>& v) const {
-    return simd::gather<B>(v.data(), idx);
+    return simd::gather_at<B>(v.data(), +at);
   }
 };
 // Side a of a batch whose lanes all lie among the W particles from `first` (a list is sorted by
@@ -241,6 +247,9 @@ struct Run {
   index_of<B> load_index(const std::vector<simd::list_index>& v) const {
     return simd::load_index<index_of<B>>(v.data() + q);
   }
+  void copy_index(const std::vector<simd::list_index>& v, simd::list_index* out) const {
+    std::copy_n(v.data() + q, lanes<B>::width, out);
+  }
   template <class T>
   void store(std::vector<T>& v, const B& x) const {
     simd::store(v.data() + q, x);
@@ -262,6 +271,10 @@ struct Picked {
     for (std::size_t l = 0; l < lanes<B>::width; ++l)
       at[l] = v[std::size_t(q[l])];
     return I::load_aligned(at);
+  }
+  void copy_index(const std::vector<simd::list_index>& v, simd::list_index* out) const {
+    for (std::size_t l = 0; l < lanes<B>::width; ++l)
+      out[l] = v[std::size_t(q[l])];
   }
   template <class T>
   void store(std::vector<T>& v, const B& x) const {
@@ -286,7 +299,7 @@ inline void with_side_a(const Interactions<T>& list, const E& entries, std::size
       simd::all((offset >= I(0)) & (offset < I(index(W)))))
     f(Window<B>{first, offset});
   else
-    f(Gathered<B>{idx});
+    f(Gathered<B>(list.a, entries));
 }
 template <class E>
 constexpr bool is_run = false;
@@ -494,7 +507,7 @@ template <class B, PairModel Model, class T, int C, bool M>
 [[gnu::noinline, gnu::flatten]] void
 pair_picked(const Model& model, const Particles<T>& p, const NearestImages<T>& image,
             Interactions<T>& list, InteractionForces<T, C, M>& out, T dt, const Picked<B>& e) {
-  const Gathered<B> a{e.load_index(list.a)}, b{e.load_index(list.b)};
+  const Gathered<B> a(list.a, e), b(list.b, e);
   pair_evaluate(model, p, list, out, dt, e, a, b,
                 pair_geometry(pair_separation<B>(p, image, a, b)));
 }
@@ -552,7 +565,7 @@ template <class B, PairModel Model, class T, int C, bool M, class P>
                                         const NearestImages<T>& image, Interactions<T>& list,
                                         InteractionForces<T, C, M>& out, T dt, std::size_t q,
                                         Pending<P>& pending, bool prefetch) {
-  const Gathered<B> b{simd::load_index<index_of<B>>(list.b.data() + q)};
+  const Gathered<B> b(list.b, Run<B>{q});
   if (prefetch) prefetch_side_b<lanes<B>::width>(p, list, q);
   with_side_a(list, Run<B>{q}, p.size(), [&](const auto& a) {
     const PairSeparation<B> s = pair_separation<B>(p, image, a, b);
@@ -576,7 +589,7 @@ template <class B, PairModel Model, class T, int C, bool M, class E>
 [[gnu::flatten]] inline void plane_block(const Model& model, const Particles<T>& p,
                                          const PlaneArrays<T>& w, Interactions<T>& list,
                                          InteractionForces<T, C, M>& out, T dt, const E& entries) {
-  const Gathered<B> b{entries.load_index(list.b)};
+  const Gathered<B> b(list.b, entries);
   with_side_a(list, entries, p.size(), [&](const auto& a) {
     const Vec3<B> nrm = read3(b, w.nx, w.ny, w.nz);
     const Vec3<B> r = read3(a, p.x, p.y, p.z) - read3(b, w.px, w.py, w.pz);

@@ -229,40 +229,62 @@ template <std::size_t R, class B, class S>
 inline void store_transposed(S* dst, const std::array<B, R>& rows) {
   store_records<R>([dst](std::size_t l) { return dst + l * R; }, rows);
 }
+// Lane l reads base[at[l]], the W indices in memory (a list's own, or a batch's copy of them).
+// On AVX-512 lane by lane: a scalar load per lane, assembled by inserts. On this project's
+// machine (AMD EPYC, family 26) that beat the hardware gather, 3.4 against 5.0 ns for 8 doubles in
+// a loop, and the sheared cell of issue 5 ran 8% faster; reading the indices from memory rather
+// than out of an index register saved the extractions (BENCHMARKS.md session 24). Always
+// inlined: out of line (GCC's choice in the implicit step's mat-vec) each gather was a call.
+template <class B, class S, class I>
+[[gnu::always_inline]] inline B gather(const S* base, const I& idx);
+template <class B, class S, class J>
+[[gnu::always_inline]] inline B gather_at(const S* base, const J* at) {
+  if constexpr (std::is_arithmetic_v<B>) {
+    return base[at[0]];
+  } else {
+#if defined(__AVX512F__)
+    if constexpr (std::is_same_v<S, float> && B::size == 16) {
+      const auto quad = [base](const J* j) {
+        __m128 v = _mm_load_ss(base + j[0]);
+        v = _mm_insert_ps(v, _mm_load_ss(base + j[1]), 0x10);
+        v = _mm_insert_ps(v, _mm_load_ss(base + j[2]), 0x20);
+        return _mm_insert_ps(v, _mm_load_ss(base + j[3]), 0x30);
+      };
+      const __m256 lo = _mm256_insertf128_ps(_mm256_castps128_ps256(quad(at)), quad(at + 4), 1);
+      const __m256 hi =
+          _mm256_insertf128_ps(_mm256_castps128_ps256(quad(at + 8)), quad(at + 12), 1);
+      return B(_mm512_castpd_ps(_mm512_insertf64x4(_mm512_castpd256_pd512(_mm256_castps_pd(lo)),
+                                                   _mm256_castps_pd(hi), 1)));
+    }
+    if constexpr (std::is_same_v<S, double> && B::size == 8) {
+      const auto pair = [base](const J* j) {
+        return _mm_loadh_pd(_mm_load_sd(base + j[0]), base + j[1]);
+      };
+      const __m256d lo = _mm256_insertf128_pd(_mm256_castpd128_pd256(pair(at)), pair(at + 2), 1);
+      const __m256d hi =
+          _mm256_insertf128_pd(_mm256_castpd128_pd256(pair(at + 4)), pair(at + 6), 1);
+      return B(_mm512_insertf64x4(_mm512_castpd256_pd512(lo), hi, 1));
+    }
+#endif
+    alignas(64) index_t<S> i[B::size];
+    std::copy_n(at, B::size, i);
+    return gather<B>(base, index_of<B>::load_aligned(i));
+  }
+}
+// Lane l reads base[idx[l]]: as gather_at on AVX-512 (the indices stored first); the hardware
+// gather on AVX2. xsimd 8.1's own gather (a broadcast and a blend per lane) ran ~10x slower
+// (BENCHMARKS.md, "The gather fix").
 template <class B, class S, class I>
 [[gnu::always_inline]] inline B gather(const S* base, const I& idx) {
   if constexpr (std::is_arithmetic_v<B>) {
     return base[idx];
   } else {
 #if defined(__AVX512F__)
-    // Lane by lane: a scalar load per lane, assembled by inserts. On this project's machine (AMD
-    // EPYC, family 26) that beat the hardware gather: 3.4 against 5.0 ns for 8 doubles in a loop,
-    // and the sheared cell of issue 5 ran 8% faster (BENCHMARKS.md session 24). xsimd 8.1's own
-    // fallback (a broadcast and a blend per lane) ran ~10x slower ("The gather fix"). Always
-    // inlined: out of line (GCC's choice in the implicit step's mat-vec) each gather was a call.
-    if constexpr (std::is_same_v<S, float> && B::size == 16) {
-      alignas(64) std::int32_t i[16];
+    if constexpr ((std::is_same_v<S, float> && B::size == 16) ||
+                  (std::is_same_v<S, double> && B::size == 8)) {
+      alignas(64) index_t<S> i[B::size];
       idx.store_aligned(i);
-      const auto quad = [base](const std::int32_t* j) {
-        __m128 v = _mm_load_ss(base + j[0]);
-        v = _mm_insert_ps(v, _mm_load_ss(base + j[1]), 0x10);
-        v = _mm_insert_ps(v, _mm_load_ss(base + j[2]), 0x20);
-        return _mm_insert_ps(v, _mm_load_ss(base + j[3]), 0x30);
-      };
-      const __m256 lo = _mm256_insertf128_ps(_mm256_castps128_ps256(quad(i)), quad(i + 4), 1);
-      const __m256 hi = _mm256_insertf128_ps(_mm256_castps128_ps256(quad(i + 8)), quad(i + 12), 1);
-      return B(_mm512_castpd_ps(_mm512_insertf64x4(_mm512_castpd256_pd512(_mm256_castps_pd(lo)),
-                                                   _mm256_castps_pd(hi), 1)));
-    }
-    if constexpr (std::is_same_v<S, double> && B::size == 8) {
-      alignas(64) std::int64_t i[8];
-      idx.store_aligned(i);
-      const auto pair = [base](const std::int64_t* j) {
-        return _mm_loadh_pd(_mm_load_sd(base + j[0]), base + j[1]);
-      };
-      const __m256d lo = _mm256_insertf128_pd(_mm256_castpd128_pd256(pair(i)), pair(i + 2), 1);
-      const __m256d hi = _mm256_insertf128_pd(_mm256_castpd128_pd256(pair(i + 4)), pair(i + 6), 1);
-      return B(_mm512_insertf64x4(_mm512_castpd256_pd512(lo), hi, 1));
+      return gather_at<B>(base, +i);
     }
 #endif
 #if defined(__AVX2__)
