@@ -391,7 +391,6 @@ private:
       (list == 0 ? part[t] : thread_far_[list - 1][t]).push_back(ListIndex(c));
     };
     using B = xsimd::batch<T>;
-    using I = index_of<B>;
     constexpr std::size_t W = B::size;
 #pragma omp parallel num_threads(threads)
     {
@@ -410,10 +409,9 @@ private:
       }
       for (std::size_t blk = first; blk < last; ++blk) {
         const std::size_t c = blk * W;
-        const I ia = simd::load_index<I>(candidates_.a.data() + c),
-                ib = simd::load_index<I>(candidates_.b.data() + c);
-        const auto at = [](const std::vector<T>& v, const I& i) {
-          return simd::gather<B>(v.data(), i);
+        const auto *ia = candidates_.a.data() + c, *ib = candidates_.b.data() + c;
+        const auto at = [](const std::vector<T>& v, const auto* i) {
+          return simd::gather_at<B>(v.data(), i);
         };
         const Picks picks = within(at(p.x, ia) - at(p.x, ib), at(p.y, ia) - at(p.y, ib),
                                    at(p.z, ia) - at(p.z, ib), at(p.radius, ia) + at(p.radius, ib));

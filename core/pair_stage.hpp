@@ -191,8 +191,10 @@ namespace detail {
 template <class B>
 struct Gathered {
   // The lanes' indices, copied from the list (E: detail::Run or detail::Picked) so that each
-  // gather reads them from memory (simd::gather_at) instead of out of a register.
-  alignas(32) simd::list_index at[lanes<B>::width];
+  // gather reads them from memory (simd::gather_at): pulled out of an index register they cost
+  // 119 vmovq in pair_block, 12% of its samples (sheared cell of issue 5: 3528-3563 -> 3567-3607
+  // steps/s without them; BENCHMARKS.md session 24).
+  simd::list_index at[lanes<B>::width];
   template <class E>
   Gathered(const std::vector<simd::list_index>& side, const E& entries) {
     entries.copy_index(side, at);
@@ -204,9 +206,9 @@ struct Gathered {
 };
 // Side a of a batch whose lanes all lie among the W particles from `first` (a list is sorted by
 // a, and a dry list holds a few pairs per particle, so a block spans two to four particles; a
-// lubricated one mostly one): each array is read with one load and each lane picks its particle
-// by offset (simd::window) instead of a gather. In the sheared cell of issue 5, 91% of the pair
-// stage's blocks (BENCHMARKS.md session 24).
+// lubricated one, ~18 per particle, one or two): each array is read with one load and each lane
+// picks its particle by offset (simd::window) instead of a gather. In the sheared cell of issue
+// 5, 91% of the pair stage's blocks (BENCHMARKS.md session 24).
 template <class B>
 struct Window {
   std::size_t first;
@@ -264,17 +266,16 @@ struct Picked {
   I lanes_q() const { return I::load_aligned(q); }
   template <class T>
   B load(const std::vector<T>& v) const {
-    return simd::gather<B>(v.data(), lanes_q());
-  }
-  I load_index(const std::vector<simd::list_index>& v) const {
-    alignas(64) index_t<scalar_of<B>> at[lanes<B>::width];
-    for (std::size_t l = 0; l < lanes<B>::width; ++l)
-      at[l] = v[std::size_t(q[l])];
-    return I::load_aligned(at);
+    return simd::gather_at<B>(v.data(), +q);
   }
   void copy_index(const std::vector<simd::list_index>& v, simd::list_index* out) const {
     for (std::size_t l = 0; l < lanes<B>::width; ++l)
       out[l] = v[std::size_t(q[l])];
+  }
+  I load_index(const std::vector<simd::list_index>& v) const {
+    simd::list_index at[lanes<B>::width];
+    copy_index(v, at);
+    return simd::load_index<I>(+at);
   }
   template <class T>
   void store(std::vector<T>& v, const B& x) const {
@@ -284,22 +285,24 @@ struct Picked {
 };
 
 // Calls f with side a of a batch (a run or picked entries) of a list over n particles: a window
-// when its lanes lie within W particles of the first lane's and those are in the arrays, else
-// gathered.
+// when its lanes lie within W particles of the first lane's and those W are below n, else
+// gathered. Every array f reads through the side must hold n values (a window loads W of them).
 template <class T, class E, class F>
 inline void with_side_a(const Interactions<T>& list, const E& entries, std::size_t n, F&& f) {
   using B = typename E::batch;
-  using I = index_of<B>;
-  using index = index_t<scalar_of<B>>;
-  constexpr std::size_t W = lanes<B>::width;
-  const I idx = entries.load_index(list.a);
-  const std::size_t first = std::size_t(list.a[entries.entry(0)]);
-  const I offset = idx - I(index(first));
-  if (simd::permutes_in_register<B> && first + W <= n &&
-      simd::all((offset >= I(0)) & (offset < I(index(W)))))
-    f(Window<B>{first, offset});
-  else
-    f(Gathered<B>(list.a, entries));
+  if constexpr (!simd::permutes_in_register<B>) {
+    f(Gathered<B>(list.a, entries)); // the scalar path, and batches without a permute
+  } else {
+    using I = index_of<B>;
+    using index = index_t<scalar_of<B>>;
+    constexpr std::size_t W = lanes<B>::width;
+    const I offset = entries.load_index(list.a) - I(index(list.a[entries.entry(0)]));
+    const std::size_t first = std::size_t(list.a[entries.entry(0)]);
+    if (first + W <= n && simd::all((offset >= I(0)) & (offset < I(index(W)))))
+      f(Window<B>{first, offset});
+    else
+      f(Gathered<B>(list.a, entries));
+  }
 }
 template <class E>
 constexpr bool is_run = false;

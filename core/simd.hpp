@@ -8,6 +8,7 @@
 #include <cstdint>
 #include <immintrin.h>
 #include <type_traits>
+#include <utility>
 #include <xsimd/xsimd.hpp>
 
 namespace dem {
@@ -229,51 +230,46 @@ template <std::size_t R, class B, class S>
 inline void store_transposed(S* dst, const std::array<B, R>& rows) {
   store_records<R>([dst](std::size_t l) { return dst + l * R; }, rows);
 }
-// Lane l reads base[at[l]], the W indices in memory (a list's own, or a batch's copy of them).
-// On AVX-512 lane by lane: a scalar load per lane, assembled by inserts. On this project's
-// machine (AMD EPYC, family 26) that beat the hardware gather, 3.4 against 5.0 ns for 8 doubles in
-// a loop, and the sheared cell of issue 5 ran 8% faster; reading the indices from memory rather
-// than out of an index register saved the extractions (BENCHMARKS.md session 24). Always
-// inlined: out of line (GCC's choice in the implicit step's mat-vec) each gather was a call.
 template <class B, class S, class I>
 [[gnu::always_inline]] inline B gather(const S* base, const I& idx);
+// Lane l reads base[at[l]], the B::size indices in memory (a list's own, or a batch's copy of
+// them). On AVX-512 lane by lane: a scalar load per lane, assembled by inserts. On this project's
+// machine (AMD EPYC, family 26) that beat the hardware gather, 3.4 against 5.0 ns for 8 doubles in
+// a loop, and the sheared cell of issue 5 ran 8% faster; reading the indices from memory rather
+// than out of an index register saved their extraction (BENCHMARKS.md session 24). Elsewhere the
+// hardware gather (gather). Always inlined: out of line (GCC's choice in the implicit step's
+// mat-vec) each gather was a call.
 template <class B, class S, class J>
 [[gnu::always_inline]] inline B gather_at(const S* base, const J* at) {
   if constexpr (std::is_arithmetic_v<B>) {
     return base[at[0]];
   } else {
 #if defined(__AVX512F__)
-    if constexpr (std::is_same_v<S, float> && B::size == 16) {
-      const auto quad = [base](const J* j) {
-        __m128 v = _mm_load_ss(base + j[0]);
-        v = _mm_insert_ps(v, _mm_load_ss(base + j[1]), 0x10);
-        v = _mm_insert_ps(v, _mm_load_ss(base + j[2]), 0x20);
-        return _mm_insert_ps(v, _mm_load_ss(base + j[3]), 0x30);
-      };
-      const __m256 lo = _mm256_insertf128_ps(_mm256_castps128_ps256(quad(at)), quad(at + 4), 1);
-      const __m256 hi =
-          _mm256_insertf128_ps(_mm256_castps128_ps256(quad(at + 8)), quad(at + 12), 1);
-      return B(_mm512_castpd_ps(_mm512_insertf64x4(_mm512_castpd256_pd512(_mm256_castps_pd(lo)),
-                                                   _mm256_castps_pd(hi), 1)));
-    }
-    if constexpr (std::is_same_v<S, double> && B::size == 8) {
-      const auto pair = [base](const J* j) {
-        return _mm_loadh_pd(_mm_load_sd(base + j[0]), base + j[1]);
-      };
-      const __m256d lo = _mm256_insertf128_pd(_mm256_castpd128_pd256(pair(at)), pair(at + 2), 1);
-      const __m256d hi =
-          _mm256_insertf128_pd(_mm256_castpd128_pd256(pair(at + 4)), pair(at + 6), 1);
-      return B(_mm512_insertf64x4(_mm512_castpd256_pd512(lo), hi, 1));
-    }
+    // A batch built from its lanes' loads: GCC emits a scalar load per lane and inserts (doubles:
+    // vmovsd, vmovhpd, vinsertf128, vinsertf64x4). Written with the insert intrinsics, GCC 12 warns
+    // of their undefined pass-through operands (-Wmaybe-uninitialized) thousands of times.
+    // _mm512_set_* take the lanes from the highest down.
+    constexpr std::size_t top = B::size - 1;
+    if constexpr (std::is_same_v<S, float> && B::size == 16)
+      return [&]<std::size_t... l>(std::index_sequence<l...>) {
+        return B(_mm512_set_ps(base[at[top - l]]...));
+      }
+    (std::make_index_sequence<16>{});
+    if constexpr (std::is_same_v<S, double> && B::size == 8)
+      return [&]<std::size_t... l>(std::index_sequence<l...>) {
+        return B(_mm512_set_pd(base[at[top - l]]...));
+      }
+    (std::make_index_sequence<8>{});
 #endif
-    alignas(64) index_t<S> i[B::size];
-    std::copy_n(at, B::size, i);
-    return gather<B>(base, index_of<B>::load_aligned(i));
+    if constexpr (std::is_same_v<J, list_index>)
+      return gather<B>(base, load_index<index_of<B>>(at));
+    else
+      return gather<B>(base, index_of<B>::load_unaligned(at));
   }
 }
 // Lane l reads base[idx[l]]: as gather_at on AVX-512 (the indices stored first); the hardware
-// gather on AVX2. xsimd 8.1's own gather (a broadcast and a blend per lane) ran ~10x slower
-// (BENCHMARKS.md, "The gather fix").
+// gather on AVX2. xsimd 8.1's own gather (a broadcast and a blend per lane) made the pair
+// kernels 1.2-10x slower (BENCHMARKS.md, "The gather fix").
 template <class B, class S, class I>
 [[gnu::always_inline]] inline B gather(const S* base, const I& idx) {
   if constexpr (std::is_arithmetic_v<B>) {
@@ -297,43 +293,40 @@ template <class B, class S, class I>
   }
 }
 // Lane l reads base[offset[l]] for offsets in [0, W): one load of base[0, W) and a permute
-// within the register (AVX-512; AVX2 for 8 floats and, as pairs of floats, for 4 doubles),
-// elsewhere a gather of the same values. A gather of 8 doubles took 5-6x a load and a permute
-// on this machine (BENCHMARKS.md session 24).
+// within the register, for the batches that have one (AVX-512; AVX2 for 8 floats and, as pairs
+// of floats, for 4 doubles). On this machine a hardware gather of 8 doubles took ~6x a load and a
+// permute, the lane-by-lane gather ~5x (BENCHMARKS.md session 24).
 template <class B>
-constexpr bool permutes_in_register = std::is_arithmetic_v<B> ||
+constexpr bool permutes_in_register =
 #if defined(__AVX512F__)
-                                      lanes<B>::width * sizeof(scalar_of<B>) == 64 ||
+    lanes<B>::width * sizeof(scalar_of<B>) == 64 ||
 #endif
 #if defined(__AVX2__)
-                                      lanes<B>::width * sizeof(scalar_of<B>) == 32 ||
+    lanes<B>::width * sizeof(scalar_of<B>) == 32 ||
 #endif
-                                      false;
+    false;
 template <class B, class S, class I>
 [[gnu::always_inline]] inline B window(const S* base, const I& offset) {
-  if constexpr (std::is_arithmetic_v<B>) {
-    return base[offset];
-  } else {
+  static_assert(permutes_in_register<B>, "a window needs a permute; gather instead");
 #if defined(__AVX512F__)
-    if constexpr (std::is_same_v<S, double> && B::size == 8)
-      return B(_mm512_maskz_permutexvar_pd(__mmask8(0xff), offset, _mm512_loadu_pd(base)));
-    if constexpr (std::is_same_v<S, float> && B::size == 16)
-      return B(_mm512_maskz_permutexvar_ps(__mmask16(0xffff), offset, _mm512_loadu_ps(base)));
+  // The masked forms with all lanes on: GCC 12 warns of the unmasked forms' undefined source.
+  if constexpr (std::is_same_v<S, double> && B::size == 8)
+    return B(_mm512_maskz_permutexvar_pd(__mmask8(0xff), offset, _mm512_loadu_pd(base)));
+  if constexpr (std::is_same_v<S, float> && B::size == 16)
+    return B(_mm512_maskz_permutexvar_ps(__mmask16(0xffff), offset, _mm512_loadu_ps(base)));
 #endif
 #if defined(__AVX2__)
-    if constexpr (std::is_same_v<S, float> && B::size == 8)
-      return B(_mm256_permutevar8x32_ps(_mm256_loadu_ps(base), offset));
-    if constexpr (std::is_same_v<S, double> && B::size == 4) {
-      // Double k is floats 2k and 2k + 1: each 64-bit lane's index pair (2k, 2k + 1).
-      const __m256i twice = _mm256_add_epi64(offset, offset);
-      const __m256i pair = _mm256_or_si256(
-          twice, _mm256_slli_epi64(_mm256_add_epi64(twice, _mm256_set1_epi64x(1)), 32));
-      return B(_mm256_castps_pd(
-          _mm256_permutevar8x32_ps(_mm256_castpd_ps(_mm256_loadu_pd(base)), pair)));
-    }
-#endif
-    return gather<B>(base, offset);
+  if constexpr (std::is_same_v<S, float> && B::size == 8)
+    return B(_mm256_permutevar8x32_ps(_mm256_loadu_ps(base), offset));
+  if constexpr (std::is_same_v<S, double> && B::size == 4) {
+    // Double k is floats 2k and 2k + 1: each 64-bit lane's index pair (2k, 2k + 1).
+    const __m256i twice = _mm256_add_epi64(offset, offset);
+    const __m256i pair = _mm256_or_si256(
+        twice, _mm256_slli_epi64(_mm256_add_epi64(twice, _mm256_set1_epi64x(1)), 32));
+    return B(
+        _mm256_castps_pd(_mm256_permutevar8x32_ps(_mm256_castpd_ps(_mm256_loadu_pd(base)), pair)));
   }
+#endif
 }
 } // namespace simd
 } // namespace dem

@@ -167,9 +167,11 @@ TEST_CASE_TEMPLATE("store_records, scatter and lane_bits address lane by lane", 
 // Claim: side a of a run is read through a window (one load and a permute) exactly where its
 // lanes lie among the W particles from the first lane's and those W are in the arrays, else
 // gathered, and either way lane l reads x[a[q + l]]. Exact: the reads only move values. The
-// blocks: two particles per lane pair (a window), a stride of 2 (spans 2W - 1: gathered), a
-// first lane above the rest (a list's near and far parts meet: negative offsets, gathered), all
-// lanes one particle (a window), and a window that would run past the arrays' end (gathered).
+// blocks: one particle per lane pair (a window), a stride of 2 (spans 2W - 1: gathered), a first
+// lane above the rest (a list's near and far parts meet: negative offsets, gathered), all lanes
+// one particle (a window), a window that would run past the arrays' end (gathered), one that ends
+// at it (offsets 0..W-1), offsets 0, W-1, ..., 1 out of order (a window), and a last lane at
+// offset W (gathered).
 TEST_CASE_TEMPLATE("side a of a run: a window where it fits, else a gather, the same values", T,
                    float, double) {
   using B = xsimd::batch<T>;
@@ -189,6 +191,9 @@ TEST_CASE_TEMPLATE("side a of a run: a window where it fits, else a gather, the 
   block([](std::size_t l) { return l == 0 ? 9 : 8; }, false);
   block([](std::size_t) { return 7; }, true);
   block([](std::size_t l) { return n - 3 + l % 3; }, false);
+  block([](std::size_t l) { return n - W + l; }, true);
+  block([](std::size_t l) { return l == 0 ? 3 : 3 + W - l; }, true);
+  block([](std::size_t l) { return l + 1 < W ? 3 + l : 3 + W; }, false);
   for (std::size_t blk = 0; blk < fits.size(); ++blk) {
     const std::size_t q = blk * W;
     detail::with_side_a(list, detail::Run<B>{q}, n, [&](const auto& a) {
