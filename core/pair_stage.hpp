@@ -296,8 +296,8 @@ inline void with_side_a(const Interactions<T>& list, const E& entries, std::size
     using I = index_of<B>;
     using index = index_t<scalar_of<B>>;
     constexpr std::size_t W = lanes<B>::width;
-    const I offset = entries.load_index(list.a) - I(index(list.a[entries.entry(0)]));
     const std::size_t first = std::size_t(list.a[entries.entry(0)]);
+    const I offset = entries.load_index(list.a) - I(index(first));
     if (first + W <= n && simd::all((offset >= I(0)) & (offset < I(index(W)))))
       f(Window<B>{first, offset});
     else
