@@ -150,9 +150,9 @@ PitoisLubrication<T> lubrication(const toml::table& t, const std::string& where)
   lub.coating_volume =
       T(number(t, where, "coating_volume", std::numeric_limits<double>::infinity()));
   if (const auto* n = t.get("tangential")) {
-    auto b = n->value<bool>();
-    if (!b) throw InputError(where + ".tangential must be true or false");
-    lub.tangential = *b ? T(1) : T(0);
+    // is_boolean: value<bool>() would also take an integer (1, 7) as true.
+    if (!n->is_boolean()) throw InputError(where + ".tangential must be true or false");
+    lub.tangential = *n->value<bool>() ? T(1) : T(0);
   }
   lub.validate();
   return lub;

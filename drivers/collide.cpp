@@ -71,6 +71,10 @@ int simulate(const toml::table& root, Model model, const fs::path& dir, const Ru
   const double interval = number(run, "[run]", "output_interval");
   const double checkpoint_interval = number(run, "[run]", "checkpoint_interval", 0.0);
   if (!(duration > 0)) reject("[run] duration", duration, "> 0 s");
+  // A run shorter than half a step would round to no step at all.
+  if (e.dt > 0 && !(duration >= 0.5 * double(e.dt))) // dt itself: checked at setup
+    reject("[run] duration", duration,
+           fmt::format(">= dt / 2 = {:g} s (at least one step)", 0.5 * double(e.dt)));
   if (!(interval > 0)) reject("[run] output_interval", interval, "> 0 s");
   if (!(checkpoint_interval >= 0))
     reject("[run] checkpoint_interval", checkpoint_interval, ">= 0 s (0: only on a signal)");
@@ -137,9 +141,9 @@ int simulate(const toml::table& root, Model model, const fs::path& dir, const Ru
     if (per) {
       if (per->size() != 3) throw InputError("[box] periodic must be three booleans");
       for (std::size_t a = 0; a < 3; ++a) {
-        auto b = (*per)[a].value<bool>();
-        if (!b) throw InputError("[box] periodic must be three booleans");
-        e.box.periodic[a] = *b;
+        // is_boolean: value<bool>() would also take an integer (1, 7) as true.
+        if (!(*per)[a].is_boolean()) throw InputError("[box] periodic must be three booleans");
+        e.box.periodic[a] = *(*per)[a].value<bool>();
       }
     } else
       e.box.periodic = {false, false, false};

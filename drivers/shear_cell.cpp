@@ -80,8 +80,10 @@ template <class E>
 struct Measure {
   const Params& prm;
   Cell cell;
-  std::vector<int> contacts;                      // per storage slot, of the last measurement
-  std::vector<double> profile_sum, profile_count; // u_x in bins of (z - z_b)/h
+  std::vector<int> contacts; // per storage slot, of the last measurement
+  // The last measurement's velocity profile: per bin of (z - z_b)/h the sum of the free
+  // particles' u_x (bins values), then their count (bins values).
+  std::vector<double> profile;
   int bins = 20;
 
   std::pair<double, double> wall_planes(const E& e) const { // mean centre heights of the walls
@@ -92,7 +94,7 @@ struct Measure {
     return {s[0] / n[0], s[1] / n[1]};
   }
 
-  Sample operator()(const E& e, double strain, bool accumulate_profile) {
+  Sample operator()(const E& e, double strain) {
     const auto& p = e.particles;
     Sample s{};
     s.t = e.time, s.strain = strain;
@@ -166,11 +168,9 @@ struct Measure {
         zc.push_back((k + 0.5) / bins * s.h),
             ux.push_back(bin_u[3 * std::size_t(k)] / bin_n[std::size_t(k)]);
     if (zc.size() >= 3) std::tie(s.gamma_bulk, s.profile_r2) = stats::linear_fit(zc, ux);
-    if (accumulate_profile) {
-      profile_sum.resize(std::size_t(bins)), profile_count.resize(std::size_t(bins));
-      for (std::size_t k = 0; k < std::size_t(bins); ++k)
-        profile_sum[k] += bin_u[3 * k], profile_count[k] += bin_n[k];
-    }
+    profile.resize(2 * std::size_t(bins));
+    for (std::size_t k = 0; k < std::size_t(bins); ++k)
+      profile[k] = bin_u[3 * k], profile[std::size_t(bins) + k] = bin_n[k];
     return s;
   }
 };
@@ -227,6 +227,7 @@ struct RunState {
   double t_compress_max = 0, t0 = 0, h_start = 0;
   std::int64_t shear_step = 0;
   std::vector<Sample> samples;
+  std::vector<double> profiles; // per sample, its velocity profile (Measure::profile)
   std::vector<std::pair<double, std::string>> snapshots;
   // Wall time of the run so far: what earlier processes spent (from the checkpoint) plus this one.
   double wall_before_s = 0;
@@ -263,6 +264,7 @@ void write_checkpoint(const fs::path& dir, const Params& prm, E& e, const RunSta
   for (const auto& smp : st.samples)
     flat.insert(flat.end(), &smp.t, &smp.t + sizeof(Sample) / sizeof(double));
   w.array(flat);
+  w.array(st.profiles);
   json h;
   h["parameters"] = prm.to_json();
   h["box"] = {{"lower", e.box.lower}, {"upper", e.box.upper}, {"periodic", e.box.periodic}};
@@ -272,6 +274,7 @@ void write_checkpoint(const fs::path& dir, const Params& prm, E& e, const RunSta
                 {"t0", st.t0},
                 {"h_start", st.h_start},
                 {"shear_step", st.shear_step},
+                {"profiles", true}, // the samples' profiles follow the samples
                 {"snapshots", st.snapshots},
                 {"wall_s", st.wall_s()},
                 {"list_rebuilds", st.rebuilds_before + e.neighbors.rebuild_count()},
@@ -291,6 +294,7 @@ void read_checkpoint(io::CheckpointReader& r, E& e, RunState& st) {
     st.samples.push_back(smp);
   }
   const auto& h = r.header();
+  if (h["state"].value("profiles", false)) r.array(st.profiles);
   for (int a = 0; a < 3; ++a) {
     e.box.lower[a] = h["box"]["lower"][a].get<typename E::real>();
     e.box.upper[a] = h["box"]["upper"][a].get<typename E::real>();
@@ -604,7 +608,7 @@ int run(const Params& prm, Model model, const fs::path& dir, const std::string& 
              model_name, prm.text.at("precision"), n_free, e.particles.size() - n_free,
              cell.lx * 1e3, cell.ly * 1e3);
   fs::create_directories(dir / "snapshots");
-  Measure<Engine<T, Model>> measure{prm, cell, {}, {}, {}, 20};
+  Measure<Engine<T, Model>> measure{prm, cell, {}, {}, 20};
   auto stop_requested = [&] {
     if (!stop_signal) return false;
     write_checkpoint(dir, prm, e, st);
@@ -617,7 +621,7 @@ int run(const Params& prm, Model model, const fs::path& dir, const std::string& 
   auto snapshot = [&] {
     const auto& p = e.particles;
     std::vector<double> xyz, radius, vel, nc, body;
-    measure(e, 0, false); // refreshes the contact numbers
+    measure(e, 0); // refreshes the contact numbers
     for (std::size_t k = 0; k < p.size(); ++k) {
       xyz.insert(xyz.end(), {double(p.x[k]), double(p.y[k]), double(p.z[k])});
       vel.insert(vel.end(), {double(p.vx[k]), double(p.vy[k]), double(p.vz[k])});
@@ -667,6 +671,19 @@ int run(const Params& prm, Model model, const fs::path& dir, const std::string& 
                    v_wall, sb, 0.05 * prm["compression_speed"], sigma);
         last_print = now;
       }
+    }
+    if (st.calm < 5) {
+      // Out of time (20 times the time the wall needs to close the gap at compression_speed): the
+      // packing never carried sigma at rest, so shearing it would measure a loose column.
+      const auto planes = measure.wall_planes(e);
+      throw std::runtime_error(fmt::format(
+          "compression did not settle within {:.4g} s ({} steps): h {:.4g} mm, wall speed {:.3g} "
+          "m/s (settled: below {:.3g} m/s), wall stress {:.4g} Pa (settled: within 10% of "
+          "normal_stress = {:g} Pa); try a smaller wall_mass, another compression_speed or a "
+          "smaller dt",
+          st.t_compress_max, e.step_count, (planes.second - planes.first) * 1e3,
+          double(e.bodies[0].velocity[2]), 0.05 * prm["compression_speed"],
+          -double(e.bodies[0].force[2]) / cell.area, sigma));
     }
     fmt::print("shear_cell: compressed to sigma = {:g} Pa in {:.4g} s ({} steps)\n", sigma, e.time,
                e.step_count);
@@ -720,9 +737,10 @@ int run(const Params& prm, Model model, const fs::path& dir, const std::string& 
     e.step();
     st.shear_step = s;
     if (s % sample_every == 0) {
-      const auto smp = measure(e, u_ref * (e.time - t0) / h_start, false);
+      const auto smp = measure(e, u_ref * (e.time - t0) / h_start);
       watchdog(e, prm, smp.kinetic, kinetic_scale);
       samples.push_back(smp);
+      st.profiles.insert(st.profiles.end(), measure.profile.begin(), measure.profile.end());
       write_sample(ts, smp);
     }
     if (s % snap_every == 0) snapshot();
@@ -765,8 +783,6 @@ int run(const Params& prm, Model model, const fs::path& dir, const std::string& 
   const long start = stats::steady_start({&cols[2], &cols[8], &cols[17]}, earliest);
   const bool steady = start >= 0;
   const std::size_t from = steady ? std::size_t(start) : std::max(earliest, samples.size() / 2);
-  // Mean velocity profile over the averaging window.
-  measure.profile_sum.clear(), measure.profile_count.clear();
   auto est = [&](std::size_t c) { return stats::block_average(cols[c], from); };
   const auto h = est(2), mu = est(8), phi = est(3);
   json summary;
@@ -811,9 +827,12 @@ int run(const Params& prm, Model model, const fs::path& dir, const std::string& 
   put("profile_r2", est(16), "1");
   (void)scaled;
   summary["steady"] = steady;
-  summary["steady_from_strain"] = samples.empty() ? 0.0 : cols[1][from];
+  // No sample after the transient (a run of fewer strain units than sample_strain past it): no
+  // averaging window, and every mean above is null.
+  summary["steady_from_strain"] = from < samples.size() ? json(cols[1][from]) : json(nullptr);
   summary["samples_averaged"] = samples.size() - from;
-  summary["steps"] = e.step_count;
+  summary["steps"] = e.step_count; // the engine's: compression and, after --from, the source's
+  summary["shear_steps"] = st.shear_step; // this shear run's (restarts included)
   summary["list_rebuilds"] = st.rebuilds_before + e.neighbors.rebuild_count(); // restarts included
   summary["list_prunes"] = st.prunes_before + e.neighbors.prune_count();
   summary["dt"] = double(e.dt);
@@ -832,7 +851,7 @@ int run(const Params& prm, Model model, const fs::path& dir, const std::string& 
   // The final state: its snapshot, its own measurements (checkable against that snapshot), the
   // velocity profile (u_x / u_h in bins of (z - z_b)/h) and the force-network slice.
   if (snapshots.back().first != e.time) snapshot();
-  const auto fin = measure(e, 0, true);
+  const auto fin = measure(e, 0);
   summary["final"] = {{"time", e.time},
                       {"h", fin.h},
                       {"phi", fin.phi},
@@ -840,39 +859,59 @@ int run(const Params& prm, Model model, const fs::path& dir, const std::string& 
                       {"phi_NR", fin.phi_nr},
                       {"T_g", fin.t_g},
                       {"snapshot", snapshots.back().second}};
-  std::ofstream prof(dir / "profile.csv");
-  prof << "z_over_h,u_x_over_u_h,count\n";
-  for (std::size_t k = 0; k < measure.profile_sum.size(); ++k)
-    prof << fmt::format("{:.4f},{:.6g},{}\n", (k + 0.5) / measure.bins,
-                        measure.profile_count[k] > 0
-                            ? measure.profile_sum[k] / measure.profile_count[k] /
-                                  std::max(u_h, 1e-300)
-                            : 0.0,
-                        measure.profile_count[k]);
-  std::ofstream net(dir / "force_network.csv");
-  net << "x_a,z_a,x_b,z_b,f,strong\n";
-  std::vector<InteractionRecord<T>> slice;
-  double f_sum = 0;
-  std::size_t f_n = 0;
-  const double y_mid = cell.ly / 2;
-  for_each_interaction(e, [&](const auto& r) {
-    if (r.plane || r.channel != 0 || r.overlap <= 0) return;
-    const double f = std::sqrt(double(norm2(r.force)));
-    f_sum += f, ++f_n;
-    const double ya = e.particles.y[r.a];
-    if (std::abs(ya - y_mid) <= 1.5e-3) slice.push_back(r);
-  });
-  const double f_mean = f_n ? f_sum / double(f_n) : 0;
-  for (const auto& r : slice) {
-    const double f = std::sqrt(double(norm2(r.force)));
-    const auto& p = e.particles;
-    const double xb = p.x[r.a] - r.n.x * (p.radius[r.a] + p.radius[r.b] - r.overlap);
-    const double zb = p.z[r.a] - r.n.z * (p.radius[r.a] + p.radius[r.b] - r.overlap);
-    net << fmt::format("{:.6g},{:.6g},{:.6g},{:.6g},{:.6g},{}\n", double(p.x[r.a]),
-                       double(p.z[r.a]), xb, zb, f, f >= f_mean ? 1 : 0);
+  {
+    // The velocity profile averaged over the samples of the averaging window (u_x summed per bin
+    // over them, over the count); with no window (no sample past the transient, or samples from a
+    // checkpoint of a build that kept no profiles) the final state's.
+    const auto bins = std::size_t(measure.bins);
+    const bool windowed = from < samples.size() && st.profiles.size() == 2 * bins * samples.size();
+    std::vector<double> profile(2 * bins, 0.0);
+    if (windowed) {
+      for (std::size_t i = from; i < samples.size(); ++i)
+        for (std::size_t k = 0; k < 2 * bins; ++k)
+          profile[k] += st.profiles[2 * bins * i + k];
+    } else {
+      profile = measure.profile;
+    }
+    const std::size_t profile_samples = windowed ? samples.size() - from : 0;
+    summary["profile_samples"] = profile_samples;
+    std::ofstream prof(dir / "profile.csv");
+    prof << "z_over_h,u_x_over_u_h,count\n"; // count: particles in the bin, mean over the samples
+    for (std::size_t k = 0; k < bins; ++k) {
+      const double count = profile[bins + k];
+      prof << fmt::format("{:.4f},{:.6g},{:.6g}\n", (k + 0.5) / double(bins),
+                          count > 0 ? profile[k] / count / std::max(u_h, 1e-300) : 0.0,
+                          count / double(std::max<std::size_t>(profile_samples, 1)));
+    }
   }
-  summary["force_network"] = {{"mean_contact_force_N", f_mean},
-                              {"slice_y_m", {y_mid - 1.5e-3, y_mid + 1.5e-3}}};
+  // Closed (flushed) before the summary: a summary.json that exists is a finished run, and the
+  // plots read these files.
+  {
+    std::ofstream net(dir / "force_network.csv");
+    net << "x_a,z_a,x_b,z_b,f,strong\n";
+    std::vector<InteractionRecord<T>> slice;
+    double f_sum = 0;
+    std::size_t f_n = 0;
+    const double y_mid = cell.ly / 2;
+    for_each_interaction(e, [&](const auto& r) {
+      if (r.plane || r.channel != 0 || r.overlap <= 0) return;
+      const double f = std::sqrt(double(norm2(r.force)));
+      f_sum += f, ++f_n;
+      const double ya = e.particles.y[r.a];
+      if (std::abs(ya - y_mid) <= 1.5e-3) slice.push_back(r);
+    });
+    const double f_mean = f_n ? f_sum / double(f_n) : 0;
+    for (const auto& r : slice) {
+      const double f = std::sqrt(double(norm2(r.force)));
+      const auto& p = e.particles;
+      const double xb = p.x[r.a] - r.n.x * (p.radius[r.a] + p.radius[r.b] - r.overlap);
+      const double zb = p.z[r.a] - r.n.z * (p.radius[r.a] + p.radius[r.b] - r.overlap);
+      net << fmt::format("{:.6g},{:.6g},{:.6g},{:.6g},{:.6g},{}\n", double(p.x[r.a]),
+                         double(p.z[r.a]), xb, zb, f, f >= f_mean ? 1 : 0);
+    }
+    summary["force_network"] = {{"mean_contact_force_N", f_mean},
+                                {"slice_y_m", {y_mid - 1.5e-3, y_mid + 1.5e-3}}};
+  }
   // Written last and atomically: a summary.json that exists is a finished run (the sweep relies
   // on this to skip finished cases).
   std::ofstream(dir / "summary.json.tmp") << summary.dump(2) << "\n";
@@ -934,7 +973,8 @@ int main(int argc, char** argv) {
   std::setvbuf(stdout, nullptr, _IOLBF, 0);
   if (list_keys) {
     for (const auto& k : numeric_keys)
-      fmt::print("{:<22} {:<8} default {:<10g} {}\n", k.name, k.unit, k.fallback, k.doc);
+      fmt::print("{:<22} {:<8} default {:<10g} {}; allowed: {}\n", k.name, k.unit, k.fallback,
+                 k.doc, range_text(k));
     for (const auto& [k, v] : text_keys)
       fmt::print("{:<22} {:<8} default {:<10} one of {}\n", k, "", text_defaults.at(k),
                  fmt::join(v, ", "));
@@ -955,8 +995,9 @@ int main(int argc, char** argv) {
     if (!restart_dir.empty() && !from_dir.empty())
       throw InputError("--restart and --from exclude each other");
     if (!restart_dir.empty()) {
-      if (!case_file.empty() || !sets.empty())
-        throw InputError("--restart takes no case file and no --set");
+      if (!case_file.empty() || !sets.empty() || !out.empty())
+        throw InputError("--restart DIR takes no case file, no --set and no --out (the run "
+                         "continues in DIR)");
       out = restart_dir;
       load_checkpoint_of(restart_dir);
     } else if (!from_dir.empty()) {
@@ -992,6 +1033,7 @@ int main(int argc, char** argv) {
         set_value(prm, key, s.substr(eq + 1), "--set");
       }
       set_value(prm, "wall_speed_ramp", "0", "--from"); // the wall is already at speed
+      check_strains(prm);
     } else {
       prm = read_params(case_file, sets);
       if (out.empty() && !check_only) throw InputError("--out DIR is required");

@@ -24,6 +24,16 @@ struct Key {
   std::vector<std::pair<std::string, double>> named = {};
 };
 inline const double inf = std::numeric_limits<double>::infinity();
+// The range of a key, as --keys and the error for a value out of it state it: "lo <= key <= hi
+// unit", and any values by name.
+inline std::string range_text(const Key& k) {
+  std::vector<std::string> names;
+  for (const auto& named : k.named)
+    names.push_back(fmt::format("\"{}\"", named.first));
+  return fmt::format("{} {} {} <= {}{}{}", k.lo, k.lo_open ? "<" : "<=", k.name, k.hi,
+                     k.unit.empty() ? "" : " " + k.unit,
+                     names.empty() ? "" : fmt::format(", or {}", fmt::join(names, ", ")));
+}
 // far_field_shells' largest value (shear_cell asserts it is NeighborList::max_far_shells).
 inline constexpr int max_far_field_shells = 8;
 // far_field_gap's name for the case's gap_min, and the value it stands for (below the key's
@@ -168,7 +178,6 @@ inline void set_value(Params& p, const std::string& key, const std::string& valu
     }
     names.push_back(fmt::format("\"{}\"", name));
   }
-  const std::string or_named = names.empty() ? "" : fmt::format(", or {}", fmt::join(names, ", "));
   const std::string kinds = names.empty() ? fmt::format("is not a number ({})", it->unit)
                                           : fmt::format("is neither a number ({}) nor {}", it->unit,
                                                         fmt::join(names, " nor "));
@@ -182,9 +191,8 @@ inline void set_value(Params& p, const std::string& key, const std::string& valu
   }
   const bool ok = (it->lo_open ? v > it->lo : v >= it->lo) && v <= it->hi;
   if (!ok || std::isnan(v))
-    throw InputError(fmt::format("{}: {} = {} is not allowed; allowed: {} {} {} <= {}{}{}", where,
-                                 key, v, it->lo, it->lo_open ? "<" : "<=", key, it->hi,
-                                 it->unit.empty() ? "" : " " + it->unit, or_named));
+    throw InputError(
+        fmt::format("{}: {} = {} is not allowed; allowed: {}", where, key, v, range_text(*it)));
   if ((key == "particles" || key == "seed") && v != std::floor(v))
     throw InputError(fmt::format("{}: {} = {} must be a whole number", where, key, v));
   p.num[key] = v;
@@ -217,6 +225,16 @@ inline void apply_table(Params& p, const toml::table& root, const std::string& w
 }
 
 // The defaults that depend on other keys, and the checks across keys.
+// The strains of a run: it must shear past the transient that is never averaged, or it has
+// nothing to average (a `--from` run checks its own strains too).
+inline void check_strains(const Params& p) {
+  if (!(p["shear_strain"] > p["transient_strain"]))
+    throw InputError(fmt::format("shear_strain = {} does not reach past transient_strain = {} "
+                                 "(never averaged); allowed: shear_strain > transient_strain "
+                                 "(transient_strain = 0 averages from the start)",
+                                 p["shear_strain"], p["transient_strain"]));
+}
+
 inline void complete(Params& p) {
   // Compressing faster than the inertial speed sqrt(sigma/rho) would fling a loosely loaded
   // packing.
@@ -226,6 +244,7 @@ inline void complete(Params& p) {
     throw InputError(fmt::format(
         "diameter_max = {} m is below diameter_min = {} m; allowed: diameter_max >= diameter_min",
         p["diameter_max"], p["diameter_min"]));
+  check_strains(p);
 }
 
 // A case: the defaults, then the case file (if any), then each --set key=value.

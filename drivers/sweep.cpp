@@ -138,8 +138,11 @@ std::vector<Case> expand(const toml::table& root, const std::string& file) {
   return cases;
 }
 
-// A scalar case value as TOML writes it (the table's cell for a case without a summary yet).
+// A scalar case value as a done case's row writes it (a case without a summary yet): strings
+// bare, numbers to 10 digits, so one column reads the same in every row.
 std::string value_text(const toml::node& node) {
+  if (const auto* t = node.as_string()) return t->get();
+  if (const auto* x = node.as_floating_point()) return fmt::format("{:.10g}", x->get());
   return node.visit([](const auto& v) {
     std::stringstream t;
     t << v;
@@ -213,9 +216,12 @@ void record_end(const fs::path& dir, int status) {
 void write_table(const fs::path& out, const std::vector<Case>& cases) {
   std::vector<std::string> params{"model",         "precision",  "viscosity",
                                   "normal_stress", "wall_speed", "particles"};
+  // A set's dt is not a parameter column: the dt column at the end holds the dt each case ran
+  // with (the set's, or under dt = 0 the stable step it chose).
   for (const auto& c : cases)
     for (const auto& k : c.varied_keys)
-      if (std::find(params.begin(), params.end(), k) == params.end()) params.push_back(k);
+      if (k != "dt" && std::find(params.begin(), params.end(), k) == params.end())
+        params.push_back(k);
   const std::vector<std::string> measured{
       "I_c",       "I_v", "I_s",   "mu_eff", "phi",   "phi_NR", "Z_c",       "F",
       "T_g",       "tau", "tau_c", "tau_v",  "sigma", "h",      "gamma_dot", "gamma_dot_bulk",
@@ -301,10 +307,14 @@ struct Runner {
           std::chrono::duration<double>(std::chrono::steady_clock::now() - started).count();
       if (fs::exists(dir / "summary.json")) {
         const auto s = json::parse(std::ifstream(dir / "summary.json"));
+        // A mean that could not be formed is null in summary.json.
+        const auto mean = [&](const char* key) {
+          const auto& v = s[key]["mean"];
+          return v.is_number() ? v.get<double>() : std::numeric_limits<double>::quiet_NaN();
+        };
         fmt::print("sweep: finished {}: mu_eff {:.4f} phi {:.4f} I_c {:.3g} I_v {:.3g} in {:.0f} s "
                    "[{}/{} cases, {:.0f} s]\n",
-                   c.id, s["mu_eff"]["mean"].get<double>(), s["phi"]["mean"].get<double>(),
-                   s["I_c"]["mean"].get<double>(), s["I_v"]["mean"].get<double>(),
+                   c.id, mean("mu_eff"), mean("phi"), mean("I_c"), mean("I_v"),
                    s["wall_time_s"].get<double>(), done, total, el);
       } else {
         fmt::print("sweep: {} {} (see {})\n", state_of(dir) == State::failed ? "failed" : "stopped",
@@ -383,7 +393,14 @@ int run_sweep(int argc, char** argv) {
       const bool valid = std::system(check.c_str()) == 0;
       const std::string message = read_text(probe.string() + ".txt");
       fs::remove(probe), fs::remove(probe.string() + ".txt");
-      if (!valid) throw InputError(fmt::format("case {} (set {}): {}", c.id, c.set, message));
+      if (!valid) {
+        // The check names the probe file it read; the user knows the case by the sweep file.
+        std::string said = message;
+        for (auto at = said.find(probe.string()); at != std::string::npos;
+             at = said.find(probe.string(), at + file.size()))
+          said.replace(at, probe.string().size(), file);
+        throw InputError(fmt::format("case {} (set {}): {}", c.id, c.set, said));
+      }
     }
     if (dry_run) {
       for (const auto& c : cases) {

@@ -138,6 +138,13 @@ TEST_CASE("bad scenes stop before running, naming key, value and allowed range")
        "kind = \"lubricated\"\n[lubrication]\nviscosity = 0.1\nintegrator = \"implicit\"\n"
        "far_every = 4",
        "[lubrication] far_every = 4 with [lubrication] integrator = implicit"},
+      // A run shorter than half a step would round to no step at all.
+      {"short", "duration = 2e-4", "duration = 1e-9",
+       "[run] duration = 1e-09 is not allowed; allowed: >= dt / 2"},
+      // A boolean is a boolean: value<bool> would have taken an integer as true.
+      {"tangential_int", "kind = \"dry\"",
+       "kind = \"lubricated\"\n[lubrication]\nviscosity = 0.1\ntangential = 1",
+       "tangential must be true or false"},
   };
   for (const auto& c : cases) {
     const auto r = run_collide(replace(base, c.from, c.to), c.name);

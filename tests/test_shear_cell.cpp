@@ -254,6 +254,49 @@ TEST_CASE("a TOML case file sets the keys; --set overrides it; a misspelled key 
   CHECK(log.find("unknown key 'normal_stres'") != std::string::npos);
 }
 
+// Scene: the 200-sphere cell of the tiny sweep, sheared 0.15 with plots on. Claims: the run leaves
+// every output, the PNGs drawn from complete files (profile.csv and force_network.csv were once
+// still unflushed when the plots read them, and two PNGs were missing); the velocity profile is
+// averaged over the samples the means average, and each of those samples bins every free sphere
+// once, so the mean counts per bin add up to the 200 spheres (to the 6 digits printed); the run's
+// own shear steps are fewer than the engine's, which include the compression.
+TEST_CASE("a run ends with its outputs complete, the profile averaged over the means' window") {
+  const auto s = run_cell("outputs", " --set particles=200 --set length_x=0.006 --set "
+                                     "length_y=0.006 --set wall_speed=0.3 --set shear_strain=0.15 "
+                                     "--set transient_strain=0.05 --set plots=true");
+  const fs::path dir = fs::temp_directory_path() / "dem_shear_outputs";
+  for (const char* png : {"timeseries.png", "profile.png", "force_network.png"})
+    CHECK_MESSAGE(fs::exists(dir / png), png);
+  REQUIRE(s["samples_averaged"].get<int>() > 0);
+  CHECK(s["profile_samples"] == s["samples_averaged"]);
+  std::ifstream prof(dir / "profile.csv");
+  std::string line;
+  std::getline(prof, line);
+  CHECK(line == "z_over_h,u_x_over_u_h,count");
+  double spheres = 0;
+  int bins = 0;
+  while (std::getline(prof, line))
+    spheres += std::stod(line.substr(line.rfind(',') + 1)), ++bins;
+  CHECK(bins == 20);
+  CHECK(spheres == doctest::Approx(200).epsilon(20 * 5e-6)); // 20 bins, each to 6 digits
+  CHECK(s["shear_steps"].get<long>() > 0);
+  CHECK(s["shear_steps"].get<long>() < s["steps"].get<long>());
+}
+
+// Scene: the small cell under a 10 kg loaded wall, which sinks far too slowly to load the packing
+// within the compression's time limit. Claim: the run stops (exit 3) naming the limit and the
+// wall's speed and stress against the criteria, instead of shearing a loose column.
+TEST_CASE("a compression that does not settle in time stops the run") {
+  std::string log;
+  run_cell("unsettled",
+           " --set particles=200 --set length_x=0.006 --set length_y=0.006 --set plots=false "
+           "--set wall_mass=10",
+           3, &log);
+  CHECK(log.find("compression did not settle within") != std::string::npos);
+  CHECK(log.find("within 10% of normal_stress = 200 Pa") != std::string::npos);
+  CHECK(log.find("compressed to sigma") == std::string::npos);
+}
+
 TEST_CASE("bad input stops before anything runs") {
   std::string log;
   run_cell("bad_sigma", small + " --set normal_stress=-5", 2, &log);
@@ -268,6 +311,16 @@ TEST_CASE("bad input stops before anything runs") {
   CHECK(log.find("below one lattice cell") != std::string::npos);
   run_cell("few", " --set particles=40 --set length_x=0.008 --set length_y=0.008", 2, &log);
   CHECK(log.find("particles = 40 is too few") != std::string::npos);
+  // A run that ends within the transient has nothing to average (its means were all null).
+  run_cell("short", small + " --set shear_strain=0.5 --set transient_strain=0.5", 2, &log);
+  CHECK(log.find("shear_strain = 0.5 does not reach past transient_strain = 0.5") !=
+        std::string::npos);
+  // --restart continues in its own directory: another --out is refused, not ignored.
+  const auto restart_out =
+      dem_test::run_driver("shear_cell", "--restart /tmp --out /tmp/elsewhere",
+                           (fs::temp_directory_path() / "dem_shear_restart_out.log").string());
+  CHECK(restart_out.code == 2);
+  CHECK(restart_out.log.find("no --out (the run continues in DIR)") != std::string::npos);
   // The far field: an integer, a lubricated model, the explicit integrator, and a hold K dt
   // within the explicit lubrication limit at the far gap (at eta = 0.5 Pa s the limit at gap_min
   // is ~10 us: 50 default steps are several times that).
@@ -572,7 +625,9 @@ TEST_CASE("the watchdog stops a run with step, particles, quantity and a suggest
   std::string log;
   // An overlap limit far below the ~1e-3 R of sigma = 200 Pa must trip at the first sample.
   run_cell("watchdog",
-           small + " --set wall_speed=0.3 --set shear_strain=0.2 --set max_overlap=1e-6", 3, &log);
+           small + " --set wall_speed=0.3 --set shear_strain=0.2 --set transient_strain=0.05 "
+                   "--set max_overlap=1e-6",
+           3, &log);
   CHECK(log.find("overlap by") != std::string::npos);
   CHECK(log.find("try dt =") != std::string::npos);
   CHECK(fs::exists(fs::temp_directory_path() / "dem_shear_watchdog" / "checkpoint.bin"));

@@ -60,6 +60,9 @@ TEST_CASE("a sweep runs every case of its sets and tabulates them; interrupted, 
   REQUIRE(first.code == 128 + SIGTERM);
   CHECK(first.log.find("interrupted; run the same command again") != std::string::npos);
   CHECK(count(table_without_wall_time(part), ",pending,") >= 1);
+  // A pending row's parameters read as a done row's: strings bare (model = lubricated, not
+  // 'lubricated'), so one filter finds every row of a model.
+  CHECK(table_without_wall_time(part).find('\'') == std::string::npos);
   const auto second = dem_test::run_driver("sweep", args, part.string() + ".log2");
   INFO(second.log);
   REQUIRE(second.code == 0);
@@ -130,6 +133,36 @@ TEST_CASE("bad sweep files are refused before any case runs, naming the key and 
     INFO(bad[k].text << " -> " << r.log);
     CHECK(r.code == 2);
     CHECK(r.log.find(bad[k].message) != std::string::npos);
+    // The message names the sweep file, not the probe file the check read.
+    CHECK(r.log.find("sweep_check_") == std::string::npos);
     CHECK(!fs::exists(dir / fmt::format("out{}", k) / "results.csv"));
   }
+}
+
+// Scene: the tiny sweep's dry cell at two explicit dt (below its stable step). Claim: the table
+// has one dt column, at the end, holding each case's dt (a set's dt was once a second column of
+// the same name, which CSV readers drop or rename).
+TEST_CASE("a set that varies dt gives one dt column: the dt each case ran with") {
+  const fs::path dir = fresh_dir("dt");
+  fs::create_directories(dir);
+  const fs::path file = dir / "dt.toml";
+  std::ofstream(file) << "[base]\nparticles = 200\nlength_x = 0.006\nlength_y = 0.006\n"
+                         "shear_strain = 0.1\ntransient_strain = 0.05\nplots = false\n"
+                         "wall_speed = 0.3\n[[set]]\nname = \"dt\"\ndt = [1e-6, 2e-6]\n";
+  const auto r = dem_test::run_driver(
+      "sweep", file.string() + " --out " + (dir / "out").string() + " --jobs 2", dir / "log");
+  INFO(r.log);
+  REQUIRE(r.code == 0);
+  std::ifstream in(dir / "out" / "results.csv");
+  std::string header, row;
+  std::getline(in, header);
+  CHECK(count("," + header + ",", ",dt,") == 1);
+  // dt is the third column from the end (then steps, wall_time_s).
+  std::vector<double> dts;
+  while (std::getline(in, row)) {
+    for (int k = 0; k < 2; ++k)
+      row = row.substr(0, row.rfind(','));
+    dts.push_back(std::stod(row.substr(row.rfind(',') + 1)));
+  }
+  CHECK(dts == std::vector<double>{1e-6, 2e-6});
 }

@@ -30,12 +30,13 @@ def main(out):
         ax[0].plot(ts["strain"], [h * 1e3 for h in ts["h"]])
         ax[0].set_ylabel("h (mm)")
         ax[1].plot(ts["strain"], ts["mu_eff"], lw=0.6)
-        ax[1].axhline(summary["mu_eff"]["mean"], color="k", ls="--", lw=0.8)
+        if summary["mu_eff"]["mean"] is not None:  # null: no sample past the transient
+            ax[1].axhline(summary["mu_eff"]["mean"], color="k", ls="--", lw=0.8)
         ax[1].set_ylabel(r"$\mu_{eff}$")
         ax[2].plot(ts["strain"], ts["phi"])
         ax[2].set_ylabel(r"$\phi$ (bulk)")
         ax[2].set_xlabel("shear strain")
-        steady_from = summary.get("steady_from_strain", 0)
+        steady_from = summary.get("steady_from_strain") or 0
         for a in ax:
             a.axvline(steady_from, color="grey", lw=0.8)
         fig.suptitle(f"steady = {summary['steady']}, averages from strain {steady_from:.2f}")

@@ -41,8 +41,8 @@ def compare(rows):
                    "status": "done"}
             for q in QUANTITIES:
                 va, vb = float(a[q]), float(b[q])
-                ea = float(a[q + "_err"]) if a[q + "_err"] != "nan" else 0.0
-                eb = float(b[q + "_err"]) if b[q + "_err"] != "nan" else 0.0
+                # An error that could not be formed (too few samples) stays nan: n/a below.
+                ea, eb = float(a[q + "_err"]), float(b[q + "_err"])
                 row[f"d_{q}"] = vb - va
                 row[f"d_{q}_err"] = math.hypot(ea, eb)
                 row[f"{q}_ref"] = va
@@ -86,7 +86,9 @@ def main():
         if r["status"] != "done":
             lines.append(f"| {r['variant']} | {r['case']} | not done | | | | |")
             continue
-        cells = [f"{r[f'd_{q}']:+.4f} +- {r[f'd_{q}_err']:.4f}" for q in QUANTITIES]
+        cells = [f"{r[f'd_{q}']:+.4f} +- "
+                 + ("n/a" if math.isnan(r[f"d_{q}_err"]) else f"{r[f'd_{q}_err']:.4f}")
+                 for q in QUANTITIES]
         lines.append(f"| {r['variant']} | {float(r['wall_speed']):g} | " + " | ".join(cells)
                      + f" | {r['cost_ratio']:.2f} | {r['steps_ratio']:.2f} |")
     text = "\n".join(lines) + "\n"
