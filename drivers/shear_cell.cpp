@@ -683,7 +683,7 @@ int run(const Params& prm, Model model, const fs::path& dir, const std::string& 
           "smaller dt",
           st.t_compress_max, e.step_count, (planes.second - planes.first) * 1e3,
           double(e.bodies[0].velocity[2]), 0.05 * prm["compression_speed"],
-          -double(e.bodies[0].force[2]) / cell.area, sigma));
+          -double(e.bodies[0].force[2]) / cell.area + 0.0, sigma)); // + 0: no "-0 Pa"
     }
     fmt::print("shear_cell: compressed to sigma = {:g} Pa in {:.4g} s ({} steps)\n", sigma, e.time,
                e.step_count);

@@ -264,10 +264,13 @@ void write_table(const fs::path& out, const std::vector<Case>& cases) {
       row.push_back(number(s[m]["mean"]));
       row.push_back(number(s[m]["stderr"]));
     }
-    for (const char* k : {"steady", "steady_from_strain", "dt", "steps", "wall_time_s"})
-      row.push_back(s.is_null()         ? ""
+    for (const char* k : {"steady", "steady_from_strain", "dt", "steps", "wall_time_s"}) {
+      // A case without a summary (failed, pending) shows the dt its set gives, if any.
+      const auto* given = std::string(k) == "dt" ? c.keys.get("dt") : nullptr;
+      row.push_back(s.is_null()         ? (given ? value_text(*given) : "")
                     : s[k].is_boolean() ? (s[k].get<bool>() ? "true" : "false")
                                         : number(s[k]));
+    }
     csv << fmt::format("{}\n", fmt::join(row, ","));
   }
   csv.close();

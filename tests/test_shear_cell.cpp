@@ -485,6 +485,9 @@ json check_restart(const std::string& name, const std::string& sets,
     part.erase("wall_time_s"), whole.erase("wall_time_s");
     CHECK(part == whole);
     CHECK(read_text(dir / "timeseries.csv") == read_text(full_dir / "timeseries.csv"));
+    // The profile averages the samples' profiles, which the checkpoint carries.
+    CHECK(read_text(dir / "profile.csv") == read_text(full_dir / "profile.csv"));
+    CHECK(read_text(dir / "force_network.csv") == read_text(full_dir / "force_network.csv"));
     const std::string last = full["final"]["snapshot"];
     CHECK(read_text(dir / last) == read_text(full_dir / last));
   }

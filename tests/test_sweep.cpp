@@ -139,20 +139,22 @@ TEST_CASE("bad sweep files are refused before any case runs, naming the key and 
   }
 }
 
-// Scene: the tiny sweep's dry cell at two explicit dt (below its stable step). Claim: the table
-// has one dt column, at the end, holding each case's dt (a set's dt was once a second column of
-// the same name, which CSV readers drop or rename).
+// Scene: the tiny sweep's dry cell at two explicit dt (below its stable step), and at a third in a
+// set whose overlap limit trips the watchdog. Claim: the table has one dt column, at the end,
+// holding each case's dt, a failed case's as its set gives it (a set's dt was once a second
+// column of the same name, which CSV readers drop or rename).
 TEST_CASE("a set that varies dt gives one dt column: the dt each case ran with") {
   const fs::path dir = fresh_dir("dt");
   fs::create_directories(dir);
   const fs::path file = dir / "dt.toml";
   std::ofstream(file) << "[base]\nparticles = 200\nlength_x = 0.006\nlength_y = 0.006\n"
                          "shear_strain = 0.1\ntransient_strain = 0.05\nplots = false\n"
-                         "wall_speed = 0.3\n[[set]]\nname = \"dt\"\ndt = [1e-6, 2e-6]\n";
+                         "wall_speed = 0.3\n[[set]]\nname = \"dt\"\ndt = [1e-6, 2e-6]\n"
+                         "[[set]]\nname = \"tripped\"\ndt = 3e-6\nmax_overlap = 1e-6\n";
   const auto r = dem_test::run_driver(
       "sweep", file.string() + " --out " + (dir / "out").string() + " --jobs 2", dir / "log");
   INFO(r.log);
-  REQUIRE(r.code == 0);
+  REQUIRE(r.code == 3); // a case failed
   std::ifstream in(dir / "out" / "results.csv");
   std::string header, row;
   std::getline(in, header);
@@ -164,5 +166,6 @@ TEST_CASE("a set that varies dt gives one dt column: the dt each case ran with")
       row = row.substr(0, row.rfind(','));
     dts.push_back(std::stod(row.substr(row.rfind(',') + 1)));
   }
-  CHECK(dts == std::vector<double>{1e-6, 2e-6});
+  CHECK(dts == std::vector<double>{1e-6, 2e-6, 3e-6});
+  CHECK(count(dem_test::read_text(dir / "out" / "results.csv"), ",failed,") == 1);
 }
