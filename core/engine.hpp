@@ -118,8 +118,11 @@ public:
     plane_arrays_ = PlaneArrays<T>(planes);
     find_body_particles();
     if (restored) {
-      // The restored lists are not the ones the (empty or earlier) stored forces describe: a new
-      // generation, so the pair stage's zero lanes start afresh (InteractionForces::track_zeros).
+      for (Forces* forces : {&pair_forces, &plane_forces})
+        forces->channels.restored(forces->size());
+      // The restored forces are the last evaluation's (the measurements read them), but the
+      // pair stage's zero lanes are not in the checkpoint: a new generation, so they start
+      // afresh and the next evaluation stores every entry (InteractionForces::track_zeros).
       neighbors.pairs.changed(), neighbors.planes.changed();
       for (auto& far : neighbors.far_pairs)
         far.changed();
@@ -237,15 +240,19 @@ public:
   }
 
   // Every array a checkpoint needs beyond particles and bodies: the lists with their history,
-  // under backward Euler the damping terms the next half-kick solves with, and the far forces
+  // under backward Euler the damping terms the next half-kick solves with, the far forces
   // held for the next steps (their records, which are also their channel forces), one list and
-  // one record array per shell (a restore sizes them first: resize_far_state).
+  // one record array per shell (a restore sizes them first: resize_far_state), and the last
+  // evaluation's pair and plane forces (records, and each channel's where they were kept), which
+  // the measurements of a restored engine read before its first step (a run restored at its end).
   template <class F>
   void for_each_state_array(F&& f) {
     neighbors.for_each_array(f);
     pair_forces.damping.for_each_array(f), plane_forces.damping.for_each_array(f);
     for (auto& forces : far_forces)
       f(forces.record);
+    for (Forces* forces : {&pair_forces, &plane_forces})
+      f(forces->record), forces->channels.for_each_array(f);
   }
   // Sizes the far lists and forces for the shells of far_field (before a restore fills them).
   void resize_far_state() {

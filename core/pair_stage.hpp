@@ -47,12 +47,28 @@ struct ChannelSplit {
   // Sizes the arrays for an evaluation of n interactions. Forces not kept at the last evaluation
   // are zeros again first: the pair stage stores nothing for the entries it knows to be zeros
   // (zero_lanes), and their channel forces must then hold zeros too.
+  // Forces not kept are emptied (their capacity stays), so that kept holds exactly where the
+  // arrays hold n values: a checkpoint carries them as they are (for_each_array), and a restore
+  // finds them kept by their size (restored).
   void resize(std::size_t n) {
+    if (!keep)
+      for (int c = 0; c < C; ++c)
+        fx[c].clear(), fy[c].clear(), fz[c].clear();
     for_each_stored([&](std::vector<T>& v) {
       resize_for_overwrite(v, n);
       if (!kept) std::fill(v.begin(), v.end(), T(0));
     });
     kept = keep;
+  }
+  template <class F>
+  void for_each_array(F&& f) {
+    for (int c = 0; c < C; ++c)
+      f(fx[c]), f(fy[c]), f(fz[c]);
+  }
+  // After a restore of n interactions' forces: they are kept if every array holds them.
+  void restored(std::size_t n) {
+    kept = true;
+    for_each_array([&](const std::vector<T>& v) { kept = kept && v.size() == n; });
   }
   // f(array) for every array an evaluation stores into now.
   template <class F>
@@ -78,6 +94,9 @@ struct ChannelSplit<T, 1> {
   void resize(std::size_t) {}
   template <class F>
   void for_each_stored(F&&) {}
+  template <class F>
+  void for_each_array(F&&) {}
+  void restored(std::size_t) {}
   template <class E, class B>
   void store(const E&, int, const Vec3<B>&) {}
   void add(int, std::size_t, const Vec3<T>&) {}

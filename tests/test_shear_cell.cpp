@@ -491,6 +491,19 @@ json check_restart(const std::string& name, const std::string& sets,
     const std::string last = full["final"]["snapshot"];
     CHECK(read_text(dir / last) == read_text(full_dir / last));
   }
+  // A restart of the finished run runs no step: its final measurements (contacts, the force
+  // network) read the forces of the checkpoint, the last step's (they were once all zeros).
+  const fs::path end = fs::temp_directory_path() / ("dem_shear_" + name + "_end");
+  fs::remove_all(end);
+  fs::copy(full_dir, end, fs::copy_options::recursive);
+  const auto again =
+      dem_test::run_driver("shear_cell", "--restart " + end.string(), end.string() + ".log");
+  REQUIRE_MESSAGE(again.code == 0, again.log);
+  auto at_end = json::parse(std::ifstream(end / "summary.json"));
+  auto whole = full;
+  at_end.erase("wall_time_s"), whole.erase("wall_time_s");
+  CHECK(at_end == whole);
+  CHECK(read_text(end / "force_network.csv") == read_text(full_dir / "force_network.csv"));
   return full;
 }
 } // namespace

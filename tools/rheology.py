@@ -196,7 +196,9 @@ def analyse(d, alpha=None):
     out["slurry_mu"] = fit("slurry_mu", i_s, mu)
     out["slurry_phi"] = fit("slurry_phi", i_s, phi)
     wet = i_v > 0
-    sigma = d["sigma"]
+    # The imposed sigma, as I_v and I_c are formed with (the measured wall stress fluctuates about
+    # it, by tens of percent in a run still dilating): tau_v / (I_v sigma) = tau_v / (eta gamma_dot).
+    sigma = d["normal_stress"]
     out["f_v"] = fit_power_law("f_v", phi[wet], d["tau_v"][wet] / (i_v[wet] * sigma[wet]))
     out["f_c"] = fit_power_law("f_c", phi, d["tau_c"] / (i_s * sigma))
     pred = eq5(out, i_c, i_v, phi, a)
@@ -313,9 +315,9 @@ def figures(folder, d, out, i_s):
     axs[0].legend(fontsize=7)
     wet = i_v > 0
     for ax, name, y, m, title, ylabel in (
-        (axs[1], "f_v", d["tau_v"] / (i_v * d["sigma"]), wet, "(b)",
+        (axs[1], "f_v", d["tau_v"] / (i_v * d["normal_stress"]), wet, "(b)",
          r"$\tau_{v,d} / (I_v \sigma)$"),
-        (axs[2], "f_c", d["tau_c"] / (i_s * d["sigma"]), np.ones_like(wet), "(c)",
+        (axs[2], "f_c", d["tau_c"] / (i_s * d["normal_stress"]), np.ones_like(wet), "(c)",
          r"$\tau_{c,d} / (I_s \sigma)$"),
     ):
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -328,7 +330,8 @@ def figures(folder, d, out, i_s):
     axs[1].legend(fontsize=7)
     inset = axs[2].inset_axes([0.12, 0.55, 0.35, 0.38])
     with np.errstate(divide="ignore", invalid="ignore"):
-        inset.plot(phi, d["tau_c"] / (out["alpha_used"] * i_c**2 * d["sigma"]), "o", ms=3)
+        inset.plot(phi, d["tau_c"] / (out["alpha_used"] * i_c**2 * d["normal_stress"]), "o",
+                   ms=3)
     inset.set_yscale("log")
     inset.set_title(r"$\tau_{c,d}/(\alpha I_c^2\sigma)$", fontsize=7)
     inset.tick_params(labelsize=6)

@@ -69,15 +69,17 @@ check("f_c", rh.fit_power_law("f_c", phi, noisy(rh.power_law(phi, 1 / 55, 2.6)))
 
 # Scene 5: the whole pipeline on a synthetic results table (writes fits and the four PNGs).
 with tempfile.TemporaryDirectory() as tmp:
-    cols = ["case", "status", "I_c", "I_v", "mu_eff", "mu_eff_err", "phi", "phi_err", "sigma",
-            "tau_c", "tau_v", "Z_c", "phi_NR", "F", "T_g"]
+    # normal_stress: the imposed sigma, which I_v is formed with; sigma: the measured wall
+    # stress, here 30% off it, which the stress ratios must not mix in.
+    cols = ["case", "status", "I_c", "I_v", "mu_eff", "mu_eff_err", "phi", "phi_err",
+            "normal_stress", "sigma", "tau_c", "tau_v", "Z_c", "phi_NR", "F", "T_g"]
     with open(os.path.join(tmp, "results.csv"), "w") as f:
         f.write(",".join(cols) + "\n")
         for k in range(len(ic)):
             m, p = rh.slurry_mu(i_s[k], 0.3, 1.5, 0.1), rh.slurry_phi(i_s[k], 0.6, 0.5)
             tau_v = 200 * iv[k] * rh.power_law(p, 1 / 15, 2)
-            row = [f"c{k}", "done", ic[k], iv[k], m, 0.01, p, 0.001, 200, 200 * m - tau_v, tau_v,
-                   4, p - 0.05, 0.1, 1.0]
+            row = [f"c{k}", "done", ic[k], iv[k], m, 0.01, p, 0.001, 200, 260, 200 * m - tau_v,
+                   tau_v, 4, p - 0.05, 0.1, 1.0]
             f.write(",".join(str(v) for v in row) + "\n")
     d = rh.load(tmp)
     out, i_s2 = rh.analyse(d)

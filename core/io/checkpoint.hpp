@@ -16,7 +16,7 @@
 namespace dem::io {
 
 inline constexpr char checkpoint_magic[8] = {'D', 'E', 'M', 'C', 'K', 'P', 'T', '\n'};
-inline constexpr std::uint32_t checkpoint_version = 16;
+inline constexpr std::uint32_t checkpoint_version = 17;
 
 inline std::uint64_t fnv1a(const std::string& bytes) {
   std::uint64_t h = 1469598103934665603ull;
