@@ -456,6 +456,21 @@ json check_restart(const std::string& name, const std::string& sets,
   const auto full = run_cell(name + "_full", sets);
   const fs::path full_dir = fs::temp_directory_path() / ("dem_shear_" + name + "_full");
   using dem_test::read_text;
+  // Restarts DIR (a copy of the run, stopped or finished) and checks every output against the
+  // unbroken run's: the summary but its wall time, the time series, the profile (it averages the
+  // samples' profiles, which the checkpoint carries), the force network and the last snapshot.
+  const auto restart_matches = [&](const fs::path& dir, const std::string& log) {
+    const auto r = dem_test::run_driver("shear_cell", "--restart " + dir.string(), log);
+    REQUIRE_MESSAGE(r.code == 0, r.log);
+    auto part = json::parse(std::ifstream(dir / "summary.json"));
+    auto whole = full;
+    part.erase("wall_time_s"), whole.erase("wall_time_s");
+    CHECK(part == whole);
+    const std::string last = full["final"]["snapshot"];
+    for (const std::string& file : {std::string("timeseries.csv"), std::string("profile.csv"),
+                                    std::string("force_network.csv"), last})
+      CHECK_MESSAGE(read_text(dir / file) == read_text(full_dir / file), file);
+  };
   for (const std::string& marker : markers) {
     INFO("interrupted after: " << marker);
     const fs::path dir = fs::temp_directory_path() / ("dem_shear_" + name + "_part");
@@ -477,33 +492,14 @@ json check_restart(const std::string& name, const std::string& sets,
     CHECK(refused.code == 2);
     CHECK(refused.log.find("truncated or corrupt") != std::string::npos);
 
-    const auto second =
-        dem_test::run_driver("shear_cell", "--restart " + dir.string(), dir.string() + ".log2");
-    REQUIRE_MESSAGE(second.code == 0, second.log);
-    auto part = json::parse(std::ifstream(dir / "summary.json"));
-    auto whole = full;
-    part.erase("wall_time_s"), whole.erase("wall_time_s");
-    CHECK(part == whole);
-    CHECK(read_text(dir / "timeseries.csv") == read_text(full_dir / "timeseries.csv"));
-    // The profile averages the samples' profiles, which the checkpoint carries.
-    CHECK(read_text(dir / "profile.csv") == read_text(full_dir / "profile.csv"));
-    CHECK(read_text(dir / "force_network.csv") == read_text(full_dir / "force_network.csv"));
-    const std::string last = full["final"]["snapshot"];
-    CHECK(read_text(dir / last) == read_text(full_dir / last));
+    restart_matches(dir, dir.string() + ".log2");
   }
   // A restart of the finished run runs no step: its final measurements (contacts, the force
   // network) read the forces of the checkpoint, the last step's (they were once all zeros).
   const fs::path end = fs::temp_directory_path() / ("dem_shear_" + name + "_end");
   fs::remove_all(end);
   fs::copy(full_dir, end, fs::copy_options::recursive);
-  const auto again =
-      dem_test::run_driver("shear_cell", "--restart " + end.string(), end.string() + ".log");
-  REQUIRE_MESSAGE(again.code == 0, again.log);
-  auto at_end = json::parse(std::ifstream(end / "summary.json"));
-  auto whole = full;
-  at_end.erase("wall_time_s"), whole.erase("wall_time_s");
-  CHECK(at_end == whole);
-  CHECK(read_text(end / "force_network.csv") == read_text(full_dir / "force_network.csv"));
+  restart_matches(end, end.string() + ".log");
   return full;
 }
 } // namespace
