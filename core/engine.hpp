@@ -118,8 +118,6 @@ public:
     plane_arrays_ = PlaneArrays<T>(planes);
     find_body_particles();
     if (restored) {
-      for (Forces* forces : {&pair_forces, &plane_forces})
-        forces->channels.restored(forces->size());
       // The restored forces are the last evaluation's (the measurements read them), but the
       // pair stage's zero lanes are not in the checkpoint: a new generation, so they start
       // afresh and the next evaluation stores every entry (InteractionForces::track_zeros).

@@ -37,45 +37,36 @@ struct DampingTerms {
 
 // With several channels, the force of each on side a (N) per interaction, for the stress of each
 // channel; stored only while `keep` is set (a lubricated list: 48 B per pair and evaluation in
-// double that a step whose forces nobody reads per channel need not write). `kept`: they hold the
-// last evaluation's forces.
+// double that a step whose forces nobody reads per channel need not write). An evaluation that
+// does not keep them empties the arrays (their capacity stays), so they hold values exactly when
+// they hold the last evaluation's forces (kept): a checkpoint carries them as they are, and a
+// restored engine knows them kept or not by the same test.
 template <std::floating_point T, int C>
 struct ChannelSplit {
   std::array<std::vector<T>, C> fx, fy, fz;
-  bool keep = true, kept = false;
+  bool keep = true;
 
+  bool kept() const { return !fx[0].empty(); }
   // Sizes the arrays for an evaluation of n interactions. Forces not kept at the last evaluation
   // are zeros again first: the pair stage stores nothing for the entries it knows to be zeros
   // (zero_lanes), and their channel forces must then hold zeros too.
-  // Forces not kept are emptied (their capacity stays), so that kept holds exactly where the
-  // arrays hold n values: a checkpoint carries them as they are (for_each_array), and a restore
-  // finds them kept by their size (restored).
   void resize(std::size_t n) {
-    if (!keep)
-      for (int c = 0; c < C; ++c)
-        fx[c].clear(), fy[c].clear(), fz[c].clear();
-    for_each_stored([&](std::vector<T>& v) {
+    const bool were_kept = kept();
+    for_each_array([&](std::vector<T>& v) {
+      if (!keep) return v.clear();
       resize_for_overwrite(v, n);
-      if (!kept) std::fill(v.begin(), v.end(), T(0));
+      if (!were_kept) std::fill(v.begin(), v.end(), T(0));
     });
-    kept = keep;
   }
   template <class F>
   void for_each_array(F&& f) {
     for (int c = 0; c < C; ++c)
       f(fx[c]), f(fy[c]), f(fz[c]);
   }
-  // After a restore of n interactions' forces: they are kept if every array holds them.
-  void restored(std::size_t n) {
-    kept = true;
-    for_each_array([&](const std::vector<T>& v) { kept = kept && v.size() == n; });
-  }
   // f(array) for every array an evaluation stores into now.
   template <class F>
   void for_each_stored(F&& f) {
-    if (keep)
-      for (int c = 0; c < C; ++c)
-        f(fx[c]), f(fy[c]), f(fz[c]);
+    if (keep) for_each_array(f);
   }
   // Channel c's force f for a batch's interactions (detail::Run or detail::Picked).
   template <class E, class B>
@@ -83,20 +74,19 @@ struct ChannelSplit {
     if (keep) entries.store(fx[c], f.x), entries.store(fy[c], f.y), entries.store(fz[c], f.z);
   }
   void add(int c, std::size_t q, const Vec3<T>& f) {
-    if (kept) fx[c][q] += f.x, fy[c][q] += f.y, fz[c][q] += f.z;
+    if (kept()) fx[c][q] += f.x, fy[c][q] += f.y, fz[c][q] += f.z;
   }
   Vec3<T> at(int c, std::size_t q) const { return {fx[c][q], fy[c][q], fz[c][q]}; }
 };
 // One channel has nothing to split or keep: its force is the record's total, always there.
 template <std::floating_point T>
 struct ChannelSplit<T, 1> {
-  static constexpr bool kept = true;
+  static constexpr bool kept() { return true; }
   void resize(std::size_t) {}
   template <class F>
   void for_each_stored(F&&) {}
   template <class F>
   void for_each_array(F&&) {}
-  void restored(std::size_t) {}
   template <class E, class B>
   void store(const E&, int, const Vec3<B>&) {}
   void add(int, std::size_t, const Vec3<T>&) {}
@@ -147,7 +137,7 @@ struct InteractionForces {
     return {r[0], r[1], r[2]};
   }
   // Whether force(c, q) holds each channel's force of the last evaluation.
-  bool channels_known() const { return channels.kept || sole_channel >= 0; }
+  bool channels_known() const { return channels.kept() || sole_channel >= 0; }
   // The force of channel c on side a of interaction q (N); with several channels only while
   // they are known (channels_known).
   Vec3<T> force(int c, std::size_t q) const {
