@@ -6,7 +6,18 @@
 #include <cmath>
 #include <concepts>
 #include <cstdint>
+// GCC 12 warns, falsely, that the AVX-512 intrinsics read an uninitialised register (their
+// _mm512_undefined_* placeholder; GCC bug 105593, fixed in later releases) wherever they are
+// inlined: thousands of lines per build. The suppression covers the intrinsic headers only.
+#if defined(__GNUC__) && !defined(__clang__) && __GNUC__ < 13
+#pragma GCC diagnostic push
+#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
+#pragma GCC diagnostic ignored "-Wuninitialized"
 #include <immintrin.h>
+#pragma GCC diagnostic pop
+#else
+#include <immintrin.h>
+#endif
 #include <type_traits>
 #include <utility>
 #include <xsimd/xsimd.hpp>
