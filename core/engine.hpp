@@ -218,19 +218,22 @@ public:
     implicit.terms_changed();
     on_threads([&] {
       const auto mine = particle_shares.mine(p.size());
-      for (std::size_t k = mine.first; k < mine.last; ++k) {
-        T f[3], t[3];
-        sum_on_particle(k, p.radius[k], neighbors, pair_forces, plane_forces, f, t);
-        if (far)
-          for (int a = 0; a < 3; ++a)
-            f[a] += far_sum.c[std::size_t(a)][k], t[a] += far_sum.c[std::size_t(3 + a)][k];
-        const bool free = p.body[k] == free_body;
-        if (free)
-          for (int a = 0; a < 3; ++a)
-            f[a] += p.mass[k] * gravity[a];
-        p.fx[k] = f[0], p.fy[k] = f[1], p.fz[k] = f[2];
-        p.tx[k] = t[0], p.ty[k] = t[1], p.tz[k] = t[2];
-        if (free && kick_h > 0) kick_particle(k, kick_h);
+      // Tiles of particles: each particle's sum (its own number of entries), then the tile's
+      // gravity and half-kick as branch-free loops that GCC vectorises, while the tile's forces
+      // are still in L1 (a per-particle branch to the kick ran scalar).
+      constexpr std::size_t tile = 64;
+      for (std::size_t first = mine.first; first < mine.last; first += tile) {
+        const std::size_t last = std::min(first + tile, mine.last);
+        for (std::size_t k = first; k < last; ++k) {
+          T f[3], t[3];
+          sum_on_particle(k, p.radius[k], neighbors, pair_forces, plane_forces, f, t);
+          if (far)
+            for (int a = 0; a < 3; ++a)
+              f[a] += far_sum.c[std::size_t(a)][k], t[a] += far_sum.c[std::size_t(3 + a)][k];
+          p.fx[k] = f[0], p.fy[k] = f[1], p.fz[k] = f[2];
+          p.tx[k] = t[0], p.ty[k] = t[1], p.tz[k] = t[2];
+        }
+        gravity_and_kick(p, gravity, kick_h, first, last);
       }
       particle_shares.done(mine);
     });
@@ -435,10 +438,12 @@ private:
   }
 
   // The first half-kick (by kick_h) and the drift of the particles [begin, end), free ones with
-  // their velocity, glued ones with their body's. The free particles' pass is
-  // branch-free over restrict pointers (a glued particle's kick and drift scaled by 0, which
-  // changes nothing), so GCC vectorises it: with a branch per particle it ran scalar (perf, 7% of
-  // the shear run). The arithmetic is kick_particle's and the drift's, operation for operation.
+  // their velocity, glued ones with their body's. The free particles' pass is branch-free (a
+  // glued particle's kick and drift scaled by 0, which changes nothing), so GCC vectorises it:
+  // with a branch per particle it ran scalar (perf, 7% of the shear run). The arithmetic is
+  // gravity_and_kick's and the drift's, operation for operation. Inlined into the threads' region,
+  // the pointers' __restrict is lost, and with 16 arrays GCC's run-time alias checks exceed their
+  // limit: without `ivdep` the loop ran scalar (BENCHMARKS.md session 26).
   static void kick_and_drift(Particles<T>& p, const Bodies<T>& bodies, T kick_h, T dt,
                              std::size_t begin, std::size_t end) {
     T* __restrict x = p.x.data(), * __restrict y = p.y.data(), * __restrict z = p.z.data();
@@ -449,6 +454,7 @@ private:
     const T* __restrict inv_mass = p.inv_mass.data(), * __restrict inv_inertia =
                                                           p.inv_inertia.data();
     const auto* __restrict body = p.body.data();
+#pragma GCC ivdep // distinct arrays
     for (std::size_t k = begin; k < end; ++k) {
       const T on = body[k] == free_body ? T(1) : T(0);
       const T a = kick_h * inv_mass[k] * on, step = dt * on; // x 1 is exact
@@ -466,14 +472,45 @@ private:
       }
   }
 
-  // Half-kick of a free particle (translation and rotation).
-  void kick_particle(std::size_t k, T h) {
-    auto& p = particles;
-    const T a = h * p.inv_mass[k];
-    p.vx[k] += a * p.fx[k], p.vy[k] += a * p.fy[k], p.vz[k] += a * p.fz[k];
-    if constexpr (Model::needs_rotation) {
-      const T b = h * p.inv_inertia[k];
-      p.wx[k] += b * p.tx[k], p.wy[k] += b * p.ty[k], p.wz[k] += b * p.tz[k];
+  // Gravity on the free particles of [begin, end), then their half-kick by kick_h (none when 0),
+  // translation and rotation; the free particles are selected per lane.
+  static void gravity_and_kick(Particles<T>& p, const std::array<T, 3>& gravity, T kick_h,
+                               std::size_t begin, std::size_t end) {
+    const T g[3] = {gravity[0], gravity[1], gravity[2]}; // copies: no aliasing with the arrays
+    T* __restrict vx = p.vx.data(), * __restrict vy = p.vy.data(), * __restrict vz = p.vz.data();
+    T* __restrict wx = p.wx.data(), * __restrict wy = p.wy.data(), * __restrict wz = p.wz.data();
+    T* __restrict fx = p.fx.data(), * __restrict fy = p.fy.data(), * __restrict fz = p.fz.data();
+    const T* __restrict tx = p.tx.data(), * __restrict ty = p.ty.data(), * __restrict tz = p.tz.data();
+    const T* __restrict mass = p.mass.data(), * __restrict inv_mass = p.inv_mass.data(),
+                      * __restrict inv_inertia = p.inv_inertia.data();
+    const auto* __restrict body = p.body.data();
+    // Every value is computed for every particle and selected after (a load under a condition
+    // kept GCC from vectorising the loop).
+    const auto pick = [](bool free, T kicked, T kept) { return free ? kicked : kept; };
+#pragma GCC ivdep // distinct arrays, as in kick_and_drift
+    for (std::size_t k = begin; k < end; ++k) {
+      const bool free = body[k] == free_body;
+      const T m = mass[k], x = fx[k], y = fy[k], z = fz[k];
+      fx[k] = pick(free, x + m * g[0], x);
+      fy[k] = pick(free, y + m * g[1], y);
+      fz[k] = pick(free, z + m * g[2], z);
+    }
+    if (!(kick_h > 0)) return;
+#pragma GCC ivdep // distinct arrays, as in kick_and_drift
+    for (std::size_t k = begin; k < end; ++k) {
+      const bool free = body[k] == free_body;
+      const T a = kick_h * inv_mass[k], x = vx[k], y = vy[k], z = vz[k];
+      const T f0 = fx[k], f1 = fy[k], f2 = fz[k];
+      vx[k] = pick(free, x + a * f0, x);
+      vy[k] = pick(free, y + a * f1, y);
+      vz[k] = pick(free, z + a * f2, z);
+      if constexpr (Model::needs_rotation) {
+        const T b = kick_h * inv_inertia[k], u = wx[k], v = wy[k], w = wz[k];
+        const T t0 = tx[k], t1 = ty[k], t2 = tz[k];
+        wx[k] = pick(free, u + b * t0, u);
+        wy[k] = pick(free, v + b * t1, v);
+        wz[k] = pick(free, w + b * t2, w);
+      }
     }
   }
 
