@@ -442,8 +442,8 @@ private:
   // glued particle's kick and drift scaled by 0, which changes nothing), so GCC vectorises it:
   // with a branch per particle it ran scalar (perf, 7% of the shear run). The arithmetic is
   // gravity_and_kick's and the drift's, operation for operation. Inlined into the threads' region,
-  // the pointers' __restrict is lost, and with 16 arrays GCC's run-time alias checks exceed their
-  // limit: without `ivdep` the loop ran scalar (BENCHMARKS.md session 26).
+  // the pointers' __restrict is lost, and with 11-18 arrays GCC's run-time alias checks exceed
+  // their limit: without `omp simd` the loop ran scalar (BENCHMARKS.md session 26).
   static void kick_and_drift(Particles<T>& p, const Bodies<T>& bodies, T kick_h, T dt,
                              std::size_t begin, std::size_t end) {
     T* __restrict x = p.x.data(), * __restrict y = p.y.data(), * __restrict z = p.z.data();
@@ -454,7 +454,7 @@ private:
     const T* __restrict inv_mass = p.inv_mass.data(), * __restrict inv_inertia =
                                                           p.inv_inertia.data();
     const auto* __restrict body = p.body.data();
-#pragma GCC ivdep // distinct arrays
+#pragma omp simd // distinct arrays: no alias checks
     for (std::size_t k = begin; k < end; ++k) {
       const T on = body[k] == free_body ? T(1) : T(0);
       const T a = kick_h * inv_mass[k] * on, step = dt * on; // x 1 is exact
@@ -487,7 +487,7 @@ private:
     // Every value is computed for every particle and selected after (a load under a condition
     // kept GCC from vectorising the loop).
     const auto pick = [](bool free, T kicked, T kept) { return free ? kicked : kept; };
-#pragma GCC ivdep // distinct arrays, as in kick_and_drift
+#pragma omp simd // distinct arrays, as in kick_and_drift
     for (std::size_t k = begin; k < end; ++k) {
       const bool free = body[k] == free_body;
       const T m = mass[k], x = fx[k], y = fy[k], z = fz[k];
@@ -496,7 +496,7 @@ private:
       fz[k] = pick(free, z + m * g[2], z);
     }
     if (!(kick_h > 0)) return;
-#pragma GCC ivdep // distinct arrays, as in kick_and_drift
+#pragma omp simd // distinct arrays, as in kick_and_drift
     for (std::size_t k = begin; k < end; ++k) {
       const bool free = body[k] == free_body;
       const T a = kick_h * inv_mass[k], x = vx[k], y = vy[k], z = vz[k];

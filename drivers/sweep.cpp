@@ -431,7 +431,8 @@ int run_sweep(int argc, char** argv) {
 
   std::signal(SIGINT, on_stop_signal);
   std::signal(SIGTERM, on_stop_signal);
-  Runner r{out, bin, jobs, threads, &cases};
+  Runner r;
+  r.out = out, r.binary = bin, r.jobs = jobs, r.threads = threads, r.cases = &cases;
   r.total = todo.size();
 #ifdef DEM_SWEEP_MPI
   unsigned long long total = r.total; // every rank reports progress against the whole sweep

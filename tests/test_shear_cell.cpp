@@ -240,17 +240,18 @@ TEST_CASE("a TOML case file sets the keys; --set overrides it; a misspelled key 
   std::ofstream(file)
       << "model = \"dry\"\nparticles = 40\nnormal_stress = 150.0\nlength_x = 0.008\n"
          "length_y = 0.008\nplots = false\n";
-  std::string log;
+  std::string log; // (fmt::format below: GCC 12 warns falsely on " " + std::string, -Wrestrict)
   // particles = 40 from the file is too few: the file was read (the message names its value).
-  run_cell("case_file", " " + file.string(), 2, &log);
+  run_cell("case_file", fmt::format(" {}", file.string()), 2, &log);
   CHECK(log.find("particles = 40 is too few") != std::string::npos);
-  const auto s = run_cell("case_file_set", " " + file.string() +
-                                               " --set particles=500 --set wall_speed=0.3 "
-                                               "--set shear_strain=0.3 --set transient_strain=0");
+  const auto s =
+      run_cell("case_file_set", fmt::format(" {} --set particles=500 --set wall_speed=0.3 --set "
+                                            "shear_strain=0.3 --set transient_strain=0",
+                                            file.string()));
   CHECK(s["parameters"]["normal_stress"].get<double>() == 150.0);
   CHECK(s["parameters"]["particles"].get<double>() == 500);
   std::ofstream(file) << "normal_stres = 150.0\n";
-  run_cell("case_file_bad", " " + file.string(), 2, &log);
+  run_cell("case_file_bad", fmt::format(" {}", file.string()), 2, &log);
   CHECK(log.find("unknown key 'normal_stres'") != std::string::npos);
 }
 
