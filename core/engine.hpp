@@ -437,81 +437,80 @@ private:
         bodies[b].force[a] = T(sum[3 * b + std::size_t(a)]);
   }
 
+  // The half-kick by h of particle k if it is free (v += h F / m, w += h T / I), a glued one left
+  // as it is. Every value is computed for every particle and selected per lane: a load under a
+  // condition kept GCC from vectorising the loops that call it. Those loops are `omp simd`:
+  // inlined into the threads' region, the pointers' __restrict is lost, and with 11-18 arrays
+  // GCC's run-time alias checks exceed their limit, so without it they ran scalar (BENCHMARKS.md
+  // session 26).
+  struct FreeKick {
+    T *vx, *vy, *vz, *wx, *wy, *wz;
+    const T *fx, *fy, *fz, *tx, *ty, *tz, *inv_mass, *inv_inertia;
+    const typename Particles<T>::index* body;
+    explicit FreeKick(Particles<T>& p)
+        : vx(p.vx.data()), vy(p.vy.data()), vz(p.vz.data()), wx(p.wx.data()), wy(p.wy.data()),
+          wz(p.wz.data()), fx(p.fx.data()), fy(p.fy.data()), fz(p.fz.data()), tx(p.tx.data()),
+          ty(p.ty.data()), tz(p.tz.data()), inv_mass(p.inv_mass.data()),
+          inv_inertia(p.inv_inertia.data()), body(p.body.data()) {}
+    static T pick(bool free, T moved, T kept) { return free ? moved : kept; }
+    bool free(std::size_t k) const { return body[k] == free_body; }
+    void operator()(std::size_t k, T h) const {
+      const bool on = free(k);
+      const T a = h * inv_mass[k], x = vx[k], y = vy[k], z = vz[k];
+      const T f0 = fx[k], f1 = fy[k], f2 = fz[k];
+      vx[k] = pick(on, x + a * f0, x), vy[k] = pick(on, y + a * f1, y);
+      vz[k] = pick(on, z + a * f2, z);
+      if constexpr (Model::needs_rotation) {
+        const T b = h * inv_inertia[k], u = wx[k], v = wy[k], w = wz[k];
+        const T t0 = tx[k], t1 = ty[k], t2 = tz[k];
+        wx[k] = pick(on, u + b * t0, u), wy[k] = pick(on, v + b * t1, v);
+        wz[k] = pick(on, w + b * t2, w);
+      }
+    }
+  };
+
   // The first half-kick (by kick_h) and the drift of the particles [begin, end), free ones with
-  // their velocity, glued ones with their body's. The free particles' pass is branch-free (a
-  // glued particle's kick and drift scaled by 0, which changes nothing), so GCC vectorises it:
-  // with a branch per particle it ran scalar (perf, 7% of the shear run). The arithmetic is
-  // gravity_and_kick's and the drift's, operation for operation. Inlined into the threads' region,
-  // the pointers' __restrict is lost, and with 11-18 arrays GCC's run-time alias checks exceed
-  // their limit: without `omp simd` the loop ran scalar (BENCHMARKS.md session 26).
+  // their velocity, glued ones with their body's: the free particles' pass is one vectorised
+  // loop (with a branch per particle it ran scalar: perf, 7% of the shear run).
   static void kick_and_drift(Particles<T>& p, const Bodies<T>& bodies, T kick_h, T dt,
                              std::size_t begin, std::size_t end) {
-    T* __restrict x = p.x.data(), * __restrict y = p.y.data(), * __restrict z = p.z.data();
-    T* __restrict vx = p.vx.data(), * __restrict vy = p.vy.data(), * __restrict vz = p.vz.data();
-    T* __restrict wx = p.wx.data(), * __restrict wy = p.wy.data(), * __restrict wz = p.wz.data();
-    const T* __restrict fx = p.fx.data(), * __restrict fy = p.fy.data(), * __restrict fz = p.fz.data();
-    const T* __restrict tx = p.tx.data(), * __restrict ty = p.ty.data(), * __restrict tz = p.tz.data();
-    const T* __restrict inv_mass = p.inv_mass.data(), * __restrict inv_inertia =
-                                                          p.inv_inertia.data();
-    const auto* __restrict body = p.body.data();
+    const FreeKick kick(p);
+    T *x = p.x.data(), *y = p.y.data(), *z = p.z.data();
 #pragma omp simd // distinct arrays: no alias checks
     for (std::size_t k = begin; k < end; ++k) {
-      const T on = body[k] == free_body ? T(1) : T(0);
-      const T a = kick_h * inv_mass[k] * on, step = dt * on; // x 1 is exact
-      vx[k] += a * fx[k], vy[k] += a * fy[k], vz[k] += a * fz[k];
-      if constexpr (Model::needs_rotation) {
-        const T b = kick_h * inv_inertia[k] * on;
-        wx[k] += b * tx[k], wy[k] += b * ty[k], wz[k] += b * tz[k];
-      }
-      x[k] += step * vx[k], y[k] += step * vy[k], z[k] += step * vz[k];
+      kick(k, kick_h);
+      const bool on = kick.free(k);
+      const T u = x[k], v = y[k], w = z[k];
+      x[k] = FreeKick::pick(on, u + dt * kick.vx[k], u);
+      y[k] = FreeKick::pick(on, v + dt * kick.vy[k], v);
+      z[k] = FreeKick::pick(on, w + dt * kick.vz[k], w);
     }
     for (std::size_t k = begin; k < end; ++k)
-      if (body[k] != free_body) {
-        const auto& v = bodies[static_cast<std::size_t>(body[k])].velocity;
+      if (!kick.free(k)) {
+        const auto& v = bodies[static_cast<std::size_t>(p.body[k])].velocity;
         x[k] += dt * v[0], y[k] += dt * v[1], z[k] += dt * v[2];
       }
   }
 
-  // Gravity on the free particles of [begin, end), then their half-kick by kick_h (none when 0),
-  // translation and rotation; the free particles are selected per lane.
+  // Gravity on the free particles of [begin, end), then their half-kick by kick_h (none when 0).
   static void gravity_and_kick(Particles<T>& p, const std::array<T, 3>& gravity, T kick_h,
                                std::size_t begin, std::size_t end) {
     const T g[3] = {gravity[0], gravity[1], gravity[2]}; // copies: no aliasing with the arrays
-    T* __restrict vx = p.vx.data(), * __restrict vy = p.vy.data(), * __restrict vz = p.vz.data();
-    T* __restrict wx = p.wx.data(), * __restrict wy = p.wy.data(), * __restrict wz = p.wz.data();
-    T* __restrict fx = p.fx.data(), * __restrict fy = p.fy.data(), * __restrict fz = p.fz.data();
-    const T* __restrict tx = p.tx.data(), * __restrict ty = p.ty.data(), * __restrict tz = p.tz.data();
-    const T* __restrict mass = p.mass.data(), * __restrict inv_mass = p.inv_mass.data(),
-                      * __restrict inv_inertia = p.inv_inertia.data();
-    const auto* __restrict body = p.body.data();
-    // Every value is computed for every particle and selected after (a load under a condition
-    // kept GCC from vectorising the loop).
-    const auto pick = [](bool free, T kicked, T kept) { return free ? kicked : kept; };
-#pragma omp simd // distinct arrays, as in kick_and_drift
+    const FreeKick kick(p);
+    T *fx = p.fx.data(), *fy = p.fy.data(), *fz = p.fz.data();
+    const T* mass = p.mass.data();
+#pragma omp simd // distinct arrays, as in FreeKick
     for (std::size_t k = begin; k < end; ++k) {
-      const bool free = body[k] == free_body;
+      const bool on = kick.free(k);
       const T m = mass[k], x = fx[k], y = fy[k], z = fz[k];
-      fx[k] = pick(free, x + m * g[0], x);
-      fy[k] = pick(free, y + m * g[1], y);
-      fz[k] = pick(free, z + m * g[2], z);
+      fx[k] = FreeKick::pick(on, x + m * g[0], x);
+      fy[k] = FreeKick::pick(on, y + m * g[1], y);
+      fz[k] = FreeKick::pick(on, z + m * g[2], z);
     }
     if (!(kick_h > 0)) return;
-#pragma omp simd // distinct arrays, as in kick_and_drift
-    for (std::size_t k = begin; k < end; ++k) {
-      const bool free = body[k] == free_body;
-      const T a = kick_h * inv_mass[k], x = vx[k], y = vy[k], z = vz[k];
-      const T f0 = fx[k], f1 = fy[k], f2 = fz[k];
-      vx[k] = pick(free, x + a * f0, x);
-      vy[k] = pick(free, y + a * f1, y);
-      vz[k] = pick(free, z + a * f2, z);
-      if constexpr (Model::needs_rotation) {
-        const T b = kick_h * inv_inertia[k], u = wx[k], v = wy[k], w = wz[k];
-        const T t0 = tx[k], t1 = ty[k], t2 = tz[k];
-        wx[k] = pick(free, u + b * t0, u);
-        wy[k] = pick(free, v + b * t1, v);
-        wz[k] = pick(free, w + b * t2, w);
-      }
-    }
+#pragma omp simd // distinct arrays, as in FreeKick
+    for (std::size_t k = begin; k < end; ++k)
+      kick(k, kick_h);
   }
 
   // Backward Euler half-kick of the particles: (M + h C) dv = h F (core/implicit_damping.hpp).
