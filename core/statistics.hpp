@@ -1,8 +1,9 @@
 #pragma once
-// Steady-state detection and error bars for time series.
+// Steady-state detection and error bars for time series; fluctuations about a mean profile.
 #include <algorithm>
 #include <cmath>
 #include <numeric>
+#include <span>
 #include <vector>
 
 namespace dem::stats {
@@ -74,6 +75,44 @@ inline std::pair<double, double> linear_fit(const std::vector<double>& x,
         syy += (y[k] - my) * (y[k] - my);
   const double slope = sxy / sxx;
   return {slope, syy > 0 ? sxy * sxy / (sxx * syy) : 1.0};
+}
+
+// Variance of u(z) about its local mean profile: in each of `bins` equal bins of [z0, z1) a
+// straight line is fitted to the samples, and the squared residuals are pooled over the bins with
+// n_b - 2 degrees of freedom each (the fit's two parameters), which makes it unbiased for noise of
+// one variance about a profile that is linear within each bin. About each bin's mean instead, a
+// shear profile of slope g adds (g w)^2 / 12 for bins of width w (the variance of a uniform
+// spread of g w), and n_b - 1 samples' worth too few degrees of freedom leaves it low by 1/n_b.
+// Samples outside [z0, z1) count in the end bins; bins of fewer than 3 samples are left out.
+// Returns NAN if no bin holds 3.
+inline double variance_about_local_lines(std::span<const double> z, std::span<const double> u,
+                                         double z0, double z1, int bins) {
+  const auto nb = std::size_t(bins);
+  auto bin_of = [&](double zk) {
+    return std::size_t(std::clamp(int((zk - z0) / (z1 - z0) * bins), 0, bins - 1));
+  };
+  // Two passes, means then centred sums, so that a fast mean flow does not cancel away the
+  // fluctuations' digits (slow viscous flow: velocity variance ~1e-9 against u^2 ~ 1e-4 m^2/s^2).
+  std::vector<double> n(nb, 0), mz(nb, 0), mu(nb, 0);
+  for (std::size_t k = 0; k < z.size(); ++k) {
+    const auto b = bin_of(z[k]);
+    n[b] += 1, mz[b] += z[k], mu[b] += u[k];
+  }
+  for (std::size_t b = 0; b < nb; ++b)
+    if (n[b] > 0) mz[b] /= n[b], mu[b] /= n[b];
+  std::vector<double> szz(nb, 0), szu(nb, 0), suu(nb, 0);
+  for (std::size_t k = 0; k < z.size(); ++k) {
+    const auto b = bin_of(z[k]);
+    const double dz = z[k] - mz[b], du = u[k] - mu[b];
+    szz[b] += dz * dz, szu[b] += dz * du, suu[b] += du * du;
+  }
+  double residual = 0, dof = 0;
+  for (std::size_t b = 0; b < nb; ++b) {
+    if (n[b] < 3) continue;
+    residual += szz[b] > 0 ? suu[b] - szu[b] * szu[b] / szz[b] : suu[b];
+    dof += n[b] - 2;
+  }
+  return dof > 0 ? residual / dof : NAN;
 }
 
 } // namespace dem::stats

@@ -126,7 +126,7 @@ struct Measure {
     // Bulk: the slab 3 <d> away from each wall's centre plane.
     const double a = zb + 3 * cell.d_mean, b = zt - 3 * cell.d_mean, slab = A * (b - a);
     double solid = 0, solid_nr = 0, n_contacts = 0;
-    std::vector<double> bin_u(std::size_t(bins) * 3, 0), bin_n(std::size_t(bins), 0);
+    std::vector<double> bin_ux(std::size_t(bins), 0), bin_n(std::size_t(bins), 0);
     // An init-capture of the floor's height: clang before 16 cannot capture a structured binding.
     auto bin_of = [&, z_floor = zb](double z) {
       return std::clamp(int((z - z_floor) / s.h * bins), 0, bins - 1);
@@ -138,39 +138,41 @@ struct Measure {
       if (contacts[k] > 1) solid_nr += v;
       n_contacts += contacts[k];
       const auto bk = std::size_t(bin_of(p.z[k]));
-      bin_u[3 * bk] += p.vx[k], bin_u[3 * bk + 1] += p.vy[k], bin_u[3 * bk + 2] += p.vz[k];
-      bin_n[bk] += 1;
+      bin_ux[bk] += p.vx[k], bin_n[bk] += 1;
     }
     s.phi = solid / slab;
     s.phi_nr = solid_nr / slab;
     s.f_rattler = (s.phi - s.phi_nr) / s.phi;
     s.z_c = n_contacts / double(cell.n_free);
-    // Granular temperature: fluctuations about the binned mean velocity, per component.
-    double fluct = 0, n_bulk = 0, kinetic = 0;
+    // Granular temperature: the bulk slab's velocity fluctuations about each bin's fitted
+    // straight line u(z), per component (a bin's own mean would add the shear across it).
+    double kinetic = 0;
+    std::vector<double> slab_z, slab_u[3];
     for (std::size_t k = 0; k < p.size(); ++k) {
       if (p.body[k] >= 0) continue;
       kinetic += 0.5 * p.mass[k] * (p.vx[k] * p.vx[k] + p.vy[k] * p.vy[k] + p.vz[k] * p.vz[k]);
       if (p.z[k] < a || p.z[k] > b) continue;
-      const auto bk = std::size_t(bin_of(p.z[k]));
-      const double du[3] = {p.vx[k] - bin_u[3 * bk] / bin_n[bk],
-                            p.vy[k] - bin_u[3 * bk + 1] / bin_n[bk],
-                            p.vz[k] - bin_u[3 * bk + 2] / bin_n[bk]};
-      fluct += (du[0] * du[0] + du[1] * du[1] + du[2] * du[2]) / 3;
-      n_bulk += 1;
+      slab_z.push_back(p.z[k]);
+      slab_u[0].push_back(p.vx[k]), slab_u[1].push_back(p.vy[k]), slab_u[2].push_back(p.vz[k]);
     }
     s.kinetic = kinetic;
+    double fluct = 0;
+    for (const auto& u : slab_u)
+      fluct += stats::variance_about_local_lines(slab_z, u, zb, zt, bins) / 3;
     const double gamma = prm["wall_speed"] / s.h;
-    s.t_g = gamma > 0 ? s.phi * fluct / n_bulk / (gamma * gamma * cell.d_mean * cell.d_mean) : 0;
+    s.t_g = gamma > 0 && std::isfinite(fluct)
+                ? s.phi * fluct / (gamma * gamma * cell.d_mean * cell.d_mean)
+                : 0;
     // Bulk shear rate: slope of u_x over the central half of the gap, and its linearity R^2.
     std::vector<double> zc, ux;
     for (int k = bins / 4; k < bins - bins / 4; ++k)
       if (bin_n[std::size_t(k)] > 0)
         zc.push_back((k + 0.5) / bins * s.h),
-            ux.push_back(bin_u[3 * std::size_t(k)] / bin_n[std::size_t(k)]);
+            ux.push_back(bin_ux[std::size_t(k)] / bin_n[std::size_t(k)]);
     if (zc.size() >= 3) std::tie(s.gamma_bulk, s.profile_r2) = stats::linear_fit(zc, ux);
     profile.resize(2 * std::size_t(bins));
     for (std::size_t k = 0; k < std::size_t(bins); ++k)
-      profile[k] = bin_u[3 * k], profile[std::size_t(bins) + k] = bin_n[k];
+      profile[k] = bin_ux[k], profile[std::size_t(bins) + k] = bin_n[k];
     return s;
   }
 };

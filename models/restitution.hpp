@@ -3,18 +3,21 @@
 // on alpha alone (the scaling delta = a x, t = b tau removes E*, R*, m* and the impact speed).
 // We solve that dimensionless collision, x'' = -max(x^(3/2) + alpha x^(1/4) x', 0), x(0) = 0,
 // x'(0) = 1, for the alpha that returns the asked e, so the clipped (never attractive) normal force
-// we use gives exactly the asked e, rather than relying on a fit made for the unclipped model.
+// we use gives exactly the asked e, rather than relying on a fit made for the unclipped model
+// (Marshall 2009's, used by LAMMPS' `damping tsuji`; `clipped = false` solves that model, whose
+// force turns attractive near the end of contact).
 #include <cmath>
 
 namespace dem {
 
-// Restitution of the dimensionless clipped Hertz-Tsuji collision with damping factor alpha.
-inline double hertz_restitution(double alpha) {
+// Restitution of the dimensionless Hertz-Tsuji collision with damping factor alpha.
+inline double hertz_restitution(double alpha, bool clipped = true) {
   double x = 0, v = 1;
   const double h = 2e-4; // RK4 in tau; contact lasts ~3 units: error << 1e-5 in e
-  auto acc = [alpha](double xx, double vv) {
+  auto acc = [alpha, clipped](double xx, double vv) {
     const double xp = std::max(xx, 0.0);
-    return -std::max(xp * std::sqrt(xp) + alpha * std::sqrt(std::sqrt(xp)) * vv, 0.0);
+    const double force = xp * std::sqrt(xp) + alpha * std::sqrt(std::sqrt(xp)) * vv;
+    return clipped ? -std::max(force, 0.0) : -force;
   };
   for (int step = 0; step < 10'000'000; ++step) {
     const double k1x = v, k1v = acc(x, v);
@@ -24,7 +27,7 @@ inline double hertz_restitution(double alpha) {
     const double xn = x + h / 6 * (k1x + 2 * k2x + 2 * k3x + k4x);
     const double vn = v + h / 6 * (k1v + 2 * k2v + 2 * k3v + k4v);
     // Once the force is clipped while separating it stays zero: the rebound speed is final.
-    if (xn <= 0 || (vn < 0 && acc(xn, vn) == 0.0)) return -vn;
+    if (xn <= 0 || (clipped && vn < 0 && acc(xn, vn) == 0.0)) return -vn;
     x = xn, v = vn;
   }
   return 0; // alpha so large the spheres never separate

@@ -53,6 +53,7 @@ dem_test(test_integrator LABELS "core;sanitize;threads" SHARDS "pruning=a pruned
 # takes half the rest under ASan (90 s), so that ctest -j spreads the file over both cores.
 set_tests_properties(test_integrator_pruning PROPERTIES LABELS "core")
 dem_test(test_input LABELS "core;sanitize")
+dem_test(test_statistics LABELS "core;sanitize")
 dem_test(test_hertz LABELS "models")
 dem_test(test_lubrication LABELS "models")
 dem_test(test_implicit_damping LABELS "models;sanitize;threads")

@@ -1,6 +1,7 @@
 // The collide binary as a user runs it: a good scene gives the asked restitution in its CSV
 // output; each bad scene stops with exit code 2 and a message naming the key, value and range.
 #include "binaries.hpp"
+#include "relative.hpp"
 
 #include <algorithm>
 #include <cmath>
@@ -96,7 +97,7 @@ TEST_CASE("collide writes trajectory and contacts; the rebound gives the asked r
   CHECK(line.find(",contact") != std::string::npos);
   auto vx = [](const std::string& row) { return dem_test::csv_field(row, 5); }; // t,id,x,y,z,vx
   // Relative rebound speed / approach speed (0.5 m/s) = e = 0.8; 0.5% as in test_hertz.
-  CHECK((vx(last1) - vx(last0)) / 0.5 == doctest::Approx(0.8).epsilon(5e-3));
+  CHECK((vx(last1) - vx(last0)) / 0.5 == dem_test::within(0.8, 5e-3));
 }
 
 TEST_CASE("bad scenes stop before running, naming key, value and allowed range") {

@@ -1,5 +1,6 @@
 // Hertz-Mindlin with Tsuji damping against the analytic results of PHYSICS.md.
 #include "collisions.hpp"
+#include "relative.hpp"
 #include <doctest/doctest.h>
 #include <random>
 
@@ -73,43 +74,54 @@ TEST_CASE("elastic sphere-plane impact: Hertz with R* = R, m* = m and the plane'
       eng, [&] { return r - eng.particles.z[0]; }, 4000);
   REQUIRE(rec.ended);
   CHECK(std::abs(rec.contact_time - h.t_contact) <= eng.dt + 1e-3 * h.t_contact);
-  CHECK(rec.max_overlap == doctest::Approx(h.delta_max).epsilon(2e-3));
-  CHECK(eng.particles.vz[0] == doctest::Approx(v).epsilon(1e-3)); // elastic: e = 1
+  CHECK(rec.max_overlap == dem_test::within(h.delta_max, 2e-3));
+  CHECK(eng.particles.vz[0] == dem_test::within(v, 1e-3)); // elastic: e = 1
 }
 
-TEST_CASE("restitution measured from rebound equals the asked e, for e in 0.1..0.95") {
-  // The damping factor is solved for the clipped Hertz-Tsuji collision, so the only error is the
-  // time discretisation: at t_c/200 we allow 0.5% of e, and it must shrink at t_c/400.
+TEST_CASE("restitution measured from rebound converges to the asked e, for e in 0.1..0.95") {
+  // The damping factor is solved for the clipped Hertz-Tsuji collision (to << 1e-5 in e), so the
+  // only error is the time discretisation. The force is not smooth where contact begins and ends
+  // (the damping's delta^(1/4)), which leaves velocity Verlet first order there. Two claims: at
+  // t_c/200 the rebound speed is within 0.2% of the impact speed (|measured - e| <= 2e-3), and at
+  // t_c/1600 the error has fallen at least 4-fold (first order: 8-fold; a factor 2 for the phase
+  // at which contact begins and ends within a step, which does not fall monotonically with dt),
+  // to a floor of 1e-5.
   for (double e : {0.1, 0.3, 0.5, 0.7, 0.8, 0.9, 0.95}) {
     double err[2];
     int k = 0;
-    for (double n : {200.0, 400.0}) {
+    for (double n : {200.0, 1600.0}) {
       double v_after = 0;
       const double v = 0.3;
       const auto rec = sphere_sphere<double>(e, v, n, &v_after);
       REQUIRE(rec.ended);
       const double measured = v_after / v;
       INFO("e = " << e << ", steps per contact " << n << ", measured " << measured);
-      CHECK(measured == doctest::Approx(e).epsilon(5e-3));
       err[k++] = std::abs(measured - e);
     }
-    CHECK(err[1] <= err[0] + 1e-4);
+    INFO("e = " << e << ": error " << err[0] << " at t_c/200, " << err[1] << " at t_c/1600");
+    CHECK(err[0] <= 2e-3);
+    CHECK(err[1] <= err[0] / 4 + 1e-5);
   }
   // And independent of the impact speed (the Tsuji scaling): e at 0.05 and 2 m/s agree.
   double lo = 0, hi = 0;
   sphere_sphere<double>(0.6, 0.05, 400, &lo);
   sphere_sphere<double>(0.6, 2.0, 400, &hi);
-  CHECK(lo / 0.05 == doctest::Approx(hi / 2.0).epsilon(2e-3));
+  CHECK(lo / 0.05 == dem_test::within(hi / 2.0, 2e-3));
 }
 
-TEST_CASE("damping factor agrees with the Marshall (2009) fit of Tsuji's data times sqrt(2)") {
-  // The fit is for the unclipped model, where clipping changes e little at high e: compare where
-  // the attractive part is small (e >= 0.7), within the fit's own ~2% scatter.
-  for (double e : {0.7, 0.8, 0.9}) {
+TEST_CASE("the unclipped Hertz-Tsuji collision gives the e of the Marshall (2009) fit") {
+  // Marshall's polynomial alpha(e) (times sqrt 2 for our m*: PHYSICS.md, as current LAMMPS)
+  // fits the unclipped model, whose force turns attractive near the end of contact. Solving that
+  // model for the fit's alpha must return e to the fit's accuracy: a sixth-order polynomial given
+  // to 5 digits, here taken as 1% of e. The clipped model we use needs a larger alpha for the same
+  // e (clipping drops the attraction that slows the rebound).
+  for (double e : {0.1, 0.3, 0.5, 0.7, 0.8, 0.9, 0.95}) {
     const double fit = std::sqrt(2.0) * (1.2728 - 4.2783 * e + 11.087 * e * e -
                                          22.348 * std::pow(e, 3) + 27.467 * std::pow(e, 4) -
                                          18.022 * std::pow(e, 5) + 4.8218 * std::pow(e, 6));
-    CHECK(tsuji_alpha(e) == doctest::Approx(fit).epsilon(0.05));
+    INFO("e = " << e << ", alpha of the fit " << fit << ", ours (clipped) " << tsuji_alpha(e));
+    CHECK(hertz_restitution(fit, false) == dem_test::within(e, 0.01));
+    CHECK(tsuji_alpha(e) > fit);
   }
 }
 
@@ -134,11 +146,11 @@ TEST_CASE("oblique sphere-plane impacts follow the Mindlin-Coulomb regimes") {
     const double impulse = mu * (1 + e) * vn;    // Coulomb bound on |dvt|: mu * normal impulse / m
     INFO("incidence " << angle_deg << " deg: dvt " << dvt << ", R w " << wr);
     CHECK(std::abs(dvt) <= impulse * (1 + 1e-3)); // never more than Coulomb allows
-    CHECK(eng.particles.vz[0] == doctest::Approx(e * vn).epsilon(5e-3));
+    CHECK(eng.particles.vz[0] == dem_test::within(e * vn, 5e-3));
     // Gross sliding throughout when the initial slip exceeds (7/2) mu (1+e) vn (solid sphere):
     // dvt = -mu (1+e) vn and R w = (5/2) mu (1+e) vn exactly (Coulomb on the normal impulse).
     if (vt > 3.5 * impulse * 1.05) {
-      CHECK(dvt == doctest::Approx(-impulse).epsilon(5e-3));
+      CHECK(dvt == dem_test::within(-impulse, 5e-3));
       // The torque acts at the contact point, lever R - delta/2: the spin is smaller by at most
       // delta_max / (2R) (elastic delta_max bounds the damped one).
       CHECK(wr <= 2.5 * impulse * (1 + 5e-3));

@@ -2,8 +2,10 @@
 // exact discrete solutions of damped two-body problems, and its stability where the explicit
 // scheme's limit dt < 2 m*/c is exceeded tenfold.
 #include "collisions.hpp"
+#include "relative.hpp"
 #include "scenes.hpp"
 #include <doctest/doctest.h>
+#include <limits>
 #include <omp.h>
 #include <random>
 
@@ -52,7 +54,7 @@ TEST_CASE("head-on pair, constant damping: each half-kick divides u by 1 + (dt/2
     for (int n = 1; n <= steps; ++n) {
       s.e.step();
       const double want = u0 * std::pow(1 + a / 2, -2 * n);
-      CHECK(s.u() == doctest::Approx(want).epsilon(1e-9 * n));
+      CHECK(s.u() == dem_test::within(want, 1e-9 * n));
       CHECK(s.u() > 0); // monotone: never overshoots through zero
     }
     // Internal forces: total momentum is conserved to the solve's tolerance (1e-9 of m u0).
@@ -83,8 +85,8 @@ TEST_CASE("head-on pair at a = dt c/m* = 10: explicit Verlet grows by (1 - a) pe
   const double u0 = exp_.u();
   for (int k = 0; k < 3; ++k)
     exp_.e.step(), imp.e.step();
-  CHECK(exp_.u() == doctest::Approx(1296 * u0).epsilon(1e-12));
-  CHECK(imp.u() == doctest::Approx(u0 * std::pow(6.0, -6)).epsilon(3e-9));
+  CHECK(exp_.u() == dem_test::within(1296 * u0, 1e-12));
+  CHECK(imp.u() == dem_test::within(u0 * std::pow(6.0, -6), 3e-9));
 }
 
 // PitoisLubrication::explicit_limit_s (the stable step shear_cell holds dt and each far shell's
@@ -124,7 +126,7 @@ TEST_CASE("explicit lubrication limit: explicit steps of either mode turn unstab
         e.step();
       const double a = 2 * fraction;
       const double growth = std::pow(1 - a / 2, 2) * std::pow(std::abs(1 - a), steps - 1);
-      CHECK(std::abs(u() / before) == doctest::Approx(growth).epsilon(1e-6));
+      CHECK(std::abs(u() / before) == dem_test::within(growth, 1e-6));
     }
 }
 
@@ -149,11 +151,17 @@ TEST_CASE("sphere sliding and spinning on a plane: translation and rotation damp
   auto slip = [&] { return e.particles.vx[0] - l * e.particles.wy[0]; };
   auto moment = [&] { return inertia * e.particles.wy[0] + m * l * e.particles.vx[0]; };
   const double u0 = slip(), L0 = moment();
+  // The slip falls to 1e-16 of u0 in 10 steps, a difference of v_x and l w_y, which stay of their
+  // first size: each step's two half-kicks and the difference round at eps of |v_x| + l |w_y|, so
+  // beside the solve's 1e-9 per step of the slip stands a floor of n 4 eps of that (twice it here).
+  const double v_scale = std::abs(e.particles.vx[0]) + l * std::abs(e.particles.wy[0]);
   for (int n = 1; n <= 10; ++n) {
     e.step();
-    CHECK(slip() == doctest::Approx(u0 * std::pow(1 + a / 2, -2 * n)).epsilon(1e-9 * n));
-    CHECK(moment() == doctest::Approx(L0).epsilon(1e-9 * n));
-    CHECK(e.particles.z[0] == doctest::Approx(r + gap).epsilon(1e-15)); // no normal motion
+    const double want = u0 * std::pow(1 + a / 2, -2 * n);
+    CHECK(std::abs(slip() - want) <=
+          1e-9 * n * std::abs(want) + 8 * n * std::numeric_limits<double>::epsilon() * v_scale);
+    CHECK(moment() == dem_test::within(L0, 1e-9 * n));
+    CHECK(e.particles.z[0] == dem_test::within(r + gap, 1e-15)); // no normal motion
   }
 }
 

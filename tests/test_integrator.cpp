@@ -3,6 +3,7 @@
 #include "core/parallel.hpp"
 #include "models/compose.hpp"
 #include "models/linear_spring.hpp"
+#include "relative.hpp"
 #include "scenes.hpp"
 #include <algorithm>
 #include <bit>
@@ -90,14 +91,14 @@ TEST_CASE_TEMPLATE("two-body elastic collision: momentum to round-off, energy er
     const double expected = r.omega_dt * r.omega_dt / 4;
     INFO("steps per contact " << n << ": max energy error " << r.max_energy_error << ", expected "
                               << expected);
-    CHECK(r.max_energy_error == doctest::Approx(expected).epsilon(0.10));
+    CHECK(r.max_energy_error == dem_test::within(expected, 0.10));
     // Once apart, the kinetic energy is back to within the in-contact excursion.
     CHECK(r.final_energy_error <= expected);
     err.push_back(r.max_energy_error);
   }
   // Measured order of the error under halving of dt: 2 within 0.1.
   for (std::size_t k = 0; k + 1 < err.size(); ++k)
-    CHECK(std::log2(err[k] / err[k + 1]) == doctest::Approx(2.0).epsilon(0.05));
+    CHECK(std::log2(err[k] / err[k + 1]) == dem_test::within(2.0, 0.05));
 }
 
 // Scene: 3000 spheres on a jittered lattice with random velocities and spins, frictional linear
@@ -222,7 +223,7 @@ TEST_CASE_TEMPLATE("a skewed split between 2 threads gives bit-identical positio
     DenseRun skewed;
     skewed.splits = splits;
     check_bit_identical(one, dense_run<T>(2, &skewed));
-    CHECK(skewed.split_seen == doctest::Approx(splits[999 % splits.size()][0]));
+    CHECK(skewed.split_seen == dem_test::within(splits[999 % splits.size()][0], 1e-12));
   }
 }
 
@@ -321,10 +322,10 @@ TEST_CASE("thread shares follow the threads' speeds") {
         shares.record(t, 2, last - first, double(last - first) * (t == 1 ? slow : 1.0));
       }
       shares.rebalance(2);
-      if (pass == 0 && slow == 2.0) CHECK(shares.bounds()[1] == doctest::Approx(7.0 / 12));
+      if (pass == 0 && slow == 2.0) CHECK(shares.bounds()[1] == dem_test::within(7.0 / 12, 1e-8));
     }
     const double s0 = slow / (1 + slow), t1 = std::max(1 / (1 + slow), ThreadShares::min_share / 2);
-    CHECK(shares.bounds()[1] == doctest::Approx(s0 / (s0 + t1)).epsilon(1e-8));
+    CHECK(shares.bounds()[1] == dem_test::within(s0 / (s0 + t1), 1e-8));
     // Every item once, in two contiguous ranges, also for fewer items than threads.
     for (const std::size_t items : {0, 1, 2, 3, 7, 1000}) {
       const auto [a0, a1] = shares.range(items, 0, 2);
@@ -341,7 +342,7 @@ TEST_CASE("thread shares follow the threads' speeds") {
   CHECK_THROWS_AS(fixed.fix(std::vector{0.5, 0.0}), std::invalid_argument);
   fixed.fix(std::vector{0.7, 0.3});
   fixed.rebalance(2);
-  CHECK(fixed.bounds()[1] == doctest::Approx(0.7));
+  CHECK(fixed.bounds()[1] == dem_test::within(0.7, 1e-12));
   CHECK_THROWS_AS(fixed.rebalance(3), std::logic_error);
 }
 

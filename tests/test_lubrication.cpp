@@ -1,5 +1,6 @@
 // Pitois lubrication (paper Eq. 4) against the formula and against the analytic approach.
 #include "collisions.hpp"
+#include "relative.hpp"
 #include <doctest/doctest.h>
 #include <random>
 
@@ -76,12 +77,12 @@ TEST_CASE("finite-volume factor: G_f -> 1 as V -> inf, G_f ~ V/(2 pi R* delta^2)
     return out[0].normal;
   };
   const double flooded = 6 * M_PI * r * r / d;
-  CHECK(force(std::numeric_limits<double>::infinity()) == doctest::Approx(flooded).epsilon(1e-14));
-  CHECK(force(1e3) == doctest::Approx(flooded).epsilon(1e-3)); // 1 - 1/sqrt(1 + x), x ~ 1e13
+  CHECK(force(std::numeric_limits<double>::infinity()) == dem_test::within(flooded, 1e-14));
+  CHECK(force(1e3) == dem_test::within(flooded, 1e-3)); // 1 - 1/sqrt(1 + x), x ~ 1e13
   // Small V: 1 - (1+x)^(-1/2) = x/2 - 3x^2/8 ...: relative error ~ (3/4) x at x = 1e-4.
   const double v_small = 1e-4 * M_PI * r * d * d;
   const double gf = v_small / (2 * M_PI * r * d * d);
-  CHECK(force(v_small) == doctest::Approx(flooded * gf * gf).epsilon(2e-4));
+  CHECK(force(v_small) == dem_test::within(flooded * gf * gf, 2e-4));
 }
 
 TEST_CASE("two spheres approaching under the viscous force follow the analytic v(delta)") {
@@ -123,7 +124,7 @@ TEST_CASE("two spheres approaching under the viscous force follow the analytic v
       if (s % 500 == 0) {
         // Velocity Verlet with the force at the half-step velocity: error O(dt) per unit ln(delta)
         // change times the force rate; dt = 0.2 us keeps it below 0.2% of v0 here.
-        CHECK(v == doctest::Approx(predicted(gap)).epsilon(2e-3 * v0 / std::max(v, 1e-3 * v0)));
+        CHECK(v == dem_test::within(predicted(gap), 2e-3 * v0 / std::max(v, 1e-3 * v0)));
         ++checked;
       }
     }

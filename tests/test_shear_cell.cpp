@@ -1,5 +1,6 @@
 // The shear_cell binary on small cells (500 free spheres, 8 x 8 mm): short runs that check physics.
 #include "binaries.hpp"
+#include "relative.hpp"
 
 #include <cmath>
 #include <cstdlib>
@@ -200,39 +201,45 @@ TEST_CASE("Z_c, phi_NR and T_g recomputed from the final snapshot agree with the
     if (contacts[k] > 1) nr += vol;
   }
   const auto& fin = s["final"];
-  CHECK(fin["h"].get<double>() == doctest::Approx(h).epsilon(1e-6));
+  CHECK(fin["h"].get<double>() == dem_test::within(h, 1e-6));
   // Z_c: positions are written with 9 significant digits (1e-11 m at 2 cm) against overlaps of
   // ~1e-6 m, so the same contacts are found: equal to 1e-9 (a borderline pair would shift 1/500).
-  CHECK(fin["Z_c"].get<double>() == doctest::Approx(z_sum / free_n).epsilon(1e-9));
+  CHECK(fin["Z_c"].get<double>() == dem_test::within(z_sum / free_n, 1e-9));
   // Quadrature with 400 slices: relative error ~1e-5 of each sphere's volume.
   const double area = lx * ly;
-  CHECK(fin["phi"].get<double>() == doctest::Approx(all / (area * (b - a))).epsilon(1e-3));
-  CHECK(fin["phi_NR"].get<double>() == doctest::Approx(nr / (area * (b - a))).epsilon(0.02));
-  // T_g: velocity fluctuations about the mean of 20 bins of z/h, per component, in the slab.
-  std::vector<double> bu(60, 0), bn(20, 0);
-  auto bin = [&](double z) { return std::size_t(std::clamp(int((z - zb) / h * 20), 0, 19)); };
+  CHECK(fin["phi"].get<double>() == dem_test::within(all / (area * (b - a)), 1e-3));
+  CHECK(fin["phi_NR"].get<double>() == dem_test::within(nr / (area * (b - a)), 0.02));
+  // T_g: the slab's velocity fluctuations about a straight line u(z) fitted in each of 20 bins of
+  // z/h, per component, n_b - 2 degrees of freedom per bin: here from the normal equations in raw
+  // sums and explicit residuals (the driver centres its sums first).
+  std::vector<std::size_t> slab;
   for (std::size_t k = 0; k < n; ++k)
-    if (body[k] < 0) {
-      const auto q = bin(xyz[3 * k + 2]);
-      for (int c = 0; c < 3; ++c)
-        bu[3 * q + std::size_t(c)] += v[3 * k + std::size_t(c)];
-      bn[q] += 1;
+    if (body[k] < 0 && xyz[3 * k + 2] >= a && xyz[3 * k + 2] <= b) slab.push_back(k);
+  auto bin = [&](double z) { return std::size_t(std::clamp(int((z - zb) / h * 20), 0, 19)); };
+  double fl = 0;
+  for (std::size_t c = 0; c < 3; ++c) {
+    std::vector<double> sn(20, 0), sz(20, 0), su(20, 0), szz(20, 0), szu(20, 0);
+    for (const auto k : slab) {
+      const double z = xyz[3 * k + 2], u = v[3 * k + c];
+      const auto q = bin(z);
+      sn[q] += 1, sz[q] += z, su[q] += u, szz[q] += z * z, szu[q] += z * u;
     }
-  double fl = 0, cnt = 0;
-  for (std::size_t k = 0; k < n; ++k) {
-    const double z = xyz[3 * k + 2];
-    if (body[k] >= 0 || z < a || z > b) continue;
-    const auto q = bin(z);
-    for (int c = 0; c < 3; ++c) {
-      const double du = v[3 * k + std::size_t(c)] - bu[3 * q + std::size_t(c)] / bn[q];
-      fl += du * du / 3;
+    double ssr = 0, dof = 0;
+    for (const auto k : slab) {
+      const double z = xyz[3 * k + 2];
+      const auto q = bin(z);
+      if (sn[q] < 3) continue;
+      const double slope = (sn[q] * szu[q] - sz[q] * su[q]) / (sn[q] * szz[q] - sz[q] * sz[q]);
+      const double icept = (su[q] - slope * sz[q]) / sn[q];
+      const double res = v[3 * k + c] - icept - slope * z;
+      ssr += res * res, dof += 1 - 2 / sn[q]; // each bin: n_b samples, n_b - 2 dof
     }
-    cnt += 1;
+    fl += ssr / dof / 3;
   }
   const double gamma = 0.3 / h;
-  const double tg = fin["phi"].get<double>() * fl / cnt / (gamma * gamma * d_mean * d_mean);
+  const double tg = fin["phi"].get<double>() * fl / (gamma * gamma * d_mean * d_mean);
   // Velocities are written with 8 significant digits: T_g agrees to ~1e-6; allow 1e-3.
-  CHECK(fin["T_g"].get<double>() == doctest::Approx(tg).epsilon(1e-3));
+  CHECK(fin["T_g"].get<double>() == dem_test::within(tg, 1e-3));
 }
 
 TEST_CASE("a TOML case file sets the keys; --set overrides it; a misspelled key is refused") {
@@ -279,7 +286,7 @@ TEST_CASE("a run ends with its outputs complete, the profile averaged over the m
   while (std::getline(prof, line))
     spheres += std::stod(line.substr(line.rfind(',') + 1)), ++bins;
   CHECK(bins == 20);
-  CHECK(spheres == doctest::Approx(200).epsilon(20 * 5e-6)); // 20 bins, each to 6 digits
+  CHECK(spheres == dem_test::within(200, 20 * 5e-6)); // 20 bins, each to 6 digits
   CHECK(s["shear_steps"].get<long>() > 0);
   CHECK(s["shear_steps"].get<long>() < s["steps"].get<long>());
 }
@@ -407,7 +414,10 @@ TEST_CASE("far_field_shells: each shell is held at the same fraction of its own 
       const auto& sh = shells[s];
       const int index = first_shell + int(s); // its shell number s in 2^s gap_min
       INFO("shell " << index << " at " << sh.gap << " m");
-      CHECK(sh.gap == doctest::Approx(index == 0 ? 0.0 : std::ldexp(gap_min, index)));
+      if (index == 0)
+        CHECK(sh.gap == 0.0);
+      else
+        CHECK(sh.gap == dem_test::within(std::ldexp(gap_min, index), digits));
       CHECK(sh.held <= 0.5 * sh.limit * (1 + digits));
       const double k = k0 * sh.limit / limit0;
       CHECK(sh.every >= int(std::floor(k * (1 - digits))));
@@ -553,7 +563,7 @@ TEST_CASE("far_field_gap = gap_min holds the far field beyond the case's gap_min
                                       "far_field_gap=gap_min --set wall_speed=0.3 "
                                       "--set shear_strain=0.05 --set transient_strain=0");
   CHECK(s["far_field_every"] == 4);
-  CHECK(s["far_field_gap"].get<double>() == doctest::Approx(1.25e-4).epsilon(1e-12));
+  CHECK(s["far_field_gap"].get<double>() == dem_test::within(1.25e-4, 1e-12));
   CHECK(s["parameters"]["far_field_gap"] == "gap_min");
   // A new run from its checkpoint reads the name back from the checkpoint's parameters.
   const fs::path src = fs::temp_directory_path() / "dem_shear_far_gap_min";
@@ -566,7 +576,7 @@ TEST_CASE("far_field_gap = gap_min holds the far field beyond the case's gap_min
       dir.string() + ".log");
   REQUIRE_MESSAGE(r.code == 0, r.log);
   const auto from = json::parse(std::ifstream(dir / "summary.json"));
-  CHECK(from["far_field_gap"].get<double>() == doctest::Approx(1.25e-4).epsilon(1e-12));
+  CHECK(from["far_field_gap"].get<double>() == dem_test::within(1.25e-4, 1e-12));
   CHECK(from["parameters"]["far_field_gap"] == "gap_min");
 }
 
@@ -587,15 +597,14 @@ TEST_CASE("--from starts a new run from a sheared state with another dt and inte
       dir.string() + ".log");
   REQUIRE_MESSAGE(r.code == 0, r.log);
   const auto s = json::parse(std::ifstream(dir / "summary.json"));
-  CHECK(s["dt"].get<double>() == doctest::Approx(dt).epsilon(1e-12));
+  CHECK(s["dt"].get<double>() == dem_test::within(dt, 1e-12));
   CHECK(s["parameters"]["lubrication_integrator"] == "implicit");
   // The new run starts exactly where the source ended (its last step and clock), and 0.1 strain
   // later h is still the source's to within what dilatancy moves it in that strain at eta =
   // 0.05 Pa s (here 1e-5; bound 1%: a wall that did not carry over would move it by >10%).
   CHECK(r.log.find(fmt::format("new run from the state at step {},",
                                src["steps"].get<std::int64_t>())) != std::string::npos);
-  CHECK(s["final"]["h"].get<double>() ==
-        doctest::Approx(src["final"]["h"].get<double>()).epsilon(0.01));
+  CHECK(s["final"]["h"].get<double>() == dem_test::within(src["final"]["h"].get<double>(), 0.01));
   // The scene cannot be changed, only how it is run.
   const auto bad = dem_test::run_driver(
       "shear_cell",

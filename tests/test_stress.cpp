@@ -3,6 +3,7 @@
 // above 0.1 R, no runaway kinetic energy, no particle through a wall), with finite results in a
 // physical band.
 #include "binaries.hpp"
+#include "relative.hpp"
 
 #include <cmath>
 #include <cstdlib>
@@ -42,7 +43,7 @@ TEST_CASE("normal stress 1 Pa: the cell compresses to it and shears") {
                   log);
   const auto s = summary("sigma_low");
   // The imposed stress is carried on average (15%: a short run of a 500-sphere cell).
-  CHECK(s["sigma"]["mean"].get<double>() == doctest::Approx(1.0).epsilon(0.15));
+  CHECK(s["sigma"]["mean"].get<double>() == dem_test::within(1.0, 0.15));
   CHECK(s["phi"]["mean"].get<double>() > 0.5);
   CHECK(s["phi"]["mean"].get<double>() < 0.65);
 }
