@@ -1,14 +1,16 @@
 #!/usr/bin/python3
 """Fits and figures of the rheology study from a sweep's results table.
 
-    /usr/bin/python3 tools/rheology.py results/quick [--alpha A]
+    /usr/bin/python3 tools/rheology.py results/quick [--alpha A] [--include-unsteady]
 
 reads results/quick/results.csv (written by drivers/sweep), fits the forms of the paper's Table 1
 (dry mu_eff(I_c), phi(I_c); suspension mu_eff(I_v), phi(I_v); slurry mu_eff(I_s), phi(I_s)),
 finds the alpha of I_s = I_v + alpha I_c^2 that collapses the data best, fits f_v(phi) and
 f_c(phi) (paper Fig. 2b-c) and compares Eq. 5 with the data. It writes fits.json, fits.md and
 PNG figures (fig1.png, fig2.png, fig3.png, eq5.png) into the same folder, with the paper's fit
-lines beside ours.
+lines beside ours. The fits use the cases whose run the steady-state test accepted (a run still
+dilating or compacting is not on the steady rheology); --include-unsteady fits every finished case.
+The figures draw every finished case, the unsteady ones with open symbols.
 """
 import argparse
 import csv
@@ -162,10 +164,9 @@ def best_alpha(i_c, i_v, mu, phi, alphas=None):
 # ---- the table ------------------------------------------------------------------------------
 
 
-def load(folder, steady_only=False):
+def load(folder):
     with open(os.path.join(folder, "results.csv")) as f:
-        rows = [r for r in csv.DictReader(f) if r["status"] == "done"
-                and (not steady_only or r.get("steady") == "true")]
+        rows = [r for r in csv.DictReader(f) if r["status"] == "done"]
     if not rows:
         sys.exit(f"rheology: no finished case in {folder}/results.csv")
     cols = {}
@@ -175,6 +176,18 @@ def load(folder, steady_only=False):
         except ValueError:
             cols[k] = np.array([r[k] for r in rows])
     return cols
+
+
+def fitted_cases(d, include_unsteady=False):
+    """The rows the fits use: the steady ones (a table without a steady column: all)."""
+    n = len(d["mu_eff"])
+    if include_unsteady or "steady" not in d:
+        return np.ones(n, bool)
+    return np.asarray(d["steady"]) == "true"
+
+
+def rows(d, mask):
+    return {k: v[mask] for k, v in d.items()}
 
 
 def analyse(d, alpha=None):
@@ -378,7 +391,11 @@ def figures(folder, d, out, i_s):
 
 
 def markdown(out):
-    lines = ["| fit | parameter | ours | +- | paper |", "|---|---|---|---|---|"]
+    left_out = out.get("cases_unsteady_left_out", 0)
+    lines = [f"Fitted: {out['cases']} cases" + (f" ({left_out} finished but not found steady left "
+                                                 "out; --include-unsteady fits them too)"
+                                                 if left_out else "") + ".", "",
+             "| fit | parameter | ours | +- | paper |", "|---|---|---|---|---|"]
     for name in ("dry_mu", "dry_phi", "suspension_mu", "suspension_phi", "slurry_mu",
                  "slurry_phi", "f_v", "f_c"):
         f = out.get(name)
@@ -401,11 +418,17 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("folder", help="a sweep's output folder (with results.csv)")
     ap.add_argument("--alpha", type=float, help="alpha of I_s for the slurry fits (default: best)")
-    ap.add_argument("--steady-only", action="store_true",
-                    help="use only the cases whose run was found steady")
+    ap.add_argument("--include-unsteady", action="store_true",
+                    help="fit every finished case, also those whose run was not found steady")
     args = ap.parse_args()
-    d = load(args.folder, args.steady_only)
-    out, i_s = analyse(d, args.alpha)
+    d = load(args.folder)
+    use = fitted_cases(d, args.include_unsteady)
+    if not use.any():
+        sys.exit(f"rheology: no finished case in {args.folder} was found steady "
+                 "(--include-unsteady fits them all)")
+    out, _ = analyse(rows(d, use), args.alpha)
+    out["cases_unsteady_left_out"] = int((~use).sum())
+    i_s = d["I_v"] + out["alpha_used"] * d["I_c"] ** 2
     with open(os.path.join(args.folder, "fits.json"), "w") as f:
         json.dump(out, f, indent=2)
     with open(os.path.join(args.folder, "fits.md"), "w") as f:

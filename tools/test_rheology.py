@@ -89,6 +89,24 @@ with tempfile.TemporaryDirectory() as tmp:
             failures.append(f"{png} missing or empty")
     check("f_v (pipeline)", out["f_v"], [1 / 15, 2])
 
+# Scene 6: the fits use the steady cases only. 40 steady rows of the dry form and 10 rows a
+# steady-state test rejected, their mu_eff 1.5x (a layer still dilating): read back from a
+# table, the default selection fits the 40 and recovers the parameters; --include-unsteady's
+# selection takes all 50.
+with tempfile.TemporaryDirectory() as tmp:
+    ic6 = np.r_[np.logspace(-3, 0, 40), np.logspace(-2, -1, 10)]
+    mu6 = noisy(rh.dry_mu(ic6, *truth["dry_mu"])) * np.r_[np.ones(40), 1.5 * np.ones(10)]
+    with open(os.path.join(tmp, "results.csv"), "w") as f:
+        f.write("case,status,I_c,I_v,mu_eff,phi,steady\n")
+        for k in range(len(ic6)):
+            f.write(f"c{k},done,{ic6[k]!r},0,{mu6[k]!r},0.6,{'true' if k < 40 else 'false'}\n")
+    d6 = rh.load(tmp)
+    use = rh.fitted_cases(d6)
+    if use.sum() != 40 or rh.fitted_cases(d6, include_unsteady=True).sum() != 50:
+        failures.append(f"fitted_cases: {use.sum()} steady of 50")
+    steady = rh.rows(d6, use)
+    check("dry_mu (steady)", rh.fit("dry_mu", steady["I_c"], steady["mu_eff"]), truth["dry_mu"])
+
 if failures:
     print("FAILED:", *failures, sep="\n  ")
     sys.exit(1)
