@@ -82,7 +82,7 @@ inline std::pair<double, double> linear_fit(const std::vector<double>& x,
 // n_b - 2 degrees of freedom each (the fit's two parameters), which makes it unbiased for noise of
 // one variance about a profile that is linear within each bin. About each bin's mean instead, a
 // shear profile of slope g adds (g w)^2 / 12 for bins of width w (the variance of a uniform
-// spread of g w), and n_b - 1 samples' worth too few degrees of freedom leaves it low by 1/n_b.
+// spread of g w), and dividing by n_b leaves it low by 1/n_b (the mean took one degree of freedom).
 // Samples outside [z0, z1) count in the end bins; bins of fewer than 3 samples are left out.
 // Returns NAN if no bin holds 3.
 inline double variance_about_local_lines(std::span<const double> z, std::span<const double> u,

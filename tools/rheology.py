@@ -203,6 +203,12 @@ def analyse(d, alpha=None):
     a_best, alphas, scores = best_alpha(i_c, i_v, mu, phi)
     out["alpha_best_collapse"] = a_best
     out["alpha_scan"] = {"alpha": alphas.tolist(), "score": scores.tolist()}
+    # How sharply the data pick alpha: the scan's range within 5% of the best score, and whether
+    # the best lies on the scan's edge (then the data do not determine it: they lack cases where
+    # alpha I_c^2 and I_v compete, i.e. fast flows at small I_v).
+    near = alphas[scores <= 1.05 * scores.min()]
+    out["alpha_near_best"] = [float(near.min()), float(near.max())]
+    out["alpha_at_scan_edge"] = bool(a_best in (alphas[0], alphas[-1]))
     a = a_best if alpha is None else alpha
     out["alpha_used"] = a
     i_s = i_v + a * i_c**2
@@ -409,6 +415,11 @@ def markdown(out):
             lines.append(f"| {name} | no saturation within the data (I_0 >> {f['x_max']:.2g}): "
                          f"only {u['form']} is determined | {u['value']:.4g} | | |")
     lines.append(f"| collapse | alpha | {out['alpha_best_collapse']:.3g} | | 0.03 |")
+    lo, hi = out["alpha_near_best"]
+    lines.append(f"| collapse | alpha within 5% of the best score | {lo:.3g} .. {hi:.3g} | | |")
+    if out["alpha_at_scan_edge"]:
+        lines.append("| collapse | the best alpha is at the scan's edge: these data do not "
+                     "determine it | | | |")
     if "eq5" in out:
         lines.append(f"| Eq. 5 | rms relative error | {out['eq5']['rms_relative_error']:.3g} | | |")
     return "\n".join(lines) + "\n"

@@ -83,6 +83,13 @@ with tempfile.TemporaryDirectory() as tmp:
             f.write(",".join(str(v) for v in row) + "\n")
     d = rh.load(tmp)
     out, i_s2 = rh.analyse(d)
+    # Data made with alpha = 0.05 determine it: not on the scan's edge, and the near-best range
+    # holds 0.05 to within one step of the scan's grid (0.05 decades, a factor 1.122).
+    lo, hi = out["alpha_near_best"]
+    print(f"alpha within 5% of the best score: {lo:.3g}..{hi:.3g}, at the edge: "
+          f"{out['alpha_at_scan_edge']}")
+    if out["alpha_at_scan_edge"] or not (lo <= 0.05 * 1.123 and hi >= 0.05 / 1.123):
+        failures.append(f"alpha range {lo}..{hi}, at the edge {out['alpha_at_scan_edge']}")
     rh.figures(tmp, d, out, i_s2)
     for png in ("fig1.png", "fig2.png", "fig3.png", "eq5.png"):
         if not os.path.getsize(os.path.join(tmp, png)) > 10000:
