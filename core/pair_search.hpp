@@ -6,6 +6,7 @@
 // and a scalar loop, the reference path, takes the slots no full batch covers.
 #include "core/box.hpp"
 #include "core/particles.hpp"
+#include "core/simd.hpp"
 #include <bit>
 #include <utility>
 #include <vector>
@@ -40,9 +41,10 @@ public:
       const B dz = image_(B(z_[ui]) - B::load_unaligned(z_ + j), 2);
       const B d2 = dx * dx + dy * dy + dz * dz;
       const B contact = B(radius_[ui]) + B::load_unaligned(radius_ + j);
-      std::uint32_t listed = bits(within_reach(d2, contact, extra_));
-      const std::uint32_t touching = bits(within_reach(d2, contact, T(0)));
-      if (body_[ui] != free_body) listed &= ~bits(I::load_unaligned(body_ + j) == I(body_[ui]));
+      std::uint32_t listed = simd::lane_bits(within_reach(d2, contact, extra_));
+      const std::uint32_t touching = simd::lane_bits(within_reach(d2, contact, T(0)));
+      if (body_[ui] != free_body)
+        listed &= ~simd::lane_bits(I::load_unaligned(body_ + j) == I(body_[ui]));
       if (end - j < W) listed &= (std::uint32_t(1) << (end - j)) - 1;
       for (; listed; listed &= listed - 1) {
         const int lane = std::countr_zero(listed);
@@ -60,19 +62,6 @@ public:
   }
 
 private:
-  // Lane k of a comparison as bit k.
-  template <class C>
-  static std::uint32_t bits(const C& c) {
-    if constexpr (std::is_integral_v<typename C::register_type>) {
-      return std::uint32_t(typename C::register_type(c)); // AVX-512: a mask register
-    } else {
-      std::uint32_t m = 0;
-      for (std::size_t k = 0; k < C::size; ++k)
-        m |= std::uint32_t(c.get(k)) << k;
-      return m;
-    }
-  }
-
   const T *x_, *y_, *z_, *radius_;
   const index* body_;
   std::size_t n_;

@@ -127,9 +127,10 @@ inline V nearest_image(const V& d, T L, T inv_L) {
 inline std::uint32_t lane_bits(bool c) { return c; }
 template <class T, class A>
 inline std::uint32_t lane_bits(const xsimd::batch_bool<T, A>& c) {
-  using Reg = typename xsimd::batch_bool<T, A>::register_type;
-  if constexpr (std::is_integral_v<Reg>) { // AVX-512: the comparison is a mask register
-    return std::uint32_t(Reg(c));
+  // AVX-512: the comparison is a mask register. (Asked of the architecture, not of the register
+  // type: an AVX2 register type as a template argument loses its attributes, and GCC warns.)
+  if constexpr (std::is_base_of_v<xsimd::avx512f, A>) {
+    return std::uint32_t(typename xsimd::batch_bool<T, A>::register_type(c));
   } else {
     constexpr std::size_t W = xsimd::batch_bool<T, A>::size;
     alignas(64) bool lane[W];
@@ -243,35 +244,57 @@ inline void store_transposed(S* dst, const std::array<B, R>& rows) {
 }
 template <class B, class S, class I>
 [[gnu::always_inline]] inline B gather(const S* base, const I& idx);
+// A batch of a full register whose lane l is lane(l): GCC emits a scalar load per lane and
+// inserts (AVX-512 doubles: vmovsd, vmovhpd, vinsertf128, vinsertf64x4), no round trip through
+// the stack. Written with the insert intrinsics, GCC 12
+// warned of their undefined pass-through operands (-Wmaybe-uninitialized) thousands of times.
+// assembles_lanes<B>: whether this build has that for B.
+template <class B>
+constexpr bool assembles_lanes =
+#if defined(__AVX512F__)
+    B::size * sizeof(typename B::value_type) == 64;
+#elif defined(__AVX2__)
+    B::size * sizeof(typename B::value_type) == 32;
+#else
+    false;
+#endif
+template <class B, class F>
+[[gnu::always_inline]] inline B from_lanes(F&& lane) {
+  static_assert(assembles_lanes<B>);
+  constexpr bool single = std::is_same_v<typename B::value_type, float>;
+  constexpr std::size_t top = B::size - 1;
+  // _mm*_set_* take the lanes from the highest down (GCC's _mm512_setr_* are macros, which a pack
+  // cannot expand into).
+  return [&]<std::size_t... l>(std::index_sequence<l...>) {
+#if defined(__AVX512F__)
+    if constexpr (single)
+      return B(_mm512_set_ps(lane(top - l)...));
+    else
+      return B(_mm512_set_pd(lane(top - l)...));
+#elif defined(__AVX2__)
+    if constexpr (single)
+      return B(_mm256_set_ps(lane(top - l)...));
+    else
+      return B(_mm256_set_pd(lane(top - l)...));
+#endif
+  }
+  (std::make_index_sequence<B::size>{});
+}
 // Lane l reads base[at[l]], the B::size indices in memory (a list's own, or a batch's copy of
-// them). On AVX-512 lane by lane: a scalar load per lane, assembled by inserts. On this project's
-// machine (AMD EPYC, family 26) that beat the hardware gather, 3.4 against 5.0 ns for 8 doubles in
-// a loop, and the sheared cell of issue 5 ran 8% faster; reading the indices from memory rather
-// than out of an index register saved their extraction (BENCHMARKS.md session 24). Elsewhere the
-// hardware gather (gather). Always inlined: out of line (GCC's choice in the implicit step's
-// mat-vec) each gather was a call.
+// them), lane by lane: a scalar load per lane, assembled by inserts (from_lanes). On this
+// project's machine (AMD EPYC, family 26) that beat the hardware gather: on AVX-512 3.4 against
+// 5.0 ns for 8 doubles in a loop, and the sheared cell of issue 5 ran 8% faster; reading the
+// indices from memory rather than out of an index register saved their extraction (BENCHMARKS.md
+// session 24). On AVX2 (the x86-64-v3 build on the same core) the pair kernels ran 9-30% faster
+// than with `vgatherdps`/`vgatherqpd` (session 27). Always inlined: out of line (GCC's choice in
+// the implicit step's mat-vec) each gather was a call.
 template <class B, class S, class J>
 [[gnu::always_inline]] inline B gather_at(const S* base, const J* at) {
   if constexpr (std::is_arithmetic_v<B>) {
     return base[at[0]];
   } else {
-#if defined(__AVX512F__)
-    // A batch built from its lanes' loads: GCC emits a scalar load per lane and inserts (doubles:
-    // vmovsd, vmovhpd, vinsertf128, vinsertf64x4). Written with the insert intrinsics, GCC 12 warns
-    // of their undefined pass-through operands (-Wmaybe-uninitialized) thousands of times.
-    // _mm512_set_* take the lanes from the highest down.
-    constexpr std::size_t top = B::size - 1;
-    if constexpr (std::is_same_v<S, float> && B::size == 16)
-      return [&]<std::size_t... l>(std::index_sequence<l...>) {
-        return B(_mm512_set_ps(base[at[top - l]]...));
-      }
-    (std::make_index_sequence<16>{});
-    if constexpr (std::is_same_v<S, double> && B::size == 8)
-      return [&]<std::size_t... l>(std::index_sequence<l...>) {
-        return B(_mm512_set_pd(base[at[top - l]]...));
-      }
-    (std::make_index_sequence<8>{});
-#endif
+    if constexpr (assembles_lanes<B>)
+      return from_lanes<B>([&](std::size_t l) { return base[at[l]]; });
     if constexpr (std::is_same_v<J, list_index>)
       return gather<B>(base, load_index<index_of<B>>(at));
     else
@@ -279,16 +302,17 @@ template <class B, class S, class J>
   }
 }
 // Lane l reads base[idx[l]]: as gather_at on AVX-512 (the indices stored first); the hardware
-// gather on AVX2. xsimd 8.1's own gather (a broadcast and a blend per lane) made the pair
-// kernels 1.2-10x slower (BENCHMARKS.md, "The gather fix").
+// gather on AVX2 (its one caller with indices in a register, the material table of a
+// multi-material model, reads a few lines that stay in L1; not measured lane by lane). xsimd 8.1's
+// own gather (a broadcast and a blend per lane) made the pair kernels 1.2-10x slower
+// (BENCHMARKS.md, "The gather fix").
 template <class B, class S, class I>
 [[gnu::always_inline]] inline B gather(const S* base, const I& idx) {
   if constexpr (std::is_arithmetic_v<B>) {
     return base[idx];
   } else {
 #if defined(__AVX512F__)
-    if constexpr ((std::is_same_v<S, float> && B::size == 16) ||
-                  (std::is_same_v<S, double> && B::size == 8)) {
+    if constexpr (assembles_lanes<B>) {
       alignas(64) index_t<S> i[B::size];
       idx.store_aligned(i);
       return gather_at<B>(base, +i);
