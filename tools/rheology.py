@@ -263,7 +263,7 @@ def scatter_by_iv(ax, x, y, i_v, yerr=None):
     for lo, hi, label, color in IV_BINS:
         m = (i_v >= lo) & (i_v < hi) if lo > 0 else i_v < hi
         for st, face in ((True, color), (False, "none")):
-            mm = m & (steady == st)
+            mm = m & (steady == st) & np.isfinite(x)  # x = NaN: no place on a log axis (I_v = 0)
             if mm.any():
                 ax.errorbar(x[mm], y[mm], yerr=None if yerr is None else yerr[mm], fmt="o",
                             ms=4, color=color, mfc=face, capsize=2, lw=0.8,
@@ -334,7 +334,8 @@ def figures(folder, d, out, i_s):
     axs[0].legend(fontsize=7)
     wet = i_v > 0
     for ax, name, y, m, title, ylabel in (
-        (axs[1], "f_v", d["tau_v"] / (i_v * d["normal_stress"]), wet, "(b)",
+        (axs[1], "f_v", np.divide(d["tau_v"], i_v * d["normal_stress"],
+                                  out=np.full_like(i_v, np.nan), where=wet), wet, "(b)",
          r"$\tau_{v,d} / (I_v \sigma)$"),
         (axs[2], "f_c", d["tau_c"] / (i_s * d["normal_stress"]), np.ones_like(wet), "(c)",
          r"$\tau_{c,d} / (I_s \sigma)$"),
