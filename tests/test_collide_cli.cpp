@@ -96,8 +96,9 @@ TEST_CASE("collide writes trajectory and contacts; the rebound gives the asked r
   CHECK(line.find(",0,1,") != std::string::npos);
   CHECK(line.find(",contact") != std::string::npos);
   auto vx = [](const std::string& row) { return dem_test::csv_field(row, 5); }; // t,id,x,y,z,vx
-  // Relative rebound speed / approach speed (0.5 m/s) = e = 0.8; 0.5% as in test_hertz.
-  CHECK((vx(last1) - vx(last0)) / 0.5 == dem_test::within(0.8, 5e-3));
+  // Relative rebound speed / approach speed (0.5 m/s) = e = 0.8, within the 2e-3 test_hertz
+  // holds at t_c/200 (here dt = 2e-7 s, ~t_c/650).
+  CHECK(std::abs((vx(last1) - vx(last0)) / 0.5 - 0.8) <= 2e-3);
 }
 
 TEST_CASE("bad scenes stop before running, naming key, value and allowed range") {

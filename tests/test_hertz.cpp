@@ -156,8 +156,11 @@ TEST_CASE("oblique sphere-plane impacts follow the Mindlin-Coulomb regimes") {
       CHECK(wr <= 2.5 * impulse * (1 + 5e-3));
       CHECK(wr >= 2.5 * impulse * (1 - h.delta_max / (2 * r) - 5e-3));
     } else {
-      // Sticking part of the contact: less tangential impulse than full sliding gives.
+      // Sticking part of the contact: less tangential impulse than full sliding gives, and no
+      // more than a full reversal of the contact point's slip (tangential restitution 1, the
+      // most an elastic spring can return): |dvt| <= (1 + 1) (2/7) vt for a solid sphere.
       CHECK(std::abs(dvt) < impulse);
+      CHECK(std::abs(dvt) <= 4.0 / 7 * vt * (1 + 1e-3));
     }
   }
 }

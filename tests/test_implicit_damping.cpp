@@ -210,9 +210,12 @@ TEST_CASE("a dense random packing under lubrication at 10x the explicit limit on
   auto exp_ = make(DampingScheme::explicit_verlet);
   const double k0 = kinetic(imp);
   const auto p0 = momentum(imp);
-  double scale = 0; // sum |m v|: the momentum error is relative to it
-  for (std::size_t i = 0; i < imp.particles.size(); ++i)
-    scale += imp.particles.mass[i] * std::abs(imp.particles.vx[i]);
+  double scale = 0; // |M v|, the 3N-vector's norm, which the bound above is relative to
+  for (std::size_t i = 0; i < imp.particles.size(); ++i) {
+    const auto& p = imp.particles;
+    scale += p.mass[i] * p.mass[i] * (p.vx[i] * p.vx[i] + p.vy[i] * p.vy[i] + p.vz[i] * p.vz[i]);
+  }
+  scale = std::sqrt(scale);
   double k_last = k0;
   int max_iterations = 0;
   for (int s = 0; s < 60; ++s) {
@@ -309,13 +312,17 @@ TEST_CASE(
   auto check_same = [](const auto& got, const auto& want) {
     double scale = 0;
     for (std::size_t q = 0; q < want.size(); ++q)
-      scale = std::max(scale, std::abs(want.force(0, q).x));
+      scale = std::max({scale, std::abs(want.force(0, q).x), std::abs(want.force(0, q).y),
+                        std::abs(want.force(0, q).z)});
     REQUIRE(got.size() == want.size());
     for (std::size_t q = 0; q < want.size(); ++q) {
       CHECK(std::abs(got.force(0, q).x - want.force(0, q).x) <= 1e-12 * scale);
+      CHECK(std::abs(got.force(0, q).y - want.force(0, q).y) <= 1e-12 * scale);
       CHECK(std::abs(got.force(0, q).z - want.force(0, q).z) <= 1e-12 * scale);
       // the moment n x F_t (N)
+      CHECK(std::abs(got.moment(q).x - want.moment(q).x) <= 1e-12 * scale);
       CHECK(std::abs(got.moment(q).y - want.moment(q).y) <= 1e-12 * scale);
+      CHECK(std::abs(got.moment(q).z - want.moment(q).z) <= 1e-12 * scale);
     }
   };
   check_same(solver.pair_forces(), e.pair_forces);

@@ -116,9 +116,10 @@ struct DenseRun {
   std::vector<double> channel_forces;   // with several channels: all of them at every 140th step
   bool unkept_channels_refused = false; // for_each_interaction threw after a step keeping none
   // Fixed widths of the threads' ranges, the step s taking splits[s % size] (empty: the threads'
-  // measured speeds); split_seen: thread 0's share of the pair stage at the end.
+  // measured speeds); split_seen: thread 0's share of the pair stage's blocks in the last step,
+  // as the threads recorded them, and split_blocks: the blocks that step had.
   std::vector<std::vector<double>> splits;
-  double split_seen = 0;
+  double split_seen = 0, split_blocks = 0;
   // The prune margin as a fraction of the skin (negative: the engine's default); what the run
   // did: prunes, rebuilds, and the sums over steps of the pruned pairs and of the candidates.
   double prune_of_skin = -1;
@@ -156,7 +157,8 @@ Particles<T> dense_run(int threads, DenseRun* run = nullptr, Model model = dense
     fix_split(s);
     e.step();
     if (!run) continue;
-    run->split_seen = e.pair_shares.bounds()[1];
+    const double b0 = e.pair_shares.recorded_items(0), b1 = e.pair_shares.recorded_items(1);
+    run->split_seen = b0 / (b0 + b1), run->split_blocks = b0 + b1;
     run->pair_steps += e.neighbors.pairs.size();
     run->candidate_steps += e.neighbors.candidate_count();
     run->prunes = e.neighbors.prune_count(), run->rebuilds = e.neighbors.rebuild_count();
@@ -223,7 +225,9 @@ TEST_CASE_TEMPLATE("a skewed split between 2 threads gives bit-identical positio
     DenseRun skewed;
     skewed.splits = splits;
     check_bit_identical(one, dense_run<T>(2, &skewed));
-    CHECK(skewed.split_seen == dem_test::within(splits[999 % splits.size()][0], 1e-12));
+    // Thread 0 took its share of the blocks, to within one block (the range bound is rounded).
+    CHECK(std::abs(skewed.split_seen - splits[999 % splits.size()][0]) <=
+          1.0 / skewed.split_blocks);
   }
 }
 

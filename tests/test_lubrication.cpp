@@ -78,7 +78,8 @@ TEST_CASE("finite-volume factor: G_f -> 1 as V -> inf, G_f ~ V/(2 pi R* delta^2)
   };
   const double flooded = 6 * M_PI * r * r / d;
   CHECK(force(std::numeric_limits<double>::infinity()) == dem_test::within(flooded, 1e-14));
-  CHECK(force(1e3) == dem_test::within(flooded, 1e-3)); // 1 - 1/sqrt(1 + x), x ~ 1e13
+  // G_f = 1 - (1 + x)^(-1/2), x = V / (pi R* delta^2) = 2.7e13: G_f^2 is 1 - 3.9e-7.
+  CHECK(force(1e3) == dem_test::within(flooded, 1e-6));
   // Small V: 1 - (1+x)^(-1/2) = x/2 - 3x^2/8 ...: relative error ~ (3/4) x at x = 1e-4.
   const double v_small = 1e-4 * M_PI * r * d * d;
   const double gf = v_small / (2 * M_PI * r * d * d);
@@ -176,6 +177,8 @@ TEST_CASE_TEMPLATE("the pair stage acts on pairs just inside gap_max and on none
         CHECK(p.fx[b] == 0);
       }
       CHECK(p.fy[a] == 0);
+      CHECK(p.fz[a] == 0);
+      CHECK(p.fy[b] == 0);
       CHECK(p.fz[b] == 0);
     }
   }

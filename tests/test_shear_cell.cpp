@@ -205,10 +205,12 @@ TEST_CASE("Z_c, phi_NR and T_g recomputed from the final snapshot agree with the
   // Z_c: positions are written with 9 significant digits (1e-11 m at 2 cm) against overlaps of
   // ~1e-6 m, so the same contacts are found: equal to 1e-9 (a borderline pair would shift 1/500).
   CHECK(fin["Z_c"].get<double>() == dem_test::within(z_sum / free_n, 1e-9));
-  // Quadrature with 400 slices: relative error ~1e-5 of each sphere's volume.
+  // Quadrature with 400 slices: relative error ~1e-5 of each sphere's volume, ~2.5e-5 of a
+  // sphere cut by the slab's faces (its boundary slice counted in or out whole), and the same
+  // contacts as the driver's (Z_c above), so phi_NR carries only that error too: 2e-4 for both.
   const double area = lx * ly;
-  CHECK(fin["phi"].get<double>() == dem_test::within(all / (area * (b - a)), 1e-3));
-  CHECK(fin["phi_NR"].get<double>() == dem_test::within(nr / (area * (b - a)), 0.02));
+  CHECK(fin["phi"].get<double>() == dem_test::within(all / (area * (b - a)), 2e-4));
+  CHECK(fin["phi_NR"].get<double>() == dem_test::within(nr / (area * (b - a)), 2e-4));
   // T_g: the slab's velocity fluctuations about a straight line u(z) fitted in each of 20 bins of
   // z/h, per component, n_b - 2 degrees of freedom per bin: here from the normal equations in raw
   // sums and explicit residuals (the driver centres its sums first).
@@ -238,8 +240,9 @@ TEST_CASE("Z_c, phi_NR and T_g recomputed from the final snapshot agree with the
   }
   const double gamma = 0.3 / h;
   const double tg = fin["phi"].get<double>() * fl / (gamma * gamma * d_mean * d_mean);
-  // Velocities are written with 8 significant digits: T_g agrees to ~1e-6; allow 1e-3.
-  CHECK(fin["T_g"].get<double>() == dem_test::within(tg, 1e-3));
+  // Velocities are written with 8 significant digits (5e-9 of |u| ~ 0.3 m/s against
+  // fluctuations of ~1e-2 m/s: ~3e-7 of T_g); allow 1e-5.
+  CHECK(fin["T_g"].get<double>() == dem_test::within(tg, 1e-5));
 }
 
 TEST_CASE("a TOML case file sets the keys; --set overrides it; a misspelled key is refused") {
@@ -286,7 +289,8 @@ TEST_CASE("a run ends with its outputs complete, the profile averaged over the m
   while (std::getline(prof, line))
     spheres += std::stod(line.substr(line.rfind(',') + 1)), ++bins;
   CHECK(bins == 20);
-  CHECK(spheres == dem_test::within(200, 20 * 5e-6)); // 20 bins, each to 6 digits
+  // 20 bins of ~10 spheres written to 6 digits: each within 5e-5, their sum within 1e-3 of 200.
+  CHECK(spheres == dem_test::within(200, 5e-6));
   CHECK(s["shear_steps"].get<long>() > 0);
   CHECK(s["shear_steps"].get<long>() < s["steps"].get<long>());
 }
@@ -601,7 +605,8 @@ TEST_CASE("--from starts a new run from a sheared state with another dt and inte
   CHECK(s["parameters"]["lubrication_integrator"] == "implicit");
   // The new run starts exactly where the source ended (its last step and clock), and 0.1 strain
   // later h is still the source's to within what dilatancy moves it in that strain at eta =
-  // 0.05 Pa s (here 1e-5; bound 1%: a wall that did not carry over would move it by >10%).
+  // 0.05 Pa s and its fluctuation (here 1.4e-3; bound 1%: a wall that did not carry over would
+  // move it by >10%).
   CHECK(r.log.find(fmt::format("new run from the state at step {},",
                                src["steps"].get<std::int64_t>())) != std::string::npos);
   CHECK(s["final"]["h"].get<double>() == dem_test::within(src["final"]["h"].get<double>(), 0.01));

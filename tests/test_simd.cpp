@@ -91,7 +91,10 @@ TEST_CASE_TEMPLATE("SIMD pair and plane kernels equal the scalar reference to a 
   CHECK(compare(simd_w, scalar_w, e.neighbors.planes, true) > 5);
   for (std::size_t q = 0; q < pl.size(); ++q) {
     const double hm = std::hypot(pl.hx[q], pl.hy[q], pl.hz[q]);
-    CHECK(std::abs(double(pl.hx[q]) - hist.hx[q]) <= 32 * eps * amplification(pl, q, false) * hm);
+    const double bound = 32 * eps * amplification(pl, q, false) * hm;
+    CHECK(std::abs(double(pl.hx[q]) - hist.hx[q]) <= bound);
+    CHECK(std::abs(double(pl.hy[q]) - hist.hy[q]) <= bound);
+    CHECK(std::abs(double(pl.hz[q]) - hist.hz[q]) <= bound);
   }
 }
 

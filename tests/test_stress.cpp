@@ -63,22 +63,28 @@ TEST_CASE("beyond the soft default material: sigma = 1e5 Pa and u_h = 10 m/s sto
   }
 }
 
-TEST_CASE("diameters spread from 0.5 to 2 mm") {
+TEST_CASE("diameters spread from 0.5 to 2 mm: the cell runs and packs denser than 1-1.5 mm") {
+  // Small spheres fill the gaps between large ones: the wide spread's phi lies above the default
+  // spread's in the same cell, by more than 3 combined standard errors.
   std::string log;
+  const std::string box = " --set length_x=0.01 --set length_y=0.01";
   REQUIRE_MESSAGE(run("shear_cell",
-                      cell +
-                          " --set diameter_min=0.5e-3 --set diameter_max=2e-3 --set length_x=0.01 "
-                          "--set length_y=0.01",
+                      cell + box + " --set diameter_min=0.5e-3 --set diameter_max=2e-3",
                       "wide_sizes", log) == 0,
                   log);
-  const auto s = summary("wide_sizes");
-  CHECK(s["phi"]["mean"].get<double>() > 0.5); // polydisperse packings pack denser, not looser
+  REQUIRE_MESSAGE(run("shear_cell", cell + box, "default_sizes", log) == 0, log);
+  const auto wide = summary("wide_sizes")["phi"], narrow = summary("default_sizes")["phi"];
+  const double w = wide["mean"].get<double>(), d = narrow["mean"].get<double>();
+  INFO("phi: wide sizes " << w << ", default sizes " << d);
+  CHECK(w - d > 3 * std::hypot(wide["stderr"].get<double>(), narrow["stderr"].get<double>()));
 }
 
 TEST_CASE("a scene created with a 20% overlap relaxes without creating energy") {
-  // Two glass beads of R = 0.5 mm overlapping by 0.2 R at rest. The Hertz energy stored,
-  // U = (8/15) E* sqrt(R*) delta^(5/2), bounds the kinetic energy after they fly apart (e < 1
-  // dissipates; an unstable integration would create energy).
+  // Two elastic (e = 1) glass beads of R = 0.5 mm overlapping by 0.2 R at rest: the Hertz energy
+  // stored, U = (8/15) E* sqrt(R*) delta^(5/2), all turns kinetic as they fly apart. Velocity
+  // Verlet's energy error is ~(omega dt)^2 / 4 of it, omega = sqrt(k_n / m*) ~ 5e4 1/s at the
+  // start (k_n = 2 E* sqrt(R* delta)), so ~2e-6 at dt = 5e-8 s, and the velocities are written
+  // to 9 digits: 1e-4 of U holds both with room, and an unstable step would miss it by far.
   const fs::path dir = fs::temp_directory_path() / "dem_stress_overlap";
   fs::create_directories(dir);
   std::ofstream(dir.string() + ".toml") << R"(
@@ -86,12 +92,19 @@ TEST_CASE("a scene created with a 20% overlap relaxes without creating energy") 
 dt = 5e-8
 duration = 2e-4
 output_interval = 2e-4
-)" + dem_test::glass_material + R"([[particle]]
-material = "glass"
+[[material]]
+name = "elastic_glass"
+youngs_modulus = 1e7
+poisson_ratio = 0.3
+density = 2650
+restitution = 1
+friction = 0.5
+[[particle]]
+material = "elastic_glass"
 radius = 5e-4
 position = [0.0, 0.0, 0.0]
 [[particle]]
-material = "glass"
+material = "elastic_glass"
 radius = 5e-4
 position = [0.9e-3, 0.0, 0.0]
 )";
@@ -107,6 +120,5 @@ position = [0.9e-3, 0.0, 0.0]
                d = 1e-4;
   const double stored = 8.0 / 15 * es * std::sqrt(rs) * std::pow(d, 2.5);
   const double kinetic = 0.5 * m * (vx(last0) * vx(last0) + vx(last1) * vx(last1));
-  CHECK(kinetic > 0.05 * stored); // they did push apart
-  CHECK(kinetic <= stored);
+  CHECK(kinetic == dem_test::within(stored, 1e-4));
 }
