@@ -125,8 +125,9 @@ public:
   }
   // Cumulative shares: thread t takes [bounds()[t], bounds()[t+1]) of the items.
   std::span<const double> bounds() const { return bound_; }
-  // The items thread t recorded since the last rebalance(): what the passes since gave it.
-  double recorded_items(int t) const { return busy_[std::size_t(t)].items; }
+  // The items thread t recorded since the last rebalance(): what the passes since gave it (t
+  // below the thread count of the last rebalance() or fix()).
+  double recorded_items(int t) const { return busy_.at(std::size_t(t)).items; }
 
   static constexpr double min_share = 0.05;
 

@@ -157,8 +157,10 @@ Particles<T> dense_run(int threads, DenseRun* run = nullptr, Model model = dense
     fix_split(s);
     e.step();
     if (!run) continue;
-    const double b0 = e.pair_shares.recorded_items(0), b1 = e.pair_shares.recorded_items(1);
-    run->split_seen = b0 / (b0 + b1), run->split_blocks = b0 + b1;
+    if (!run->splits.empty()) { // fixed shares for 2 threads: what each thread took
+      const double b0 = e.pair_shares.recorded_items(0), b1 = e.pair_shares.recorded_items(1);
+      run->split_seen = b0 / (b0 + b1), run->split_blocks = b0 + b1;
+    }
     run->pair_steps += e.neighbors.pairs.size();
     run->candidate_steps += e.neighbors.candidate_count();
     run->prunes = e.neighbors.prune_count(), run->rebuilds = e.neighbors.rebuild_count();
