@@ -246,9 +246,9 @@ template <class B, class S, class I>
 [[gnu::always_inline]] inline B gather(const S* base, const I& idx);
 // A batch of a full register whose lane l is lane(l): GCC emits a scalar load per lane and
 // inserts (AVX-512 doubles: vmovsd, vmovhpd, vinsertf128, vinsertf64x4), no round trip through
-// the stack. Written with the insert intrinsics, GCC 12
-// warned of their undefined pass-through operands (-Wmaybe-uninitialized) thousands of times.
-// assembles_lanes<B>: whether this build has that for B.
+// the stack. Written with the insert intrinsics, GCC 12 warned of their undefined pass-through
+// operands (-Wmaybe-uninitialized) thousands of times. assembles_lanes<B>: whether this build
+// has that for B.
 template <class B>
 constexpr bool assembles_lanes =
 #if defined(__AVX512F__)

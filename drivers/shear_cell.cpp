@@ -125,8 +125,9 @@ struct Measure {
     s.tau_v = E::channels > 1 ? (wall_x[1][0] - wall_x[1][1]) / (2 * A) : 0.0;
     // Bulk: the slab 3 <d> away from each wall's centre plane.
     const double a = zb + 3 * cell.d_mean, b = zt - 3 * cell.d_mean, slab = A * (b - a);
-    double solid = 0, solid_nr = 0, n_contacts = 0;
+    double solid = 0, solid_nr = 0, n_contacts = 0, kinetic = 0;
     std::vector<double> bin_ux(std::size_t(bins), 0), bin_n(std::size_t(bins), 0);
+    std::vector<double> slab_z, slab_u[3]; // the bulk slab's heights and velocities, for T_g
     // An init-capture of the floor's height: clang before 16 cannot capture a structured binding.
     auto bin_of = [&, z_floor = zb](double z) {
       return std::clamp(int((z - z_floor) / s.h * bins), 0, bins - 1);
@@ -139,23 +140,18 @@ struct Measure {
       n_contacts += contacts[k];
       const auto bk = std::size_t(bin_of(p.z[k]));
       bin_ux[bk] += p.vx[k], bin_n[bk] += 1;
-    }
-    s.phi = solid / slab;
-    s.phi_nr = solid_nr / slab;
-    s.f_rattler = (s.phi - s.phi_nr) / s.phi;
-    s.z_c = n_contacts / double(cell.n_free);
-    // Granular temperature: the bulk slab's velocity fluctuations about each bin's fitted
-    // straight line u(z), per component (a bin's own mean would add the shear across it).
-    double kinetic = 0;
-    std::vector<double> slab_z, slab_u[3];
-    for (std::size_t k = 0; k < p.size(); ++k) {
-      if (p.body[k] >= 0) continue;
       kinetic += 0.5 * p.mass[k] * (p.vx[k] * p.vx[k] + p.vy[k] * p.vy[k] + p.vz[k] * p.vz[k]);
       if (p.z[k] < a || p.z[k] > b) continue;
       slab_z.push_back(p.z[k]);
       slab_u[0].push_back(p.vx[k]), slab_u[1].push_back(p.vy[k]), slab_u[2].push_back(p.vz[k]);
     }
+    s.phi = solid / slab;
+    s.phi_nr = solid_nr / slab;
+    s.f_rattler = (s.phi - s.phi_nr) / s.phi;
+    s.z_c = n_contacts / double(cell.n_free);
     s.kinetic = kinetic;
+    // Granular temperature: the bulk slab's velocity fluctuations about each bin's fitted
+    // straight line u(z), per component (a bin's own mean would add the shear across it).
     double fluct = 0;
     for (const auto& u : slab_u)
       fluct += stats::variance_about_local_lines(slab_z, u, zb, zt, bins) / 3;

@@ -22,15 +22,14 @@ struct Run {
   std::string log;
 };
 
-// The soft glass of the paper's Table 1 (E = 1e7 Pa, e = 0.8, mu_p = 0.5) as a collide material.
-inline const std::string glass_material = R"([[material]]
-name = "glass"
-youngs_modulus = 1e7
-poisson_ratio = 0.3
-density = 2650
-restitution = 0.8
-friction = 0.5
-)";
+// The soft glass of the paper's Table 1 (E = 1e7 Pa, e = 0.8, mu_p = 0.5) as a collide material,
+// named `name`, with restitution e.
+inline std::string glass_material_toml(const std::string& name, double e) {
+  return "[[material]]\nname = \"" + name +
+         "\"\nyoungs_modulus = 1e7\npoisson_ratio = 0.3\ndensity = 2650\nrestitution = " +
+         std::to_string(e) + "\nfriction = 0.5\n";
+}
+inline const std::string glass_material = glass_material_toml("glass", 0.8);
 
 inline std::string read_text(const fs::path& file) {
   std::stringstream s;

@@ -92,14 +92,8 @@ TEST_CASE("a scene created with a 20% overlap relaxes without creating energy") 
 dt = 5e-8
 duration = 2e-4
 output_interval = 2e-4
-[[material]]
-name = "elastic_glass"
-youngs_modulus = 1e7
-poisson_ratio = 0.3
-density = 2650
-restitution = 1
-friction = 0.5
-[[particle]]
+)" + dem_test::glass_material_toml("elastic_glass", 1.0) +
+                                               R"([[particle]]
 material = "elastic_glass"
 radius = 5e-4
 position = [0.0, 0.0, 0.0]

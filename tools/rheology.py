@@ -45,6 +45,11 @@ def suspension_phi(i_v, phi_m, beta):
     return phi_m / (1 + beta * np.sqrt(i_v))
 
 
+def slurry_number(i_c, i_v, alpha):
+    """I_s = I_v + alpha I_c^2 (PHYSICS.md)."""
+    return i_v + alpha * i_c**2
+
+
 def slurry_mu(i_s, mu1, mu2, i0):
     return mu1 + (mu2 - mu1) / (1 + np.sqrt(i0 / i_s))
 
@@ -148,7 +153,7 @@ def best_alpha(i_c, i_v, mu, phi, alphas=None):
     alphas = np.logspace(-3, 0, 61) if alphas is None else alphas
     scores = []
     for a in alphas:
-        i_s = i_v + a * i_c**2
+        i_s = slurry_number(i_c, i_v, a)
         score = 0.0
         for name, y in (("slurry_mu", mu), ("slurry_phi", phi)):
             try:
@@ -211,7 +216,7 @@ def analyse(d, alpha=None):
     out["alpha_at_scan_edge"] = bool(a_best in (alphas[0], alphas[-1]))
     a = a_best if alpha is None else alpha
     out["alpha_used"] = a
-    i_s = i_v + a * i_c**2
+    i_s = slurry_number(i_c, i_v, a)
     out["slurry_mu"] = fit("slurry_mu", i_s, mu)
     out["slurry_phi"] = fit("slurry_phi", i_s, phi)
     wet = i_v > 0
@@ -440,7 +445,7 @@ def main():
                  "(--include-unsteady fits them all)")
     out, _ = analyse(rows(d, use), args.alpha)
     out["cases_unsteady_left_out"] = int((~use).sum())
-    i_s = d["I_v"] + out["alpha_used"] * d["I_c"] ** 2
+    i_s = slurry_number(d["I_c"], d["I_v"], out["alpha_used"])
     with open(os.path.join(args.folder, "fits.json"), "w") as f:
         json.dump(out, f, indent=2)
     with open(os.path.join(args.folder, "fits.md"), "w") as f:
