@@ -48,6 +48,15 @@ inline std::string text(const toml::table& t, const std::string& where, const st
   throw InputError(fmt::format("{}.{} must be a string", where, key));
 }
 
+// is_boolean: value<bool>() would also take an integer (1, 7) as true.
+inline bool flag(const toml::table& t, const std::string& where, const std::string& key,
+                 bool fallback) {
+  const auto* node = t.get(key);
+  if (!node) return fallback;
+  if (!node->is_boolean()) throw InputError(fmt::format("{}.{} must be true or false", where, key));
+  return *node->value<bool>();
+}
+
 inline std::array<double, 3> vec3(const toml::table& t, const std::string& where,
                                   const std::string& key,
                                   std::optional<std::array<double, 3>> fallback = std::nullopt) {
@@ -77,7 +86,8 @@ inline const toml::array* array_of_tables(const toml::table& t, const std::strin
   return arr;
 }
 
-// [[material]] name, youngs_modulus (Pa), poisson_ratio, density (kg/m^3), restitution, friction.
+// [[material]] name, youngs_modulus (Pa), poisson_ratio, density (kg/m^3), restitution, friction,
+// attractive_damping.
 inline std::vector<Material> materials(const toml::table& root) {
   std::vector<Material> out;
   if (const auto* arr = array_of_tables(root, "material"))
@@ -85,7 +95,8 @@ inline std::vector<Material> materials(const toml::table& root) {
       const auto& t = *(*arr)[k].as_table();
       const std::string where = fmt::format("[[material]] #{}", k + 1);
       check_keys(t, where,
-                 {"name", "youngs_modulus", "poisson_ratio", "density", "restitution", "friction"});
+                 {"name", "youngs_modulus", "poisson_ratio", "density", "restitution", "friction",
+                  "attractive_damping"});
       Material m;
       m.name = text(t, where, "name");
       m.youngs_modulus = number(t, where, "youngs_modulus", m.youngs_modulus);
@@ -93,6 +104,7 @@ inline std::vector<Material> materials(const toml::table& root) {
       m.density = number(t, where, "density", m.density);
       m.restitution = number(t, where, "restitution", m.restitution);
       m.friction = number(t, where, "friction", m.friction);
+      m.attractive_damping = flag(t, where, "attractive_damping", m.attractive_damping);
       validate(m);
       out.push_back(m);
     }
@@ -111,7 +123,8 @@ inline int material_index(const std::vector<Material>& mats, const std::string& 
                                fmt::join(names, ", ")));
 }
 
-// [[pair]] materials = [a, b], restitution, friction (overrides of the mixing rule).
+// [[pair]] materials = [a, b], restitution, friction, attractive_damping (overrides of the mixing
+// rule).
 inline std::vector<PairOverride> pair_overrides(const toml::table& root,
                                                 const std::vector<Material>& mats) {
   std::vector<PairOverride> out;
@@ -119,7 +132,7 @@ inline std::vector<PairOverride> pair_overrides(const toml::table& root,
     for (std::size_t k = 0; k < arr->size(); ++k) {
       const auto& t = *(*arr)[k].as_table();
       const std::string where = fmt::format("[[pair]] #{}", k + 1);
-      check_keys(t, where, {"materials", "restitution", "friction"});
+      check_keys(t, where, {"materials", "restitution", "friction", "attractive_damping"});
       const auto* names = t.get("materials") ? t.get("materials")->as_array() : nullptr;
       if (!names || names->size() != 2 || !(*names)[0].is_string() || !(*names)[1].is_string())
         throw InputError(where +
@@ -129,6 +142,8 @@ inline std::vector<PairOverride> pair_overrides(const toml::table& root,
       o.b = material_index(mats, *(*names)[1].value<std::string>(), where);
       if (t.get("restitution")) o.restitution = number(t, where, "restitution");
       if (t.get("friction")) o.friction = number(t, where, "friction");
+      if (t.get("attractive_damping"))
+        o.attractive_damping = flag(t, where, "attractive_damping", false);
       out.push_back(o);
     }
   return out;
@@ -149,11 +164,7 @@ PitoisLubrication<T> lubrication(const toml::table& t, const std::string& where)
   lub.gap_max = T(number(t, where, "gap_max", double(lub.gap_max)));
   lub.coating_volume =
       T(number(t, where, "coating_volume", std::numeric_limits<double>::infinity()));
-  if (const auto* n = t.get("tangential")) {
-    // is_boolean: value<bool>() would also take an integer (1, 7) as true.
-    if (!n->is_boolean()) throw InputError(where + ".tangential must be true or false");
-    lub.tangential = *n->value<bool>() ? T(1) : T(0);
-  }
+  lub.tangential = flag(t, where, "tangential", lub.tangential != T(0)) ? T(1) : T(0);
   lub.validate();
   return lub;
 }

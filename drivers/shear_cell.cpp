@@ -931,8 +931,13 @@ int run(const Params& prm, Model model, const fs::path& dir, const std::string& 
 
 template <class T>
 int dispatch(const Params& prm, const fs::path& dir, const Launch& how) {
-  const Material mat{"grain",        prm["youngs_modulus"], prm["poisson_ratio"],
-                     prm["density"], prm["restitution"],    prm["friction"]};
+  const Material mat{"grain",
+                     prm["youngs_modulus"],
+                     prm["poisson_ratio"],
+                     prm["density"],
+                     prm["restitution"],
+                     prm["friction"],
+                     prm.text.at("attractive_damping") == "true"};
   HertzMindlin<T> contact({mat}, {});
   const double d_mean = (prm["diameter_min"] + prm["diameter_max"]) / 2;
   // What a scene does not need is compiled out: eta = 0 is the dry model (a contact-range pair

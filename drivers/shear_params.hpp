@@ -114,6 +114,7 @@ inline const std::map<std::string, std::vector<std::string>> text_keys = {
     {"lubrication_integrator", {"explicit", "implicit"}},
     {"plots", {"true", "false"}},
     {"force_dt", {"true", "false"}},
+    {"attractive_damping", {"false", "true"}},
 };
 inline const std::map<std::string, std::string> text_defaults = {
     {"model", "dry"},
@@ -121,7 +122,8 @@ inline const std::map<std::string, std::string> text_defaults = {
     {"lubrication_tangential", "true"},
     {"lubrication_integrator", "explicit"},
     {"plots", "true"},
-    {"force_dt", "false"}};
+    {"force_dt", "false"},
+    {"attractive_damping", "false"}};
 
 struct Params {
   std::map<std::string, double> num;

@@ -1,15 +1,18 @@
 #pragma once
 // Hertz-Mindlin contact with Tsuji damping (PHYSICS.md; Tsuji, Tanaka & Ishida 1992; Mindlin 1949):
 //   normal      F_n = (4/3) E* sqrt(R*) delta^(3/2) - eta_n v_n,  eta_n = alpha(e) sqrt(m* k_n),
-//               k_n = (4/3) E* sqrt(R* delta), clipped at zero (a contact never pulls);
+//               k_n = (4/3) E* sqrt(R* delta), clipped at zero (a contact never pulls) unless
+//               the material pair's damping is attractive (Material::attractive_damping);
 //   tangential  F_t = -k_t xi - eta_t v_t, k_t = 8 G* sqrt(R* delta), eta_t = alpha sqrt(m* k_t),
-//               |F_t| <= mu_p F_n; on sliding xi is rescaled so that k_t |xi| = mu_p F_n.
+//               |F_t| <= mu_p |F_n|; on sliding xi is rescaled so that k_t |xi| = mu_p |F_n|
+//               (|F_n|: a pulling contact keeps friction, as LAMMPS' Fncrit = |F_n|).
 // The spring xi (per-pair history) is rotated into the current tangent plane each step, keeping
 // its length. Torques follow in the pair stage from the lever arms R - delta/2.
 // HertzMindlin<T, false> is the frictionless contact (mu_p = 0): the normal force alone, so the
 // scene keeps no per-pair history and integrates no rotation (the pair stage skips both).
 #include "core/model.hpp"
 #include "models/materials.hpp"
+#include <limits>
 #include <vector>
 
 namespace dem {
@@ -27,6 +30,8 @@ struct HertzMindlin {
   // as eta = alpha sqrt(m* k), eta_n = eta_n_coef s, eta_t = eta_t_coef s with s = sqrt(m*
   // sqrt(R* delta)): one square root per pair for both dashpots.
   std::vector<T> kn_coef, kt_coef, eta_n_coef, eta_t_coef, friction;
+  // The least normal force: 0 (clipped), or the lowest finite T where the damping may pull.
+  std::vector<T> fn_floor;
   int n_materials = 1;
 
   HertzMindlin() : HertzMindlin(std::vector<Material>{Material{}}, {}) {}
@@ -37,6 +42,7 @@ struct HertzMindlin {
       eta_n_coef.push_back(T(c.alpha * std::sqrt(4.0 / 3.0 * c.e_star)));
       eta_t_coef.push_back(T(c.alpha * std::sqrt(8 * c.g_star)));
       friction.push_back(T(c.friction));
+      fn_floor.push_back(c.attractive_damping ? std::numeric_limits<T>::lowest() : T(0));
       if (!Frictional && c.friction != 0)
         throw InputError(fmt::format("friction = {} with the frictionless contact model; "
                                      "allowed: 0 (or the frictional HertzMindlin)",
@@ -61,7 +67,8 @@ struct HertzMindlin {
     const B sqrt_rd = simd::sqrt(k.r_eff * d);
     const B kn = per_type<B>(kn_coef, k.type) * sqrt_rd;
     const B s = simd::sqrt(k.m_eff * sqrt_rd);
-    const B fn = simd::max(kn * d - per_type<B>(eta_n_coef, k.type) * s * k.v_n, B(0));
+    const B fn = simd::max(kn * d - per_type<B>(eta_n_coef, k.type) * s * k.v_n,
+                           per_type<B>(fn_floor, k.type));
     if constexpr (!Frictional) {
       (void)xi; // the normal force alone
       out[0].normal = simd::select(touching, fn, B(0));
@@ -86,7 +93,7 @@ struct HertzMindlin {
       // along the slip, however large the dashpot term is at first touch.
       // One square root and one division serve both caps: a sliding spring is rescaled (and then
       // the force is the spring force, of length cap), otherwise the trial force is.
-      const B cap = mu * fn, spring2 = kt * kt * norm2(xi);
+      const B cap = mu * simd::abs(fn), spring2 = kt * kt * norm2(xi);
       const auto slide = spring2 > cap * cap;
       const Vec3<B> trial = -(kt * xi) - eta_t * k.v_t;
       const B trial2 = norm2(trial);

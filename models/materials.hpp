@@ -17,11 +17,16 @@ struct Material {
   double density = 2650;    // kg/m^3
   double restitution = 0.8; // normal coefficient of restitution, (0, 1]
   double friction = 0.5;    // Coulomb coefficient mu_p >= 0
+  // Whether the normal dashpot may pull near the end of a contact (the total normal force turns
+  // negative), as in LAMMPS' `damping tsuji` without `limit_damping`; false: the force is clipped
+  // at zero (a contact never pulls). Either way alpha(e) is solved for the model in use.
+  bool attractive_damping = false;
 };
 
 struct PairOverride {
   int a = 0, b = 0;
   std::optional<double> restitution, friction;
+  std::optional<bool> attractive_damping;
 };
 
 inline void validate(const Material& m) {
@@ -43,10 +48,12 @@ struct ContactCoefficients {
   double e_star; // 1/E* = (1-nu_i^2)/E_i + (1-nu_j^2)/E_j  (Pa)
   double g_star; // 1/G* = 2(2-nu_i)(1+nu_i)/E_i + 2(2-nu_j)(1+nu_j)/E_j  (Pa)
   double restitution, friction, alpha;
+  bool attractive_damping;
 };
 
 // Mixing: moduli by the Hertz/Mindlin series rule; restitution and friction by the geometric mean
-// (equal materials keep their own values); an override replaces either.
+// (equal materials keep their own values); the damping pulls only if both materials let it; an
+// override replaces any of the three.
 inline ContactCoefficients mix(const Material& i, const Material& j, const PairOverride* o) {
   auto compliance = [](const Material& m) {
     return (1 - m.poisson_ratio * m.poisson_ratio) / m.youngs_modulus;
@@ -64,7 +71,9 @@ inline ContactCoefficients mix(const Material& i, const Material& j, const PairO
   c.friction = std::sqrt(i.friction * j.friction);
   if (o && o->restitution) c.restitution = *o->restitution;
   if (o && o->friction) c.friction = *o->friction;
-  c.alpha = tsuji_alpha(c.restitution);
+  c.attractive_damping = i.attractive_damping && j.attractive_damping;
+  if (o && o->attractive_damping) c.attractive_damping = *o->attractive_damping;
+  c.alpha = tsuji_alpha(c.restitution, !c.attractive_damping);
   return c;
 }
 

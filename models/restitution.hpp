@@ -33,15 +33,16 @@ inline double hertz_restitution(double alpha, bool clipped = true) {
   return 0; // alpha so large the spheres never separate
 }
 
-// alpha(e) by bisection: e falls monotonically as alpha grows.
-inline double tsuji_alpha(double restitution) {
+// alpha(e) by bisection, for the clipped model or (clipped = false) the unclipped one: e falls
+// monotonically as alpha grows.
+inline double tsuji_alpha(double restitution, bool clipped = true) {
   if (restitution >= 1) return 0;
   double lo = 0, hi = 1;
-  while (hertz_restitution(hi) > restitution)
+  while (hertz_restitution(hi, clipped) > restitution)
     hi *= 2;
   for (int it = 0; it < 60 && hi - lo > 1e-12 * hi; ++it) {
     const double mid = 0.5 * (lo + hi);
-    (hertz_restitution(mid) > restitution ? lo : hi) = mid;
+    (hertz_restitution(mid, clipped) > restitution ? lo : hi) = mid;
   }
   return 0.5 * (lo + hi);
 }

@@ -101,6 +101,21 @@ TEST_CASE("collide writes trajectory and contacts; the rebound gives the asked r
   CHECK(std::abs((vx(last1) - vx(last0)) / 0.5 - 0.8) <= 2e-3);
 }
 
+TEST_CASE("collide with attractive_damping: the unclipped dashpot still gives the asked e") {
+  // alpha(e) is solved for the unclipped model (test_hertz: the same 2e-3 at t_c/200), so the
+  // rebound keeps e = 0.8 although the contact now pulls before it ends.
+  const auto r = run_collide(
+      replace(base, "friction = 0.5", "friction = 0.5\nattractive_damping = true"), "attractive");
+  REQUIRE_MESSAGE(r.code == 0, r.output);
+  std::ifstream traj(fs::temp_directory_path() / "dem_collide_attractive" / "out" /
+                     "trajectory.csv");
+  std::string line, last0, last1;
+  while (std::getline(traj, line))
+    last0 = last1, last1 = line;
+  const double dv = dem_test::csv_field(last1, 5) - dem_test::csv_field(last0, 5);
+  CHECK(std::abs(dv / 0.5 - 0.8) <= 2e-3);
+}
+
 TEST_CASE("bad scenes stop before running, naming key, value and allowed range") {
   struct Case {
     std::string name, from, to, expect;
@@ -147,6 +162,8 @@ TEST_CASE("bad scenes stop before running, naming key, value and allowed range")
       {"tangential_int", "kind = \"dry\"",
        "kind = \"lubricated\"\n[lubrication]\nviscosity = 0.1\ntangential = 1",
        "tangential must be true or false"},
+      {"attractive_int", "friction = 0.5", "friction = 0.5\nattractive_damping = 1",
+       "[[material]] #1.attractive_damping must be true or false"},
   };
   for (const auto& c : cases) {
     const auto r = run_collide(replace(base, c.from, c.to), c.name);

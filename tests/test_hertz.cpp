@@ -8,13 +8,17 @@ using namespace dem;
 
 namespace {
 
-Material glass(double e, double mu = 0.0) { return Material{"glass", 1e7, 0.3, 2650, e, mu}; }
+Material glass(double e, double mu = 0.0, bool attractive_damping = false) {
+  return Material{"glass", 1e7, 0.3, 2650, e, mu, attractive_damping};
+}
 
 // Head-on sphere-sphere impact: R1 = 0.6 mm, R2 = 0.5 mm, relative speed v; returns the record.
+// `max_pull`: the largest force pulling the spheres together while they overlap (N; 0 if none).
 template <class T>
 test::ImpactRecord sphere_sphere(double e, double v, double steps_per_contact,
-                                 double* v_rel_after = nullptr) {
-  auto eng = test::closed_box<T>(Dry<T>(HertzMindlin<T>({glass(e)}, {})));
+                                 double* v_rel_after = nullptr, bool attractive_damping = false,
+                                 double* max_pull = nullptr) {
+  auto eng = test::closed_box<T>(Dry<T>(HertzMindlin<T>({glass(e, 0, attractive_damping)}, {})));
   auto& p = eng.particles;
   const T r1 = T(6e-4), r2 = T(5e-4);
   p.add(T(0), T(0), T(0), r1, T(2650));
@@ -25,10 +29,18 @@ test::ImpactRecord sphere_sphere(double e, double v, double steps_per_contact,
   const double es = 1e7 / (2 * (1 - 0.09));
   eng.dt = T(test::hertz_impact(es, rs, ms, v).t_contact / steps_per_contact);
   eng.setup();
+  double pull = 0;
   const auto rec = test::run_impact(
-      eng, [&] { return double(r1 + r2) - (double(p.x[1]) - p.x[0]); },
+      eng,
+      [&] {
+        const double overlap = double(r1 + r2) - (double(p.x[1]) - p.x[0]);
+        // Sphere 0 sits at -x of sphere 1: a pull on it points along +x.
+        if (overlap > 0) pull = std::max(pull, double(p.fx[0]));
+        return overlap;
+      },
       long(20 * steps_per_contact));
   if (v_rel_after) *v_rel_after = double(p.vx[1]) - p.vx[0];
+  if (max_pull) *max_pull = pull;
   return rec;
 }
 
@@ -122,6 +134,35 @@ TEST_CASE("the unclipped Hertz-Tsuji collision gives the e of the Marshall (2009
     INFO("e = " << e << ", alpha of the fit " << fit << ", ours (clipped) " << tsuji_alpha(e));
     CHECK(hertz_restitution(fit, false) == dem_test::within(e, 0.01));
     CHECK(tsuji_alpha(e) > fit);
+  }
+}
+
+TEST_CASE("attractive damping: the dashpot pulls before separation, and the rebound gives e") {
+  // With attractive_damping the normal force is not clipped (LAMMPS' `damping tsuji` without
+  // `limit_damping`), and alpha(e) is solved for that model. The same claims as for the clipped
+  // model hold, for the same reason (first order in dt where contact ends): |measured - e| <=
+  // 2e-3 at t_c/200, and 4x less at t_c/1600. And the force must pull near the end of contact:
+  // at separation the spring force is zero and the dashpot's -eta_n v_n is positive along the
+  // pull for v_n > 0; the clipped model never pulls.
+  for (double e : {0.3, 0.5, 0.8}) {
+    double err[2], pull = 0;
+    int k = 0;
+    for (double n : {200.0, 1600.0}) {
+      double v_after = 0;
+      const double v = 0.3;
+      REQUIRE(sphere_sphere<double>(e, v, n, &v_after, true, &pull).ended);
+      err[k++] = std::abs(v_after / v - e);
+      INFO("e = " << e << ", steps per contact " << n << ", measured " << v_after / v);
+      CHECK(pull > 0);
+    }
+    INFO("e = " << e << ": error " << err[0] << " at t_c/200, " << err[1] << " at t_c/1600");
+    CHECK(err[0] <= 2e-3);
+    CHECK(err[1] <= err[0] / 4 + 1e-5);
+    double clipped_pull = -1;
+    sphere_sphere<double>(e, 0.3, 200, nullptr, false, &clipped_pull);
+    CHECK(clipped_pull == 0);
+    // The attraction slows the rebound, so the same e needs less damping than when clipped.
+    CHECK(tsuji_alpha(e, false) < tsuji_alpha(e));
   }
 }
 
