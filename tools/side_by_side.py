@@ -5,7 +5,8 @@
                                            [--peers lammps,liggghts] [--install]
 
 1. shear_cell builds and compresses the scene of issue #5 (6400 free spheres of 1.0-1.5 mm plus
-   glued rough walls, Hertz E = 1e7 Pa, nu 0.3, e 0.8, mu_p 0.5, Tsuji damping, Mindlin
+   glued rough walls, Hertz E = 1e7 Pa, nu 0.3, e 0.8, mu_p 0.5, Tsuji damping (unclipped, as
+   LAMMPS' without limit_damping: our attractive_damping = true), Mindlin
    tangential, dt 3.6 us, skin 0.2 <d>, sigma = 200 Pa, u_h = 0.5 m/s) and shears it for --steps
    steps; the state at the start of shear (snapshots/state_000000.vtu) is the scene for both.
 2. Our engine: `shear_cell --from` runs the shear phase from the compressed state --reps times;
@@ -13,6 +14,9 @@
 3. Each peer (--install runs apt-get install for the missing ones) gets the same particles as a
    data file, the bottom wall a rigid body free in z under the constant force sigma A, the top
    wall moving at u_h, the same dt, skin and steps, --reps times; the rate from its "Loop time".
+   With --threads N > 1 each peer runs on N MPI ranks (`mpirun -np N`, Debian's Open MPI, which
+   both packages are built with; neither has an OpenMP pair style here), so every code uses the
+   same N cores; on 1 thread the peers run without mpirun.
    LAMMPS (`lmp`, Debian's lammps): `pair_style granular` hertz/material + tsuji + mindlin.
    LIGGGHTS (`liggghts`, Debian's liggghts 3.8): `pair_style gran model hertz tangential
    history`, its own restitution-based Hertz damping and history tangential spring (the closest
@@ -147,6 +151,16 @@ def main():
             run(["apt-get", "install", "-y", "-q", "--no-install-recommends", package])
     os.makedirs(args.out, exist_ok=True)
     env = dict(os.environ, OMP_NUM_THREADS=str(args.threads))
+    if args.threads < 1:
+        sys.exit(f"side_by_side: --threads {args.threads}: must be at least 1")
+    # The peers on as many cores as our threads: MPI ranks (Open MPI refuses root unless told).
+    launch, peer_env = [], dict(env, OMP_NUM_THREADS="1")  # a peer's threads are its ranks
+    if args.threads > 1:
+        if shutil.which("mpirun") is None:
+            sys.exit("side_by_side: --threads > 1 runs the peers under mpirun, which is not found "
+                     "(Debian's openmpi-bin comes with lammps and liggghts)")
+        launch = ["mpirun", "-np", str(args.threads)]
+        peer_env.update(OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1")
     prep_dir = os.path.join(args.out, "prepared")
     shutil.rmtree(prep_dir, ignore_errors=True)
     p = {"youngs_modulus": 1e7, "restitution": 0.8, "poisson_ratio": 0.3, "friction": 0.5,
@@ -156,7 +170,8 @@ def main():
     # Strain for about --steps shear steps at h ~ 59 mm (the exact count is read back).
     strain = args.steps * p["wall_speed"] * args.dt / 0.0595
     sets = [f"{k}={v}" for k, v in p.items()] + [
-        "particles=6400", f"dt={args.dt}", f"skin={skin}", "shear_strain=1e-9",
+        "particles=6400", f"dt={args.dt}", f"skin={skin}", "attractive_damping=true",
+        "shear_strain=1e-9",
         "transient_strain=0", "plots=false", "checkpoint_strain=100", "snapshot_strain=100"]
     ours_exe = os.path.join(args.build, "drivers", "shear_cell")
     cmd = [ours_exe, "--out", prep_dir]
@@ -218,8 +233,11 @@ def main():
         rates["ours"].append(run_ours(k)[2])
         for q in peers:
             peer_dir = os.path.join(args.out, q)
-            out = run([PEERS[q][0], "-in", "in.shear", "-log", "log." + q], env, cwd=peer_dir)
+            out = run(launch + [PEERS[q][0], "-in", "in.shear", "-log", "log." + q], peer_env,
+                      cwd=peer_dir)
             m = re.search(r"Loop time of ([\d.eE+-]+) on (\d+) procs.* for (\d+) steps", out)
+            if int(m.group(2)) != args.threads:
+                sys.exit(f"side_by_side: {q} ran on {m.group(2)} procs, not {args.threads}")
             rates[q].append(int(m.group(3)) / float(m.group(1)))
     for q in peers:
         peer_dir = os.path.join(args.out, q)
@@ -247,7 +265,7 @@ def main():
               f"(median of {args.reps}); scene after {steps} steps: {scenes[k]}")
     for q in peers:
         if agree[q]:
-            print(f"ratio ours/{q}: {result['ratio'][q]:.2f} on {args.threads} thread(s) (median "
+            print(f"ratio ours/{q}: {result['ratio'][q]:.2f} on {args.threads} core(s) (median "
                   f"of {args.reps} rounds' ratios)")
         else:
             print(f"side_by_side: the scenes of ours and {q} do not agree; no ratio reported")
