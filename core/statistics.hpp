@@ -77,6 +77,11 @@ inline std::pair<double, double> linear_fit(const std::vector<double>& x,
   return {slope, syy > 0 ? sxy * sxy / (sxx * syy) : 1.0};
 }
 
+// Which of `bins` equal bins of [z0, z1) holds z; heights outside count in the end bins.
+inline std::size_t bin_of(double z, double z0, double z1, int bins) {
+  return std::size_t(std::clamp(int((z - z0) / (z1 - z0) * bins), 0, bins - 1));
+}
+
 // Variance of u(z) about its local mean profile: in each of `bins` equal bins of [z0, z1) a
 // straight line is fitted to the samples, and the squared residuals are pooled over the bins with
 // n_b - 2 degrees of freedom each (the fit's two parameters), which makes it unbiased for noise of
@@ -88,21 +93,18 @@ inline std::pair<double, double> linear_fit(const std::vector<double>& x,
 inline double variance_about_local_lines(std::span<const double> z, std::span<const double> u,
                                          double z0, double z1, int bins) {
   const auto nb = std::size_t(bins);
-  auto bin_of = [&](double zk) {
-    return std::size_t(std::clamp(int((zk - z0) / (z1 - z0) * bins), 0, bins - 1));
-  };
   // Two passes, means then centred sums, so that a fast mean flow does not cancel away the
   // fluctuations' digits (slow viscous flow: velocity variance ~1e-9 against u^2 ~ 1e-4 m^2/s^2).
   std::vector<double> n(nb, 0), mz(nb, 0), mu(nb, 0);
   for (std::size_t k = 0; k < z.size(); ++k) {
-    const auto b = bin_of(z[k]);
+    const auto b = bin_of(z[k], z0, z1, bins);
     n[b] += 1, mz[b] += z[k], mu[b] += u[k];
   }
   for (std::size_t b = 0; b < nb; ++b)
     if (n[b] > 0) mz[b] /= n[b], mu[b] /= n[b];
   std::vector<double> szz(nb, 0), szu(nb, 0), suu(nb, 0);
   for (std::size_t k = 0; k < z.size(); ++k) {
-    const auto b = bin_of(z[k]);
+    const auto b = bin_of(z[k], z0, z1, bins);
     const double dz = z[k] - mz[b], du = u[k] - mu[b];
     szz[b] += dz * dz, szu[b] += dz * du, suu[b] += du * du;
   }

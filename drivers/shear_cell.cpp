@@ -128,17 +128,13 @@ struct Measure {
     double solid = 0, solid_nr = 0, n_contacts = 0, kinetic = 0;
     std::vector<double> bin_ux(std::size_t(bins), 0), bin_n(std::size_t(bins), 0);
     std::vector<double> slab_z, slab_u[3]; // the bulk slab's heights and velocities, for T_g
-    // An init-capture of the floor's height: clang before 16 cannot capture a structured binding.
-    auto bin_of = [&, z_floor = zb](double z) {
-      return std::clamp(int((z - z_floor) / s.h * bins), 0, bins - 1);
-    };
     for (std::size_t k = 0; k < p.size(); ++k) {
       if (p.body[k] >= 0) continue;
       const double v = sphere_in_slab(p.z[k], p.radius[k], a, b);
       solid += v;
       if (contacts[k] > 1) solid_nr += v;
       n_contacts += contacts[k];
-      const auto bk = std::size_t(bin_of(p.z[k]));
+      const auto bk = stats::bin_of(p.z[k], zb, zt, bins);
       bin_ux[bk] += p.vx[k], bin_n[bk] += 1;
       kinetic += 0.5 * p.mass[k] * (p.vx[k] * p.vx[k] + p.vy[k] * p.vy[k] + p.vz[k] * p.vz[k]);
       if (p.z[k] < a || p.z[k] > b) continue;
