@@ -328,7 +328,7 @@ PitoisLubrication<T> lubrication_of(const Params& prm, double d_mean, double eta
   lub.gap_min = T(gap_min_of(prm, d_mean));
   lub.gap_max = T(prm["gap_max"] > 0 ? prm["gap_max"] : d_mean);
   lub.coating_volume = T(prm["coating_volume"]);
-  lub.tangential = prm.text.at("lubrication_tangential") == "true" ? T(1) : T(0);
+  lub.tangential = prm.flag("lubrication_tangential") ? T(1) : T(0);
   return lub;
 }
 
@@ -370,7 +370,7 @@ double choose_dt(const Params& prm, double d_mean, bool lubricated) {
              "2 m*/sum(c) = {:.3g} s; {} binds\n",
              0.2 * t_contact, t_contact, v_impact, dt_lubrication,
              dt_lubrication < 0.2 * t_contact ? "lubrication" : "contact");
-  if (dt > dt_limit && prm.text.at("force_dt") != "true")
+  if (dt > dt_limit && !prm.flag("force_dt"))
     throw InputError(
         fmt::format("dt = {:.3g} s is above the stable step {:.3g} s; allowed: dt <= {:.3g} s "
                     "(or force_dt = true to run anyway)",
@@ -437,7 +437,7 @@ void set_far_field(const Params& prm, Engine<T, Model>& e, double d_mean) {
     fmt::print("shear_cell: far {} beyond a gap of {:.3g} m held for {} steps ({:.6g} s; the "
                "limit is {:.6g} s)\n",
                s == 0 ? std::string("field") : fmt::format("shell {}", s), gap, k, k * dt, limit);
-    if (s == 0 && every > 1 && k * dt > limit && prm.text.at("force_dt") != "true")
+    if (s == 0 && every > 1 && k * dt > limit && !prm.flag("force_dt"))
       throw InputError(fmt::format(
           "far_field_every = {}: far_field_every dt = {:.3g} s is above the explicit lubrication "
           "limit {:.3g} s at a gap of {:.3g} m (far_field_gap = {:.3g} m, gap_min = {:.3g} m); "
@@ -916,7 +916,7 @@ int run(const Params& prm, Model model, const fs::path& dir, const std::string& 
              steady, mu.mean, mu.stderr_, phi.mean, phi.stderr_,
              summary["I_c"]["mean"].get<double>(), e.step_count,
              summary["wall_time_s"].get<double>(), dir.string());
-  if (prm.text.at("plots") == "true") {
+  if (prm.flag("plots")) {
     const std::string cmd =
         fmt::format("/usr/bin/python3 '{}/tools/plot_shear.py' '{}'", DEM_SOURCE_DIR, dir.string());
     if (std::system(cmd.c_str()) != 0)
@@ -933,7 +933,7 @@ int dispatch(const Params& prm, const fs::path& dir, const Launch& how) {
                      prm["density"],
                      prm["restitution"],
                      prm["friction"],
-                     prm.text.at("attractive_damping") == "true"};
+                     prm.flag("attractive_damping")};
   HertzMindlin<T> contact({mat}, {});
   const double d_mean = (prm["diameter_min"] + prm["diameter_max"]) / 2;
   // What a scene does not need is compiled out: eta = 0 is the dry model (a contact-range pair

@@ -129,6 +129,8 @@ struct Params {
   std::map<std::string, double> num;
   std::map<std::string, std::string> text;
   double operator[](const std::string& k) const { return num.at(k); }
+  // A text key whose allowed values are "true" and "false" (text_keys).
+  bool flag(const std::string& k) const { return text.at(k) == "true"; }
   nlohmann::json to_json() const;
 };
 

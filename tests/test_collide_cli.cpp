@@ -78,6 +78,19 @@ std::vector<std::string> lubricated_run(const std::string& name, const std::stri
   REQUIRE(rows.size() >= 2);
   return rows;
 }
+// The rebound's relative speed over the approach speed (0.5 m/s in `base`) from the last two rows
+// of run `name`'s trajectory (bead 1, then bead 2, at the last output time).
+double rebound_e(const std::string& name) {
+  std::ifstream traj(fs::temp_directory_path() / ("dem_collide_" + name) / "out" /
+                     "trajectory.csv");
+  std::string line, last0, last1;
+  while (std::getline(traj, line))
+    last0 = last1, last1 = line;
+  const auto vx = [](const std::string& row) {
+    return dem_test::csv_field(row, 5);
+  }; // t,id,x,y,z,vx
+  return (vx(last1) - vx(last0)) / 0.5;
+}
 } // namespace
 
 TEST_CASE("collide writes trajectory and contacts; the rebound gives the asked restitution") {
@@ -85,20 +98,17 @@ TEST_CASE("collide writes trajectory and contacts; the rebound gives the asked r
   REQUIRE(r.code == 0);
   const fs::path out = fs::temp_directory_path() / "dem_collide_good" / "out";
   std::ifstream traj(out / "trajectory.csv"), contacts(out / "contacts.csv");
-  std::string header, line, last0, last1;
+  std::string header, line;
   std::getline(traj, header);
   CHECK(header == "t,id,x,y,z,vx,vy,vz,wx,wy,wz");
-  while (std::getline(traj, line))
-    last0 = last1, last1 = line;
   std::getline(contacts, header);
   CHECK(header == "t,i,j,overlap,fn,ft,channel");
   std::getline(contacts, line);
   CHECK(line.find(",0,1,") != std::string::npos);
   CHECK(line.find(",contact") != std::string::npos);
-  auto vx = [](const std::string& row) { return dem_test::csv_field(row, 5); }; // t,id,x,y,z,vx
-  // Relative rebound speed / approach speed (0.5 m/s) = e = 0.8, within the 2e-3 test_hertz
-  // holds at t_c/200 (here dt = 2e-7 s, ~t_c/650).
-  CHECK(std::abs((vx(last1) - vx(last0)) / 0.5 - 0.8) <= 2e-3);
+  // Relative rebound speed / approach speed = e = 0.8, within the 2e-3 test_hertz holds at
+  // t_c/200 (here dt = 2e-7 s, ~t_c/650).
+  CHECK(std::abs(rebound_e("good") - 0.8) <= 2e-3);
 }
 
 TEST_CASE("collide with attractive_damping: the unclipped dashpot still gives the asked e") {
@@ -107,13 +117,7 @@ TEST_CASE("collide with attractive_damping: the unclipped dashpot still gives th
   const auto r = run_collide(
       replace(base, "friction = 0.5", "friction = 0.5\nattractive_damping = true"), "attractive");
   REQUIRE_MESSAGE(r.code == 0, r.output);
-  std::ifstream traj(fs::temp_directory_path() / "dem_collide_attractive" / "out" /
-                     "trajectory.csv");
-  std::string line, last0, last1;
-  while (std::getline(traj, line))
-    last0 = last1, last1 = line;
-  const double dv = dem_test::csv_field(last1, 5) - dem_test::csv_field(last0, 5);
-  CHECK(std::abs(dv / 0.5 - 0.8) <= 2e-3);
+  CHECK(std::abs(rebound_e("attractive") - 0.8) <= 2e-3);
 }
 
 TEST_CASE("bad scenes stop before running, naming key, value and allowed range") {

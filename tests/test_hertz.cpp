@@ -44,6 +44,24 @@ test::ImpactRecord sphere_sphere(double e, double v, double steps_per_contact,
   return rec;
 }
 
+// The error |measured - e| of the head-on impact at 0.3 m/s with t_c/200 and t_c/1600 steps per
+// contact, and the smaller of the two runs' largest pulls (sphere_sphere's max_pull).
+struct RestitutionErrors {
+  double at_200, at_1600, least_pull;
+};
+RestitutionErrors restitution_errors(double e, bool attractive_damping) {
+  double err[2], pull[2];
+  int k = 0;
+  for (double n : {200.0, 1600.0}) {
+    double v_after = 0;
+    const double v = 0.3;
+    REQUIRE(sphere_sphere<double>(e, v, n, &v_after, attractive_damping, &pull[k]).ended);
+    INFO("e = " << e << ", steps per contact " << n << ", measured " << v_after / v);
+    err[k++] = std::abs(v_after / v - e);
+  }
+  return {err[0], err[1], std::min(pull[0], pull[1])};
+}
+
 } // namespace
 
 TEST_CASE_TEMPLATE("elastic head-on sphere-sphere impact: Hertz contact time and peak overlap", T,
@@ -99,20 +117,10 @@ TEST_CASE("restitution measured from rebound converges to the asked e, for e in 
   // at which contact begins and ends within a step, which does not fall monotonically with dt),
   // to a floor of 1e-5.
   for (double e : {0.1, 0.3, 0.5, 0.7, 0.8, 0.9, 0.95}) {
-    double err[2];
-    int k = 0;
-    for (double n : {200.0, 1600.0}) {
-      double v_after = 0;
-      const double v = 0.3;
-      const auto rec = sphere_sphere<double>(e, v, n, &v_after);
-      REQUIRE(rec.ended);
-      const double measured = v_after / v;
-      INFO("e = " << e << ", steps per contact " << n << ", measured " << measured);
-      err[k++] = std::abs(measured - e);
-    }
-    INFO("e = " << e << ": error " << err[0] << " at t_c/200, " << err[1] << " at t_c/1600");
-    CHECK(err[0] <= 2e-3);
-    CHECK(err[1] <= err[0] / 4 + 1e-5);
+    const auto r = restitution_errors(e, false);
+    INFO("e = " << e << ": error " << r.at_200 << " at t_c/200, " << r.at_1600 << " at t_c/1600");
+    CHECK(r.at_200 <= 2e-3);
+    CHECK(r.at_1600 <= r.at_200 / 4 + 1e-5);
   }
   // And independent of the impact speed (the Tsuji scaling): e at 0.05 and 2 m/s agree.
   double lo = 0, hi = 0;
@@ -145,22 +153,12 @@ TEST_CASE("attractive damping: the dashpot pulls before separation, and the rebo
   // at separation the spring force is zero and the dashpot's -eta_n v_n is positive along the
   // pull for v_n > 0; the clipped model never pulls.
   for (double e : {0.3, 0.5, 0.8}) {
-    double err[2], pull = 0;
-    int k = 0;
-    for (double n : {200.0, 1600.0}) {
-      double v_after = 0;
-      const double v = 0.3;
-      REQUIRE(sphere_sphere<double>(e, v, n, &v_after, true, &pull).ended);
-      err[k++] = std::abs(v_after / v - e);
-      INFO("e = " << e << ", steps per contact " << n << ", measured " << v_after / v);
-      CHECK(pull > 0);
-    }
-    INFO("e = " << e << ": error " << err[0] << " at t_c/200, " << err[1] << " at t_c/1600");
-    CHECK(err[0] <= 2e-3);
-    CHECK(err[1] <= err[0] / 4 + 1e-5);
-    double clipped_pull = -1;
-    sphere_sphere<double>(e, 0.3, 200, nullptr, false, &clipped_pull);
-    CHECK(clipped_pull == 0);
+    const auto r = restitution_errors(e, true);
+    INFO("e = " << e << ": error " << r.at_200 << " at t_c/200, " << r.at_1600 << " at t_c/1600");
+    CHECK(r.least_pull > 0); // both runs pull
+    CHECK(r.at_200 <= 2e-3);
+    CHECK(r.at_1600 <= r.at_200 / 4 + 1e-5);
+    CHECK(restitution_errors(e, false).least_pull == 0);
     // The attraction slows the rebound, so the same e needs less damping than when clipped.
     CHECK(tsuji_alpha(e, false) < tsuji_alpha(e));
   }

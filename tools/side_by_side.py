@@ -140,6 +140,8 @@ def main():
                     help="comma-separated peers to compare with: " + ", ".join(PEERS))
     ap.add_argument("--install", action="store_true", help="apt-get install missing peers")
     args = ap.parse_args()
+    if args.threads < 1:
+        sys.exit(f"side_by_side: --threads {args.threads}: must be at least 1")
     peers = [q for q in args.peers.split(",") if q]
     for q in peers:
         if q not in PEERS:
@@ -151,8 +153,6 @@ def main():
             run(["apt-get", "install", "-y", "-q", "--no-install-recommends", package])
     os.makedirs(args.out, exist_ok=True)
     env = dict(os.environ, OMP_NUM_THREADS=str(args.threads))
-    if args.threads < 1:
-        sys.exit(f"side_by_side: --threads {args.threads}: must be at least 1")
     # The peers on as many cores as our threads: MPI ranks (Open MPI refuses root unless told).
     launch, peer_env = [], dict(env, OMP_NUM_THREADS="1")  # a peer's threads are its ranks
     if args.threads > 1:
