@@ -236,6 +236,9 @@ def main():
             out = run(launch + [PEERS[q][0], "-in", "in.shear", "-log", "log." + q], peer_env,
                       cwd=peer_dir)
             m = re.search(r"Loop time of ([\d.eE+-]+) on (\d+) procs.* for (\d+) steps", out)
+            if m is None:
+                sys.exit(f"side_by_side: {q} printed no 'Loop time ... on P procs for S steps' "
+                         f"line (its log: {os.path.join(peer_dir, 'log.' + q)})")
             if int(m.group(2)) != args.threads:
                 sys.exit(f"side_by_side: {q} ran on {m.group(2)} procs, not {args.threads}")
             rates[q].append(int(m.group(3)) / float(m.group(1)))
